@@ -1,0 +1,1 @@
+//! vservo-plan (under construction).

@@ -1,0 +1,1 @@
+//! vservo-servo (under construction).

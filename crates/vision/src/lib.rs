@@ -1,0 +1,1 @@
+//! vservo-vision (under construction).
