@@ -1,1 +1,83 @@
-fn main() {}
+//! `vservo`: the command-line front of the vservo workspace. It parses flags, turns them into
+//! library configs, calls the library and prints the result; no domain logic lives here.
+//!
+//! Exit codes: 0 success; 2 bad input or a failed job (one line on stderr says which and why).
+
+use clap::{Parser, Subcommand};
+use std::process::ExitCode;
+
+mod args;
+mod cmd;
+mod out;
+
+/// Image-based visual servoing of a 6-DOF arm: kinematics, planning, prediction, detection and the
+/// closed loop, from Hao et al., Electronics 2024, 13, 3487.
+///
+/// Units are SI (m, rad, s); angles on the command line are radians unless `--deg`. Poses are
+/// `x,y,z,tux,tuy,tuz`: a translation and a θu rotation vector, as ViSP writes them.
+/// Exit codes: 0 success, 2 bad input or failed job.
+#[derive(Parser)]
+#[command(name = "vservo", version, max_term_width = 100)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// The arm: forward and inverse kinematics, Jacobians, workspace, URDF.
+    #[command(subcommand)]
+    Robot(cmd::robot::RobotCommand),
+}
+
+fn run(cli: Cli) -> anyhow::Result<()> {
+    match cli.command {
+        Command::Robot(c) => cmd::robot::run(c),
+    }
+}
+
+fn main() -> ExitCode {
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) => {
+            use clap::error::ErrorKind::*;
+            if matches!(
+                e.kind(),
+                DisplayHelp | DisplayVersion | DisplayHelpOnMissingArgumentOrSubcommand
+            ) {
+                let _ = e.print();
+                return ExitCode::from(if e.kind() == DisplayHelpOnMissingArgumentOrSubcommand {
+                    2
+                } else {
+                    0
+                });
+            }
+            // clap's message is several lines (usage, tips); the first says what is wrong.
+            let msg = e.to_string();
+            let first = msg
+                .lines()
+                .find(|l| !l.trim().is_empty())
+                .unwrap_or("invalid arguments");
+            eprintln!("{} (see --help)", first.trim_end());
+            return ExitCode::from(2);
+        }
+    };
+    match run(cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) if out::is_broken_pipe(&e) => ExitCode::SUCCESS,
+        Err(e) => {
+            // One line: each cause once (library errors often already quote their source).
+            let mut line = String::new();
+            for cause in e.chain().map(ToString::to_string) {
+                if !line.contains(&cause) {
+                    if !line.is_empty() {
+                        line.push_str(": ");
+                    }
+                    line.push_str(&cause);
+                }
+            }
+            eprintln!("error: {line}");
+            ExitCode::from(2)
+        }
+    }
+}
