@@ -68,13 +68,13 @@ impl JointLimits {
                 self.min, self.max
             ));
         }
-        if !(self.max_velocity > 0.0) {
+        if self.max_velocity.is_nan() || self.max_velocity <= 0.0 {
             return bad(format!(
                 "velocity limit {} rad/s must be positive",
                 self.max_velocity
             ));
         }
-        if !(self.max_acceleration > 0.0) {
+        if self.max_acceleration.is_nan() || self.max_acceleration <= 0.0 {
             return bad(format!(
                 "acceleration limit {} rad/s² must be positive",
                 self.max_acceleration
@@ -138,6 +138,18 @@ pub struct Chain {
     e_m_t: Pose,
     e_m_c: Pose,
     dh: Option<[DhRow; DOF]>,
+    /// Precomputed `(cos α, sin α, a, d, offset)` of the DH rows, for the FK fast path.
+    dh_consts: Option<[DhConst; DOF]>,
+}
+
+/// A DH row with `cos α`, `sin α` precomputed.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct DhConst {
+    pub cos_alpha: Real,
+    pub sin_alpha: Real,
+    pub a: Real,
+    pub d: Real,
+    pub offset: Real,
 }
 
 /// The default flange-to-camera mount of the presets: 8 cm along the flange's x, 4 cm forward
@@ -168,6 +180,13 @@ impl Chain {
         });
         let mut chain = Self::from_joints(name, Pose::identity(), joints)?;
         chain.dh = Some(rows);
+        chain.dh_consts = Some(rows.map(|r| DhConst {
+            cos_alpha: r.alpha.cos(),
+            sin_alpha: r.alpha.sin(),
+            a: r.a,
+            d: r.d,
+            offset: r.offset,
+        }));
         Ok(chain)
     }
 
@@ -189,6 +208,7 @@ impl Chain {
             e_m_t: Pose::identity(),
             e_m_c: default_e_m_c(),
             dh: None,
+            dh_consts: None,
         })
     }
 
@@ -290,6 +310,10 @@ impl Chain {
     #[must_use]
     pub fn dh(&self) -> Option<&[DhRow; DOF]> {
         self.dh.as_ref()
+    }
+
+    pub(crate) fn dh_consts(&self) -> Option<&[DhConst; DOF]> {
+        self.dh_consts.as_ref()
     }
 
     /// The joint limits, base to flange.

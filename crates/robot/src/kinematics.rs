@@ -14,7 +14,7 @@
 
 use crate::chain::{Chain, DOF};
 use crate::math::{Jacobian, JointVec, Pose, Real, Vec3, twist_rotation, twist_transform};
-use nalgebra::{UnitQuaternion, Vector6};
+use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector6};
 use serde::{Deserialize, Serialize};
 
 /// A frame rigidly attached to the flange.
@@ -31,22 +31,61 @@ pub enum Frame {
 }
 
 impl Chain {
-    /// One FK pass; `visit(i, T)` sees the frame just before joint `i` rotates (0-based).
+    /// One FK pass; `visit(i, R, p)` sees the frame just before joint `i` rotates (0-based), as
+    /// a rotation matrix and an origin. DH chains take a fast path on 3×4 matrices:
+    /// `R_i = R_{i−1} · Rz(θ) Rx(α)`, whose columns are `cθ x + sθ y`, `cα (−sθ x + cθ y) + sα z`,
+    /// `sα (sθ x − cθ y) + cα z` for the columns `x, y, z` of `R_{i−1}`, and
+    /// `p_i = p_{i−1} + a (cθ x + sθ y) + d z`.
     #[inline]
-    fn pass(&self, q: &JointVec, mut visit: impl FnMut(usize, &Pose)) -> Pose {
-        let mut t = *self.base();
+    fn pass(
+        &self,
+        q: &JointVec,
+        mut visit: impl FnMut(usize, &Matrix3<Real>, &Vec3),
+    ) -> (Matrix3<Real>, Vec3) {
+        let base = self.base();
+        let mut r: Matrix3<Real> = *base.rotation.to_rotation_matrix().matrix();
+        let mut p = base.translation.vector;
+        if let Some(dh) = self.dh_consts() {
+            for (i, c) in dh.iter().enumerate() {
+                visit(i, &r, &p);
+                let (s, co) = (q[i] + c.offset).sin_cos();
+                let (x, y, z) = (
+                    r.column(0).into_owned(),
+                    r.column(1).into_owned(),
+                    r.column(2).into_owned(),
+                );
+                let nx = x * co + y * s;
+                let ny = (y * co - x * s) * c.cos_alpha + z * c.sin_alpha;
+                let nz = (x * s - y * co) * c.sin_alpha + z * c.cos_alpha;
+                p += nx * c.a + z * c.d;
+                r = Matrix3::from_columns(&[nx, ny, nz]);
+            }
+            return (r, p);
+        }
+        let mut t = *base;
         for (i, j) in self.joints().iter().enumerate() {
-            visit(i, &t);
+            let m = t.rotation.to_rotation_matrix();
+            visit(i, m.matrix(), &t.translation.vector);
             t.rotation *= UnitQuaternion::from_axis_angle(&j.axis, q[i] + j.offset);
             t *= j.after;
         }
-        t
+        r = *t.rotation.to_rotation_matrix().matrix();
+        p = t.translation.vector;
+        (r, p)
+    }
+
+    fn to_pose(r: &Matrix3<Real>, p: &Vec3) -> Pose {
+        Pose::from_parts(
+            (*p).into(),
+            UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(*r)),
+        )
     }
 
     /// The flange pose in the base frame, `b_m_e(q)`.
     #[must_use]
     pub fn fk(&self, q: &JointVec) -> Pose {
-        self.pass(q, |_, _| {})
+        let (r, p) = self.pass(q, |_, _, _| {});
+        Self::to_pose(&r, &p)
     }
 
     /// The flange-to-`frame` transform.
@@ -72,12 +111,12 @@ impl Chain {
     #[must_use]
     pub fn fk_links(&self, q: &JointVec) -> [Pose; DOF] {
         let mut frames = [Pose::identity(); DOF];
-        let last = self.pass(q, |i, t| {
+        let (r, p) = self.pass(q, |i, r, p| {
             if i > 0 {
-                frames[i - 1] = *t;
+                frames[i - 1] = Self::to_pose(r, p);
             }
         });
-        frames[DOF - 1] = last;
+        frames[DOF - 1] = Self::to_pose(&r, &p);
         frames
     }
 
@@ -87,19 +126,13 @@ impl Chain {
     pub fn fk_jacobian(&self, q: &JointVec) -> (Pose, Jacobian) {
         let mut axes = [(Vec3::zeros(), Vec3::zeros()); DOF];
         let joints = self.joints();
-        let t = self.pass(q, |i, t| {
-            axes[i] = (
-                t.rotation * joints[i].axis.into_inner(),
-                t.translation.vector,
-            )
-        });
-        let pe = t.translation.vector;
+        let (r, pe) = self.pass(q, |i, r, p| axes[i] = (r * joints[i].axis.into_inner(), *p));
         let mut jac = Jacobian::zeros();
         for (i, (z, p)) in axes.iter().enumerate() {
             let v = z.cross(&(pe - p));
             jac.set_column(i, &Vector6::new(v.x, v.y, v.z, z.x, z.y, z.z));
         }
-        (t, jac)
+        (Self::to_pose(&r, &pe), jac)
     }
 
     /// The geometric Jacobian in the base frame at the flange origin (roboticstoolbox `jacob0`).

@@ -1,3 +1,4 @@
+#![allow(clippy::unwrap_used, clippy::expect_used)] // test helpers may panic
 //! FK, Jacobians, link frames and manipulability against Peter Corke's roboticstoolbox-python
 //! (DHRobot with the same corrected table). The fixture comes from `tools/rtb/make_fixture.sh`.
 

@@ -1,3 +1,4 @@
+#![allow(clippy::unwrap_used, clippy::expect_used)] // test helpers may panic
 //! End-to-end tests of `vservo robot …`: real output, real files, one-line errors with exit 2.
 
 use std::process::{Command, Output};

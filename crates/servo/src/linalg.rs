@@ -1,0 +1,273 @@
+//! The small exact core: singular value decomposition and (damped) pseudo-inverse of an
+//! `m × 6` matrix, allocation-free on caller-owned buffers.
+//!
+//! One-sided Jacobi (Hestenes 1958; Demmel & Veselić 1992): right-multiply `A` (`m × 6`) by plane
+//! rotations until its columns are mutually orthogonal, `A V = U Σ`. For each pair `(p, q)` with
+//! `α = ‖a_p‖²`, `β = ‖a_q‖²`, `γ = a_pᵀ a_q`, the rotation of angle `θ` with
+//! `ζ = (β − α)/(2γ)`, `t = tan θ = sign(ζ) / (|ζ| + √(1 + ζ²))` zeroes `γ`, and the norms become
+//! `α − tγ`, `β + tγ`. Sweeps over the 15 pairs stop when every pair satisfies
+//! `|γ| ≤ ε √(αβ)` (ε = [`JACOBI_EPS`]); singular values are the column norms, computed to high
+//! relative accuracy, so thresholds on small ones are meaningful. It works for any `m`, also
+//! `m < 6` (surplus columns converge to zero, σ = 0).
+//!
+//! Pseudo-inverse (ViSP's `vpMatrix::pseudoInverse`): with `σ_0` the largest singular value,
+//! keep `σ_k > σ_0 · threshold` (the rank), `A⁺ = Σ_k v_k u_kᵀ / σ_k`. Damped least squares
+//! (Nakamura & Hanafusa 1986; Wampler 1986): `A⁺_μ = Aᵀ(AAᵀ + μ²I)⁻¹ = Σ_k σ_k/(σ_k² + μ²) v_k u_kᵀ`
+//! over all `σ_k > 0`.
+
+use nalgebra::{DMatrix, Matrix6, Vector6};
+
+/// Relative orthogonality tolerance of the Jacobi sweeps.
+pub const JACOBI_EPS: f64 = 1e-15;
+/// Sweeps allowed before giving up on further rotations (convergence takes 5 to 10 for `m × 6`).
+pub const JACOBI_MAX_SWEEPS: usize = 60;
+
+/// The singular value decomposition of an `m × 6` matrix, sorted by decreasing singular value.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Svd6 {
+    /// Singular values `σ_0 ≥ … ≥ σ_5 ≥ 0`.
+    pub singular_values: Vector6<f64>,
+    /// Right singular vectors as columns, in the order of `singular_values`.
+    pub v: Matrix6<f64>,
+    /// `order[k]`: the column of the rotated matrix `A V = U Σ` that holds `σ_k u_k`.
+    pub order: [usize; 6],
+    /// Sweeps run.
+    pub sweeps: usize,
+}
+
+impl Svd6 {
+    /// Number of singular values above `σ_0 · threshold` (0 when `σ_0 = 0`).
+    #[must_use]
+    pub fn rank(&self, threshold: f64) -> usize {
+        let bound = self.singular_values[0] * threshold;
+        self.singular_values.iter().filter(|&&s| s > bound).count()
+    }
+
+    /// The projector `I − Σ_{k < rank} v_k v_kᵀ` onto the null space of `A`.
+    #[must_use]
+    pub fn null_space_projector(&self, rank: usize) -> Matrix6<f64> {
+        let mut p = Matrix6::identity();
+        for k in 0..rank.min(6) {
+            let vk = self.v.column(k);
+            p -= vk * vk.transpose();
+        }
+        p
+    }
+}
+
+/// Decomposes `a` (`m × 6`, overwritten by `A V = U Σ` with columns in original order).
+#[must_use]
+pub fn jacobi_svd(a: &mut DMatrix<f64>) -> Svd6 {
+    let m = a.nrows();
+    debug_assert_eq!(a.ncols(), 6);
+    let data = a.as_mut_slice();
+    let mut v = Matrix6::<f64>::identity();
+    let mut norms = [0.0; 6];
+    let mut sweeps = 0;
+    while sweeps < JACOBI_MAX_SWEEPS {
+        sweeps += 1;
+        for (j, n) in norms.iter_mut().enumerate() {
+            *n = data[j * m..(j + 1) * m].iter().map(|x| x * x).sum();
+        }
+        let mut rotated = false;
+        for p in 0..5 {
+            for q in p + 1..6 {
+                let (alpha, beta) = (norms[p], norms[q]);
+                let (head, tail) = data.split_at_mut(q * m);
+                let ap = &mut head[p * m..(p + 1) * m];
+                let aq = &mut tail[..m];
+                let gamma: f64 = ap.iter().zip(aq.iter()).map(|(x, y)| x * y).sum();
+                if gamma.abs() <= JACOBI_EPS * (alpha * beta).sqrt() || gamma == 0.0 {
+                    continue;
+                }
+                rotated = true;
+                let zeta = (beta - alpha) / (2.0 * gamma);
+                let t = zeta.signum() / (zeta.abs() + (1.0 + zeta * zeta).sqrt());
+                let c = 1.0 / (1.0 + t * t).sqrt();
+                let s = c * t;
+                for (x, y) in ap.iter_mut().zip(aq.iter_mut()) {
+                    let (xp, yq) = (*x, *y);
+                    *x = c * xp - s * yq;
+                    *y = s * xp + c * yq;
+                }
+                for i in 0..6 {
+                    let (xp, yq) = (v[(i, p)], v[(i, q)]);
+                    v[(i, p)] = c * xp - s * yq;
+                    v[(i, q)] = s * xp + c * yq;
+                }
+                norms[p] = alpha - t * gamma;
+                norms[q] = beta + t * gamma;
+            }
+        }
+        if !rotated {
+            break;
+        }
+    }
+    let mut sigma = [0.0; 6];
+    for (j, s) in sigma.iter_mut().enumerate() {
+        *s = data[j * m..(j + 1) * m]
+            .iter()
+            .map(|x| x * x)
+            .sum::<f64>()
+            .sqrt();
+    }
+    let mut order = [0, 1, 2, 3, 4, 5];
+    order.sort_by(|&i, &j| sigma[j].total_cmp(&sigma[i]));
+    let mut sorted_v = Matrix6::zeros();
+    let mut singular_values = Vector6::zeros();
+    for (k, &j) in order.iter().enumerate() {
+        singular_values[k] = sigma[j];
+        sorted_v.set_column(k, &v.column(j));
+    }
+    Svd6 {
+        singular_values,
+        v: sorted_v,
+        order,
+        sweeps,
+    }
+}
+
+/// How [`pseudo_inverse`] inverts.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Regularization {
+    /// Truncated SVD: keep `σ_k > σ_0 · threshold`.
+    Truncated {
+        /// Relative threshold (ViSP's default 1e-6).
+        threshold: f64,
+    },
+    /// Damped least squares with damping `μ` (same units as the matrix entries).
+    Damped {
+        /// The damping `μ > 0`.
+        damping: f64,
+    },
+}
+
+/// Writes the pseudo-inverse (`6 × m`) of the matrix whose rotated form `u_sigma = A V` (`m × 6`)
+/// and SVD were returned by [`jacobi_svd`] into `out` (resized if needed).
+pub fn pseudo_inverse(
+    u_sigma: &DMatrix<f64>,
+    svd: &Svd6,
+    regularization: Regularization,
+    out: &mut DMatrix<f64>,
+) {
+    let m = u_sigma.nrows();
+    if out.shape() != (6, m) {
+        *out = DMatrix::zeros(6, m);
+    } else {
+        out.fill(0.0);
+    }
+    let data = u_sigma.as_slice();
+    let sigma0 = svd.singular_values[0];
+    for k in 0..6 {
+        let s = svd.singular_values[k];
+        // A⁺ = Σ f(σ_k) v_k u_kᵀ with u_k = (A V)_k / σ_k: coefficient f(σ_k)/σ_k on v_k (A V)_kᵀ.
+        let coeff = match regularization {
+            Regularization::Truncated { threshold } => {
+                if s > sigma0 * threshold && s > 0.0 {
+                    1.0 / (s * s)
+                } else {
+                    continue;
+                }
+            }
+            Regularization::Damped { damping } => {
+                if s > 0.0 {
+                    1.0 / (s * s + damping * damping)
+                } else {
+                    continue;
+                }
+            }
+        };
+        let col = &data[svd.order[k] * m..(svd.order[k] + 1) * m];
+        for (j, &uj) in col.iter().enumerate() {
+            let w = coeff * uj;
+            for i in 0..6 {
+                out[(i, j)] += svd.v[(i, k)] * w;
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod tests {
+    use super::*;
+    use approx::assert_relative_eq;
+
+    fn sample(m: usize, seed: f64) -> DMatrix<f64> {
+        DMatrix::from_fn(m, 6, |i, j| {
+            ((i as f64 + 1.3) * (j as f64 + 0.7) * seed).sin() + 0.1 * (i + j) as f64
+        })
+    }
+
+    #[test]
+    fn singular_values_match_nalgebra() {
+        for (m, seed) in [(8, 1.0), (6, 0.3), (12, 2.1), (2, 0.9), (4, 1.7)] {
+            let a = sample(m, seed);
+            let mut w = a.clone();
+            let svd = jacobi_svd(&mut w);
+            let mut reference: Vec<f64> = a.clone().svd(false, false).singular_values.as_slice().to_vec();
+            reference.sort_by(|x, y| y.total_cmp(x));
+            reference.resize(6, 0.0);
+            for k in 0..6 {
+                assert_relative_eq!(svd.singular_values[k], reference[k], epsilon = 1e-12);
+            }
+            // V is orthogonal and A V = U Σ has orthogonal columns.
+            assert_relative_eq!(svd.v.transpose() * svd.v, Matrix6::identity(), epsilon = 1e-13);
+            let av = &a * nalgebra::DMatrix::from_column_slice(6, 6, svd.v.as_slice());
+            for k in 0..6 {
+                assert_relative_eq!(av.column(k).norm(), svd.singular_values[k], epsilon = 1e-12);
+            }
+        }
+    }
+
+    #[test]
+    fn pseudo_inverse_satisfies_penrose() {
+        for (m, seed) in [(8, 1.0), (2, 0.9), (10, 0.4)] {
+            let a = sample(m, seed);
+            let mut w = a.clone();
+            let svd = jacobi_svd(&mut w);
+            let mut p = DMatrix::zeros(0, 0);
+            pseudo_inverse(&w, &svd, Regularization::Truncated { threshold: 1e-6 }, &mut p);
+            assert_relative_eq!(&a * &p * &a, a, epsilon = 1e-11);
+            assert_relative_eq!(&p * &a * &p, p, epsilon = 1e-11);
+            let reference = a.clone().pseudo_inverse(1e-9).unwrap();
+            assert_relative_eq!(p, reference, epsilon = 1e-10);
+            // Null-space projector: A P = 0, P² = P.
+            let rank = svd.rank(1e-6);
+            assert_eq!(rank, m.min(6));
+            let proj = svd.null_space_projector(rank);
+            let proj_d = DMatrix::from_column_slice(6, 6, proj.as_slice());
+            assert_relative_eq!(&a * &proj_d, DMatrix::zeros(m, 6), epsilon = 1e-12);
+            assert_relative_eq!(proj * proj, proj, epsilon = 1e-12);
+        }
+    }
+
+    #[test]
+    fn damped_inverse_matches_its_formula() {
+        let a = sample(8, 1.3);
+        let mut w = a.clone();
+        let svd = jacobi_svd(&mut w);
+        let mut p = DMatrix::zeros(0, 0);
+        pseudo_inverse(&w, &svd, Regularization::Damped { damping: 0.1 }, &mut p);
+        let g = &a * a.transpose() + DMatrix::identity(8, 8) * 0.01;
+        let reference = a.transpose() * g.try_inverse().unwrap();
+        assert_relative_eq!(p, reference, epsilon = 1e-11);
+    }
+
+    #[test]
+    fn rank_drop_is_reported() {
+        let mut a = sample(8, 1.0);
+        let c0 = a.column(0).into_owned();
+        a.set_column(3, &(c0 * 2.0));
+        let mut w = a.clone();
+        let svd = jacobi_svd(&mut w);
+        assert_eq!(svd.rank(1e-6), 5);
+        let zero = DMatrix::zeros(8, 6);
+        let mut w = zero.clone();
+        let svd = jacobi_svd(&mut w);
+        assert_eq!(svd.rank(1e-6), 0);
+        let mut p = DMatrix::zeros(0, 0);
+        pseudo_inverse(&w, &svd, Regularization::Truncated { threshold: 1e-6 }, &mut p);
+        assert!(p.iter().all(|x| *x == 0.0));
+    }
+}
