@@ -228,7 +228,7 @@ impl Problem {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use vservo_robot::Chain;
 

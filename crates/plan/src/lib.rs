@@ -11,7 +11,11 @@
 
 pub mod cost;
 pub mod error;
+pub mod pso;
+pub mod ratio;
+pub mod reference;
 pub mod spline;
+pub mod waypoints;
 
 pub use error::{Error, Result};
 pub use spline::{Durations, JointSpline, LimitUsage, Peaks, Spline353};

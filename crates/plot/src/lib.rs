@@ -303,9 +303,11 @@ fn draw_panel(
                     Style::Line | Style::Path => chart
                         .draw_series(LineSeries::new(pts.clone(), color.stroke_width(2)))
                         .map_err(e)?,
-                    Style::Points => chart
-                        .draw_series(pts.iter().map(|p| Circle::new(*p, 2, color.filled())))
-                        .map_err(e)?,
+                    Style::Points => {
+                        // Dense clouds: small translucent dots so the density shows.
+                        let (r, alpha) = if pts.len() > 2000 { (1, 0.2) } else { (2, 1.0) };
+                        chart.draw_series(pts.iter().map(|p| Circle::new(*p, r, color.mix(alpha).filled()))).map_err(e)?
+                    }
                 };
                 if !s.name.is_empty() {
                     legend = true;

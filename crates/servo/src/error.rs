@@ -23,7 +23,9 @@ pub enum Error {
         value: f64,
     },
     /// A bounding box with a non-positive width or height.
-    #[error("bounding box is degenerate: width {width}, height {height} (normalized units) must be > 0")]
+    #[error(
+        "bounding box is degenerate: width {width}, height {height} (normalized units) must be > 0"
+    )]
     DegenerateBox {
         /// `x_max − x_min`.
         width: f64,

@@ -188,7 +188,7 @@ pub fn pseudo_inverse(
 }
 
 #[cfg(test)]
-#[allow(clippy::unwrap_used)]
+#[allow(clippy::unwrap_used, clippy::needless_range_loop)]
 mod tests {
     use super::*;
     use approx::assert_relative_eq;
@@ -205,14 +205,23 @@ mod tests {
             let a = sample(m, seed);
             let mut w = a.clone();
             let svd = jacobi_svd(&mut w);
-            let mut reference: Vec<f64> = a.clone().svd(false, false).singular_values.as_slice().to_vec();
+            let mut reference: Vec<f64> = a
+                .clone()
+                .svd(false, false)
+                .singular_values
+                .as_slice()
+                .to_vec();
             reference.sort_by(|x, y| y.total_cmp(x));
             reference.resize(6, 0.0);
             for k in 0..6 {
                 assert_relative_eq!(svd.singular_values[k], reference[k], epsilon = 1e-12);
             }
             // V is orthogonal and A V = U Σ has orthogonal columns.
-            assert_relative_eq!(svd.v.transpose() * svd.v, Matrix6::identity(), epsilon = 1e-13);
+            assert_relative_eq!(
+                svd.v.transpose() * svd.v,
+                Matrix6::identity(),
+                epsilon = 1e-13
+            );
             let av = &a * nalgebra::DMatrix::from_column_slice(6, 6, svd.v.as_slice());
             for k in 0..6 {
                 assert_relative_eq!(av.column(k).norm(), svd.singular_values[k], epsilon = 1e-12);
@@ -227,7 +236,12 @@ mod tests {
             let mut w = a.clone();
             let svd = jacobi_svd(&mut w);
             let mut p = DMatrix::zeros(0, 0);
-            pseudo_inverse(&w, &svd, Regularization::Truncated { threshold: 1e-6 }, &mut p);
+            pseudo_inverse(
+                &w,
+                &svd,
+                Regularization::Truncated { threshold: 1e-6 },
+                &mut p,
+            );
             assert_relative_eq!(&a * &p * &a, a, epsilon = 1e-11);
             assert_relative_eq!(&p * &a * &p, p, epsilon = 1e-11);
             let reference = a.clone().pseudo_inverse(1e-9).unwrap();
@@ -267,7 +281,12 @@ mod tests {
         let svd = jacobi_svd(&mut w);
         assert_eq!(svd.rank(1e-6), 0);
         let mut p = DMatrix::zeros(0, 0);
-        pseudo_inverse(&w, &svd, Regularization::Truncated { threshold: 1e-6 }, &mut p);
+        pseudo_inverse(
+            &w,
+            &svd,
+            Regularization::Truncated { threshold: 1e-6 },
+            &mut p,
+        );
         assert!(p.iter().all(|x| *x == 0.0));
     }
 }

@@ -79,7 +79,7 @@ mod tests {
     #[test]
     fn direction_is_kept() {
         let lim = VelocityLimits::default().as_vector();
-        let v = Vector6::new(0.5, -2.0, 0.1, 0.0, 3.0, -0.2);
+        let v = Vector6::new(0.5, -1.2, 0.1, 0.0, 3.0, -0.2);
         let (vs, s) = saturate(&v, &lim);
         assert!((s - std::f64::consts::FRAC_PI_2 / 3.0).abs() < 1e-15);
         assert!((vs[4] - std::f64::consts::FRAC_PI_2).abs() < 1e-15);

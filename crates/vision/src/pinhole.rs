@@ -166,7 +166,8 @@ impl Intrinsics {
     /// The horizontal field of view (rad) spanned by the image width through the principal point.
     #[must_use]
     pub fn hfov(&self) -> f64 {
-        (self.cx_px / self.fx_px).atan() + ((f64::from(self.width_px) - self.cx_px) / self.fx_px).atan()
+        (self.cx_px / self.fx_px).atan()
+            + ((f64::from(self.width_px) - self.cx_px) / self.fx_px).atan()
     }
 
     /// The vertical field of view (rad).

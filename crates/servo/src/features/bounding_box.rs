@@ -94,7 +94,8 @@ impl BoundingBox {
     pub fn corners_interaction(&self) -> SMatrix<f64, 8, 6> {
         let mut l = SMatrix::<f64, 8, 6>::zeros();
         for (i, p) in self.corners.iter().enumerate() {
-            l.fixed_view_mut::<2, 6>(2 * i, 0).copy_from(&p.interaction());
+            l.fixed_view_mut::<2, 6>(2 * i, 0)
+                .copy_from(&p.interaction());
         }
         l
     }
@@ -115,7 +116,8 @@ impl BoundingBox {
     /// The compact interaction matrix (4 × 6, module doc).
     #[must_use]
     pub fn compact_interaction(&self) -> Matrix4x6<f64> {
-        let l: [nalgebra::Matrix2x6<f64>; 4] = std::array::from_fn(|i| self.corners[i].interaction());
+        let l: [nalgebra::Matrix2x6<f64>; 4] =
+            std::array::from_fn(|i| self.corners[i].interaction());
         let lx = |i: usize| -> RowVector6<f64> { l[i].row(0).into_owned() };
         let ly = |i: usize| -> RowVector6<f64> { l[i].row(1).into_owned() };
         let (w, h) = self.size();
