@@ -10,7 +10,9 @@
 //! Units are SI (rad, rad/s, rad/s², s, m); joint vectors are [`vservo_robot::math::JointVec`].
 
 pub mod cost;
+pub mod dataset;
 pub mod error;
+pub mod plan;
 pub mod pso;
 pub mod ratio;
 pub mod reference;

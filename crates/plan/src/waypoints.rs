@@ -165,7 +165,7 @@ enum Refusal {
     Unreachable(vservo_robot::Error),
     OutOfLimits(vservo_robot::Error),
     OtherBranch,
-    Singular(Real),
+    Singular,
 }
 
 /// Solves `pose` on `branch` (or, for the start, `None`: nearest `seed` within limits).
@@ -194,7 +194,7 @@ fn solve(
     };
     let k = chain.condition_number(&sol.q);
     if !(k <= max_condition) {
-        return Err(Refusal::Singular(k));
+        return Err(Refusal::Singular);
     }
     Ok(sol)
 }
@@ -234,7 +234,7 @@ pub fn draw<R: Rng + ?Sized>(
             }
             Err(Refusal::Unreachable(_)) => rejections.unreachable += 1,
             Err(Refusal::OutOfLimits(_) | Refusal::OtherBranch) => rejections.out_of_limits += 1,
-            Err(Refusal::Singular(_)) => rejections.near_singular += 1,
+            Err(Refusal::Singular) => rejections.near_singular += 1,
         }
     }
     Ok(Waypoints {
@@ -271,7 +271,7 @@ pub fn from_poses(chain: &Chain, poses: &[Pose; 4], home: &JointVec) -> Result<W
                     source,
                 });
             }
-            Err(Refusal::OtherBranch | Refusal::Singular(_)) => {
+            Err(Refusal::OtherBranch | Refusal::Singular) => {
                 return Err(Error::BranchUnavailable { waypoint: k });
             }
         }

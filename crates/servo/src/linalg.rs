@@ -70,33 +70,9 @@ pub fn jacobi_svd(a: &mut DMatrix<f64>) -> Svd6 {
             *n = data[j * m..(j + 1) * m].iter().map(|x| x * x).sum();
         }
         let mut rotated = false;
-        for p in 0..5 {
-            for q in p + 1..6 {
-                let (alpha, beta) = (norms[p], norms[q]);
-                let (head, tail) = data.split_at_mut(q * m);
-                let ap = &mut head[p * m..(p + 1) * m];
-                let aq = &mut tail[..m];
-                let gamma: f64 = ap.iter().zip(aq.iter()).map(|(x, y)| x * y).sum();
-                if gamma.abs() <= JACOBI_EPS * (alpha * beta).sqrt() || gamma == 0.0 {
-                    continue;
-                }
-                rotated = true;
-                let zeta = (beta - alpha) / (2.0 * gamma);
-                let t = zeta.signum() / (zeta.abs() + (1.0 + zeta * zeta).sqrt());
-                let c = 1.0 / (1.0 + t * t).sqrt();
-                let s = c * t;
-                for (x, y) in ap.iter_mut().zip(aq.iter_mut()) {
-                    let (xp, yq) = (*x, *y);
-                    *x = c * xp - s * yq;
-                    *y = s * xp + c * yq;
-                }
-                for i in 0..6 {
-                    let (xp, yq) = (v[(i, p)], v[(i, q)]);
-                    v[(i, p)] = c * xp - s * yq;
-                    v[(i, q)] = s * xp + c * yq;
-                }
-                norms[p] = alpha - t * gamma;
-                norms[q] = beta + t * gamma;
+        for round in &ROUND_ROBIN {
+            for &(p, q) in round {
+                rotated |= rotate_pair(data, m, &mut v, &mut norms, p, q);
             }
         }
         if !rotated {
@@ -125,6 +101,56 @@ pub fn jacobi_svd(a: &mut DMatrix<f64>) -> Svd6 {
         order,
         sweeps,
     }
+}
+
+/// The parallel (round-robin) ordering of the 15 column pairs: five rounds of three disjoint
+/// pairs. Rotations within a round are independent, so the processor overlaps their latency;
+/// the ordering is convergent like the cyclic one (Luk & Park 1989).
+const ROUND_ROBIN: [[(usize, usize); 3]; 5] = [
+    [(0, 5), (1, 4), (2, 3)],
+    [(0, 4), (3, 5), (1, 2)],
+    [(0, 3), (2, 4), (1, 5)],
+    [(0, 2), (1, 3), (4, 5)],
+    [(0, 1), (2, 5), (3, 4)],
+];
+
+/// One Jacobi rotation of columns `p < q` of `data` (`m` rows, column-major) and of `v`;
+/// returns whether it rotated.
+#[inline]
+fn rotate_pair(
+    data: &mut [f64],
+    m: usize,
+    v: &mut Matrix6<f64>,
+    norms: &mut [f64; 6],
+    p: usize,
+    q: usize,
+) -> bool {
+    let (alpha, beta) = (norms[p], norms[q]);
+    let (head, tail) = data.split_at_mut(q * m);
+    let ap = &mut head[p * m..(p + 1) * m];
+    let aq = &mut tail[..m];
+    let gamma: f64 = ap.iter().zip(aq.iter()).map(|(x, y)| x * y).sum();
+    if gamma == 0.0 || gamma * gamma <= JACOBI_EPS * JACOBI_EPS * alpha * beta {
+        return false;
+    }
+    let zeta = (beta - alpha) / (2.0 * gamma);
+    let t = zeta.signum() / (zeta.abs() + (1.0 + zeta * zeta).sqrt());
+    let c = 1.0 / (1.0 + t * t).sqrt();
+    let s = c * t;
+    for (x, y) in ap.iter_mut().zip(aq.iter_mut()) {
+        let (xp, yq) = (*x, *y);
+        *x = c * xp - s * yq;
+        *y = s * xp + c * yq;
+    }
+    let (vh, vt) = v.as_mut_slice().split_at_mut(q * 6);
+    for (x, y) in vh[p * 6..(p + 1) * 6].iter_mut().zip(vt[..6].iter_mut()) {
+        let (xp, yq) = (*x, *y);
+        *x = c * xp - s * yq;
+        *y = s * xp + c * yq;
+    }
+    norms[p] = alpha - t * gamma;
+    norms[q] = beta + t * gamma;
+    true
 }
 
 /// How [`pseudo_inverse`] inverts.
@@ -266,6 +292,20 @@ mod tests {
         let g = &a * a.transpose() + DMatrix::identity(8, 8) * 0.01;
         let reference = a.transpose() * g.try_inverse().unwrap();
         assert_relative_eq!(p, reference, epsilon = 1e-11);
+    }
+
+    #[test]
+    fn round_robin_covers_every_pair_once() {
+        let mut seen = std::collections::HashSet::new();
+        for round in &ROUND_ROBIN {
+            let mut cols = std::collections::HashSet::new();
+            for &(p, q) in round {
+                assert!(p < q);
+                assert!(cols.insert(p) && cols.insert(q), "pairs of a round are disjoint");
+                assert!(seen.insert((p, q)));
+            }
+        }
+        assert_eq!(seen.len(), 15);
     }
 
     #[test]

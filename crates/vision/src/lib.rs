@@ -13,6 +13,7 @@ pub mod camera;
 pub mod distortion;
 pub mod error;
 pub mod pinhole;
+pub mod render;
 
 pub use camera::Camera;
 pub use distortion::BrownConrady;
