@@ -197,7 +197,9 @@ fn subset(ws: &WindowSet, idx: &[usize]) -> WindowSet {
 /// ridge weights on training windows with `λ` picked on validation windows.
 pub fn fit_baselines(train: &WindowSet, val: &WindowSet, dt: f64) -> Result<Vec<Baseline>> {
     if train.is_empty() || val.is_empty() {
-        return Err(Error::Dataset("baselines need train and validation windows".into()));
+        return Err(Error::Dataset(
+            "baselines need train and validation windows".into(),
+        ));
     }
     let tr = subset(train, &subsample(train.len(), 4000));
     let mut best = (f64::INFINITY, Baseline::Hold);

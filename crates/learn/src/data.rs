@@ -141,9 +141,12 @@ pub fn parse_csv(text: &str, path: &Path) -> Result<Dataset> {
     let (hl, header) = lines.next().ok_or_else(|| perr(1, "no header".into()))?;
     let cols: Vec<&str> = header.split(',').map(str::trim).collect();
     let find = |name: &str| {
-        cols.iter()
-            .position(|c| *c == name)
-            .ok_or_else(|| perr(hl + 1, format!("missing column `{name}` in header `{header}`")))
+        cols.iter().position(|c| *c == name).ok_or_else(|| {
+            perr(
+                hl + 1,
+                format!("missing column `{name}` in header `{header}`"),
+            )
+        })
     };
     let idx = [
         find("traj_id")?,
@@ -158,7 +161,10 @@ pub fn parse_csv(text: &str, path: &Path) -> Result<Dataset> {
         let f: Vec<&str> = line.split(',').map(str::trim).collect();
         let get = |i: usize| {
             f.get(idx[i]).copied().ok_or_else(|| {
-                perr(ln + 1, format!("expected {} fields, got {}", cols.len(), f.len()))
+                perr(
+                    ln + 1,
+                    format!("expected {} fields, got {}", cols.len(), f.len()),
+                )
             })
         };
         let int = |i: usize| -> Result<i64> {
@@ -174,7 +180,10 @@ pub fn parse_csv(text: &str, path: &Path) -> Result<Dataset> {
             if v.is_finite() {
                 Ok(v)
             } else {
-                Err(perr(ln + 1, format!("column {}: non-finite {v}", cols[idx[i]])))
+                Err(perr(
+                    ln + 1,
+                    format!("column {}: non-finite {v}", cols[idx[i]]),
+                ))
             }
         };
         b.push(int(0)?, int(1)?, num(2)?, [num(3)?, num(4)?, num(5)?]);
@@ -272,7 +281,9 @@ pub fn split_by_trajectory(n: usize, cfg: &SplitConfig) -> Result<Split> {
         });
     }
     if n < 3 {
-        return Err(Error::Dataset(format!("{n} trajectories; a split needs >= 3")));
+        return Err(Error::Dataset(format!(
+            "{n} trajectories; a split needs >= 3"
+        )));
     }
     let mut idx: Vec<usize> = (0..n).collect();
     idx.shuffle(&mut ChaCha8Rng::seed_from_u64(cfg.seed));
@@ -337,7 +348,11 @@ impl ViaRule {
         let n = tr.p.len();
         let mut near = vec![false; n];
         let mark = |near: &mut Vec<bool>, k: usize, r: usize| {
-            for f in near.iter_mut().take((k + r + 1).min(n)).skip(k.saturating_sub(r)) {
+            for f in near
+                .iter_mut()
+                .take((k + r + 1).min(n))
+                .skip(k.saturating_sub(r))
+            {
                 *f = true;
             }
         };
@@ -346,12 +361,12 @@ impl ViaRule {
                 if n < 3 {
                     return near;
                 }
-                let speed: Vec<f64> = (1..n - 1)
-                    .map(|k| dist(tr.p[k + 1], tr.p[k - 1]))
-                    .collect();
+                let speed: Vec<f64> = (1..n - 1).map(|k| dist(tr.p[k + 1], tr.p[k - 1])).collect();
                 let peak = speed.iter().copied().fold(0.0, f64::max);
                 for j in 1..speed.len().saturating_sub(1) {
-                    if speed[j] <= speed[j - 1] && speed[j] < speed[j + 1] && speed[j] < rel_speed * peak
+                    if speed[j] <= speed[j - 1]
+                        && speed[j] < speed[j + 1]
+                        && speed[j] < rel_speed * peak
                     {
                         mark(&mut near, j + 1, *radius);
                     }
@@ -519,13 +534,18 @@ impl WindowSet {
         let sigma = cfg.noise_mm * 1e-3;
         for &ti in trajs {
             let tr = ds.trajectories.get(ti).ok_or_else(|| {
-                Error::Dataset(format!("trajectory index {ti} out of range {}", ds.trajectories.len()))
+                Error::Dataset(format!(
+                    "trajectory index {ti} out of range {}",
+                    ds.trajectories.len()
+                ))
             })?;
             let n = tr.p.len();
             if n < w + h {
                 continue;
             }
-            let mut rng = ChaCha8Rng::seed_from_u64(noise_seed ^ (ti as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+            let mut rng = ChaCha8Rng::seed_from_u64(
+                noise_seed ^ (ti as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15),
+            );
             let observed: Vec<[f64; 3]> = if sigma > 0.0 {
                 tr.p.iter()
                     .map(|p| p.map(|v| v + sigma * gaussian(&mut rng)))
@@ -593,12 +613,17 @@ impl Standardizer {
     /// Fit on training windows.
     pub fn fit(train: &WindowSet, kind: TargetKind) -> Result<Self> {
         if train.is_empty() {
-            return Err(Error::Dataset("no training windows (trajectories shorter than W + H?)".into()));
+            return Err(Error::Dataset(
+                "no training windows (trajectories shorter than W + H?)".into(),
+            ));
         }
         let (pos_mean, pos_std) = mean_std(train.hist.iter().copied());
         let (_, rel_std) = mean_std((0..train.len()).flat_map(|i| {
             let a = train.anchor(i);
-            train.history(i).iter().map(move |p| [p[0] - a[0], p[1] - a[1], p[2] - a[2]])
+            train
+                .history(i)
+                .iter()
+                .map(move |p| [p[0] - a[0], p[1] - a[1], p[2] - a[2]])
         }));
         let mut target_mean = Vec::with_capacity(train.horizon);
         let mut target_std = Vec::with_capacity(train.horizon);
@@ -624,12 +649,9 @@ impl Standardizer {
         for i in 0..ws.len() {
             let a = ws.anchor(i);
             for p in ws.history(i) {
-                for ax in 0..3 {
-                    out.push(((p[ax] - self.pos_mean[ax]) / self.pos_std[ax]) as f32);
-                }
-                for ax in 0..3 {
-                    out.push(((p[ax] - a[ax]) / self.rel_std[ax]) as f32);
-                }
+                let z = [0, 1, 2].map(|ax| (p[ax] - self.pos_mean[ax]) / self.pos_std[ax]);
+                let r = [0, 1, 2].map(|ax| (p[ax] - a[ax]) / self.rel_std[ax]);
+                out.extend(z.iter().chain(&r).map(|&v| v as f32));
             }
         }
         out
@@ -642,9 +664,9 @@ impl Standardizer {
         for i in 0..ws.len() {
             for k in 0..ws.horizon {
                 let r = ws.raw_target(i, k, self.target);
-                for ax in 0..3 {
-                    out.push(((r[ax] - self.target_mean[k][ax]) / self.target_std[k][ax]) as f32);
-                }
+                let z =
+                    [0, 1, 2].map(|ax| (r[ax] - self.target_mean[k][ax]) / self.target_std[k][ax]);
+                out.extend(z.map(|v| v as f32));
             }
         }
         out
@@ -703,7 +725,9 @@ pub fn prepare(ds: &Dataset, cfg: &DataConfig) -> Result<Prepared> {
     let val = WindowSet::build(ds, &split.val, cfg, 1, cfg.noise_seed.wrapping_add(1))?;
     let test = WindowSet::build(ds, &split.test, cfg, 1, cfg.noise_seed.wrapping_add(2))?;
     if val.is_empty() || test.is_empty() {
-        return Err(Error::Dataset("validation or test part has no windows".into()));
+        return Err(Error::Dataset(
+            "validation or test part has no windows".into(),
+        ));
     }
     let standardizer = Standardizer::fit(&train, cfg.target)?;
     Ok(Prepared {
@@ -719,8 +743,8 @@ pub fn prepare(ds: &Dataset, cfg: &DataConfig) -> Result<Prepared> {
 }
 
 /// Synthetic smooth trajectories for tests and demos: `n` trajectories of `len` samples at
-/// `dt`, each a chain of 3 quintic rest-to-rest… segments through random vias in a 0.5 m cube
-/// (non-zero via velocities), seeded.
+/// `dt`, each 3 cubic Hermite segments through random vias in a 0.5 m cube, at rest at both
+/// ends and with random non-zero via velocities; seeded.
 #[must_use]
 pub fn synthetic(n: usize, len: usize, dt: f64, seed: u64) -> Dataset {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
@@ -790,7 +814,47 @@ mod tests {
         let e = parse_csv("traj_id,step,t,x,y\n", Path::new("d.csv")).unwrap_err();
         assert!(e.to_string().contains("missing column `z`"), "{e}");
         let e = parse_csv("traj_id,step,t,x,y,z\n0,0,0,1,zz,3\n", Path::new("d.csv")).unwrap_err();
-        assert!(e.to_string().contains("d.csv:2") && e.to_string().contains("column y"), "{e}");
+        assert!(
+            e.to_string().contains("d.csv:2") && e.to_string().contains("column y"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn parquet_reads_the_plan_crate_layout() {
+        use parquet::data_type::{DoubleType, Int32Type};
+        use parquet::file::properties::WriterProperties;
+        use parquet::file::writer::SerializedFileWriter;
+        use std::sync::Arc;
+        let schema = "message vservo_dataset { REQUIRED INT32 traj_id; REQUIRED INT32 step; \
+                      REQUIRED DOUBLE t; REQUIRED DOUBLE x; REQUIRED DOUBLE y; REQUIRED DOUBLE z; \
+                      REQUIRED DOUBLE q1; }";
+        let schema = Arc::new(parquet::schema::parser::parse_message_type(schema).unwrap());
+        let props = Arc::new(WriterProperties::builder().build());
+        let mut w = SerializedFileWriter::new(Vec::new(), schema, props).unwrap();
+        let mut rg = w.next_row_group().unwrap();
+        let mut col = 0;
+        while let Some(mut c) = rg.next_column().unwrap() {
+            match col {
+                0 => c.typed::<Int32Type>().write_batch(&[0, 0, 1], None, None),
+                1 => c.typed::<Int32Type>().write_batch(&[0, 1, 0], None, None),
+                _ => c
+                    .typed::<DoubleType>()
+                    .write_batch(&[0.0, 0.05 * f64::from(col), 1.0], None, None),
+            }
+            .unwrap();
+            c.close().unwrap();
+            col += 1;
+        }
+        rg.close().unwrap();
+        let bytes = w.into_inner().unwrap();
+        let path = std::env::temp_dir().join(format!("vservo-learn-{}.parquet", std::process::id()));
+        std::fs::write(&path, bytes).unwrap();
+        let ds = load_dataset(&path).unwrap();
+        let _ = std::fs::remove_file(&path);
+        assert_eq!(ds.trajectories.len(), 2);
+        assert_eq!(ds.trajectories[0].p[1], [0.05 * 3.0, 0.05 * 4.0, 0.05 * 5.0]);
+        assert_eq!(ds.trajectories[1].t, vec![1.0]);
     }
 
     #[test]
@@ -800,7 +864,10 @@ mod tests {
         let mut all: Vec<usize> = [s.train.clone(), s.val.clone(), s.test.clone()].concat();
         all.sort_unstable();
         assert_eq!(all, (0..100).collect::<Vec<_>>());
-        assert_eq!(s, split_by_trajectory(100, &SplitConfig::default()).unwrap());
+        assert_eq!(
+            s,
+            split_by_trajectory(100, &SplitConfig::default()).unwrap()
+        );
         let other = SplitConfig {
             seed: 1,
             ..SplitConfig::default()
@@ -822,12 +889,17 @@ mod tests {
         let n = z.len() as f64;
         let mean: f64 = z.iter().map(|&v| f64::from(v)).sum::<f64>() / n;
         let var: f64 = z.iter().map(|&v| f64::from(v).powi(2)).sum::<f64>() / n;
-        assert!(mean.abs() < 1e-4 && (var - 1.0).abs() < 1e-3, "{mean} {var}");
+        assert!(
+            mean.abs() < 1e-4 && (var - 1.0).abs() < 1e-3,
+            "{mean} {var}"
+        );
         // Round trip standardised ↔ position.
         let i = 5;
         let a = p.test.anchor(i);
         let f = p.test.future_of(i)[3];
-        let back = p.standardizer.to_position(p.standardizer.to_standard(f, 3, a), 3, a);
+        let back = p
+            .standardizer
+            .to_position(p.standardizer.to_standard(f, 3, a), 3, a);
         for ax in 0..3 {
             assert!((back[ax] - f[ax]).abs() < 1e-12);
         }

@@ -137,7 +137,11 @@ impl KanLinearConfig {
             })
         };
         if self.d_input == 0 || self.d_output == 0 {
-            return bad("d_input/d_output", format!("{}/{}", self.d_input, self.d_output), ">= 1");
+            return bad(
+                "d_input/d_output",
+                format!("{}/{}", self.d_input, self.d_output),
+                ">= 1",
+            );
         }
         if self.grid_size == 0 {
             return bad("grid_size", self.grid_size.to_string(), ">= 1");
@@ -159,7 +163,12 @@ impl KanLinearConfig {
 
     /// Build the layer on `device`.
     pub fn init(&self, device: &Device) -> KanLinear {
-        let knots = uniform_knots(self.grid_size, self.spline_order, self.grid_min, self.grid_max);
+        let knots = uniform_knots(
+            self.grid_size,
+            self.spline_order,
+            self.grid_min,
+            self.grid_max,
+        );
         let n = knots.len();
         let mut g = Vec::with_capacity(self.d_input * n);
         for _ in 0..self.d_input {
@@ -212,6 +221,49 @@ impl KanLinear {
     #[must_use]
     pub fn d_output(&self) -> usize {
         self.base_weight.dims()[0]
+    }
+
+    /// Build from efficient-kan tensors (row-major f32): `grid [in, G+2k+1]`,
+    /// `base_weight [out, in]`, `spline_weight [out, in, G+k]`, `spline_scaler [out, in]`.
+    pub fn from_weights(
+        dims: [usize; 2],
+        grid_size: usize,
+        spline_order: usize,
+        weights: [Vec<f32>; 4],
+        device: &Device,
+    ) -> Result<Self> {
+        let [d_in, d_out] = dims;
+        let c = grid_size + spline_order;
+        let n = c + spline_order + 1;
+        let [grid, base, spline, scaler] = weights;
+        let check = |what, v: &Vec<f32>, shape: Vec<usize>| {
+            if v.len() == shape.iter().product::<usize>() {
+                Ok(())
+            } else {
+                Err(Error::Shape {
+                    what,
+                    expected: shape,
+                    got: vec![v.len()],
+                })
+            }
+        };
+        check("grid", &grid, vec![d_in, n])?;
+        check("base_weight", &base, vec![d_out, d_in])?;
+        check("spline_weight", &spline, vec![d_out, d_in, c])?;
+        check("spline_scaler", &scaler, vec![d_out, d_in])?;
+        let t2 = |v: Vec<f32>, s: [usize; 2]| Tensor::<2>::from_data(TensorData::new(v, s), device);
+        Ok(Self {
+            grid: Param::from_tensor(t2(grid, [d_in, n])).set_require_grad(false),
+            base_weight: Param::from_tensor(t2(base, [d_out, d_in])),
+            spline_weight: Param::from_tensor(Tensor::<3>::from_data(
+                TensorData::new(spline, [d_out, d_in, c]),
+                device,
+            )),
+            spline_scaler: Param::from_tensor(t2(scaler, [d_out, d_in])),
+            grid_size,
+            spline_order,
+            grid_eps: 0.02,
+        })
     }
 
     /// B-spline bases: `[batch, in] → [batch, in, G + k]`.
@@ -282,7 +334,9 @@ impl KanLinear {
             });
         }
         if batch < 2 {
-            return Err(Error::Dataset("grid update needs at least 2 samples".into()));
+            return Err(Error::Dataset(
+                "grid update needs at least 2 samples".into(),
+            ));
         }
         let n_out = self.d_output();
         let order = self.spline_order;
@@ -427,9 +481,10 @@ impl Kan {
     }
 }
 
-pub(crate) fn to_f64(data: TensorData) -> Result<Vec<f64>> {
+/// Read a float tensor back as f64 values (row-major).
+pub fn to_f64(data: TensorData) -> Result<Vec<f64>> {
     data.convert::<f32>()
-        .into_vec::<f32>()
+        .try_into_vec::<f32>()
         .map(|v| v.into_iter().map(f64::from).collect())
         .map_err(|_| Error::Numerical("tensor readback"))
 }

@@ -7,18 +7,41 @@
 //! and R² on displacements (R² on positions cannot rank anything: "no motion" scores ≈ 0.97).
 //!
 //! burn 0.22 without a backend parameter: functions take `&Device`; the CLI picks it once
-//! (see [`default_device`]) and the trainer enables autodiff itself.
+//! (see [`default_device`]) and [`train::train`] enables autodiff itself. Backends are Cargo
+//! features: `flex` (default, pure-Rust CPU), `ndarray`, `wgpu`.
+//!
+//! # Use from the CLI
+//!
+//! ```text
+//! let ds    = data::load_dataset(path)?;                       // CSV or Parquet
+//! let prep  = data::prepare(&ds, &DataConfig::default())?;     // split, windows, stats
+//! let model = ModelConfig::from_name("bilstm-kan")?;           // window/horizon = data's
+//! let tm    = train::train(&prep, &model, &TrainConfig { checkpoint: Some(p), ..Default::default() },
+//!                          &device, &mut |p: &Progress| ControlFlow::Continue(()))?;
+//! train::save_model(&tm, &path)?;                              // tm.history → curves
+//! let rep   = eval::evaluate_model(&tm, &prep, &|i| ds.trajectories[i].id, &device)?;
+//! let tm    = train::load_model(&path, &device)?; eval::eval_on_dataset(&tm, &ds, &device)?;
+//! let r     = bench::bench(&ds, &BenchConfig::default(), &device, &mut hook)?; // writes md+json
+//! ```
+//!
+//! Model files and checkpoints: burn's own recorder (`ModuleRecord`, burnpack bytes) inside
+//! a checksummed container with a JSON header ([`store`]).
 
 pub mod baselines;
+pub mod bench;
 pub mod data;
 pub mod error;
+pub mod eval;
 pub mod kan;
 pub mod metrics;
+pub mod models;
+pub mod store;
+pub mod train;
 
 pub use error::{Error, Result};
 
-/// The device selected by the enabled backend feature: burn-flex (default), else ndarray,
-/// else the first wgpu device.
+/// The device of the enabled backend features, in burn's order (wgpu before flex before
+/// ndarray; the `BURN_DEVICE` environment variable overrides).
 #[must_use]
 pub fn default_device() -> burn::tensor::Device {
     burn::tensor::Device::default()

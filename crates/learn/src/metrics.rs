@@ -45,7 +45,11 @@ pub struct HorizonMetrics {
 
 /// Compute [`HorizonMetrics`] for every horizon. `pred` is `[N][H]` positions in m.
 #[must_use]
-pub fn horizon_metrics(pred: &[[f64; 3]], ws: &WindowSet, st: &Standardizer) -> Vec<HorizonMetrics> {
+pub fn horizon_metrics(
+    pred: &[[f64; 3]],
+    ws: &WindowSet,
+    st: &Standardizer,
+) -> Vec<HorizonMetrics> {
     let (n, hz) = (ws.len(), ws.horizon);
     let mut out = Vec::with_capacity(hz);
     for k in 0..hz {
@@ -142,7 +146,10 @@ mod tests {
         let ds = synthetic(12, 80, 0.05, 9);
         let p = prepare(&ds, &DataConfig::default()).unwrap();
         let m = horizon_metrics(&p.test.future, &p.test, &p.standardizer);
-        assert!(m.iter().all(|h| h.rmse_mm == 0.0 && h.r2_pos == 1.0 && h.mse_std == 0.0));
+        assert!(
+            m.iter()
+                .all(|h| h.rmse_mm == 0.0 && h.r2_pos == 1.0 && h.mse_std == 0.0)
+        );
         let hold = Baseline::Hold.predict_set(&p.test, p.dt);
         let m = horizon_metrics(&hold, &p.test, &p.standardizer);
         // The paper's failure mode: "no motion" gets a high R² on positions at short horizons

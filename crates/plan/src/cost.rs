@@ -22,7 +22,7 @@
 //! position limits ([`Problem::scale_to_limits`]).
 
 use crate::error::{Error, Result, check_finite};
-use crate::spline::{Durations, JointSpline, Spline353, check_durations};
+use crate::spline::{Durations, JointSpline, Spline353, check_durations, quintic};
 use serde::{Deserialize, Serialize};
 use vservo_robot::math::{JointVec, Real};
 use vservo_robot::{DOF, JointLimits};
@@ -121,7 +121,9 @@ impl Problem {
                 let r = l.max - l.min;
                 if r.is_finite() { 1.0 / r } else { 0.0 }
             }),
-            check_positions: limits.iter().any(|l| l.min.is_finite() || l.max.is_finite()),
+            check_positions: limits
+                .iter()
+                .any(|l| l.min.is_finite() || l.max.is_finite()),
         })
     }
 
@@ -157,16 +159,21 @@ impl Problem {
         };
         for j in 0..DOF {
             let s = JointSpline::new(self.knots[j], *t);
-            let (v, a) = if self.check_positions {
-                let p = s.peaks();
+            let (v, a) = s.velocity_acceleration_peaks();
+            if self.check_positions {
+                // The cubics are monotone between knots that lie within the limits, so only the
+                // quintic can leave them; its Bernstein hull rules that out cheaply.
                 let l = &self.limits[j];
-                let d = (l.min - p.min_position).max(p.max_position - l.max).max(0.0);
-                e.position_excess = e.position_excess.max(d);
-                e.excess += d * self.inv_range[j];
-                (p.velocity, p.acceleration)
-            } else {
-                s.velocity_acceleration_peaks()
-            };
+                let (lo, hi) = quintic::bernstein_bounds(&s.middle, t[1]);
+                if lo < l.min || hi > l.max {
+                    let p = quintic::peaks(&s.middle, t[1]);
+                    let d = (l.min - p.min_position)
+                        .max(p.max_position - l.max)
+                        .max(0.0);
+                    e.position_excess = e.position_excess.max(d);
+                    e.excess += d * self.inv_range[j];
+                }
+            }
             let (vu, au) = (v * self.inv_velocity[j], a * self.inv_acceleration[j]);
             e.velocity_usage = e.velocity_usage.max(vu);
             e.acceleration_usage = e.acceleration_usage.max(au);
@@ -258,27 +265,74 @@ pub(crate) mod tests {
     }
 
     #[test]
+    fn fast_evaluation_agrees_with_full_peaks() {
+        let (w, mut l) = case();
+        // Tight position limits so that the quintic's overshoot matters.
+        for j in 0..DOF {
+            let lo = (0..4).map(|k| w[k][j]).fold(Real::INFINITY, Real::min);
+            let hi = (0..4).map(|k| w[k][j]).fold(Real::NEG_INFINITY, Real::max);
+            l[j].min = lo - 0.01;
+            l[j].max = hi + 0.01;
+        }
+        let p = Problem::try_new(&w, &l).unwrap();
+        let mut overshoots = 0;
+        for k in 0..200 {
+            let a = 0.05 + (k as Real * 0.618_033_988_75).fract();
+            let b = 0.05 + (k as Real * 0.414_213_562_37).fract();
+            let t = [a, b, 0.7];
+            let e = p.evaluate(&t);
+            let u = p.spline(t).limit_usage(&l);
+            let vmax = u.velocity.iter().copied().fold(0.0, Real::max);
+            let amax = u.acceleration.iter().copied().fold(0.0, Real::max);
+            let dmax = u.position_excess.iter().copied().fold(0.0, Real::max);
+            assert!((e.velocity_usage - vmax).abs() < 1e-12 * vmax);
+            assert!((e.acceleration_usage - amax).abs() < 1e-12 * amax);
+            assert!((e.position_excess - dmax).abs() < 1e-12, "{e:?} vs {dmax}");
+            overshoots += usize::from(dmax > 0.0);
+        }
+        assert!(
+            overshoots > 10,
+            "the case exercises the position check ({overshoots})"
+        );
+    }
+
+    #[test]
     fn bad_limits_and_waypoints_are_typed_errors() {
         let (w, mut l) = case();
         l[2].max_velocity = 0.0;
         assert!(matches!(
             Problem::try_new(&w, &l),
-            Err(Error::InvalidLimit { joint: 3, what: "velocity", .. })
+            Err(Error::InvalidLimit {
+                joint: 3,
+                what: "velocity",
+                ..
+            })
         ));
         let (w, mut l) = case();
         l[4].max_acceleration = Real::NAN;
         assert!(matches!(
             Problem::try_new(&w, &l),
-            Err(Error::InvalidLimit { joint: 5, what: "acceleration", .. })
+            Err(Error::InvalidLimit {
+                joint: 5,
+                what: "acceleration",
+                ..
+            })
         ));
         let (mut w, l) = case();
         w[2][1] = Real::NAN;
-        assert!(matches!(Problem::try_new(&w, &l), Err(Error::NonFinite { .. })));
+        assert!(matches!(
+            Problem::try_new(&w, &l),
+            Err(Error::NonFinite { .. })
+        ));
         let (mut w, l) = case();
         w[3][1] = 3.0;
         assert!(matches!(
             Problem::try_new(&w, &l),
-            Err(Error::WaypointOutOfLimits { waypoint: 3, joint: 2, .. })
+            Err(Error::WaypointOutOfLimits {
+                waypoint: 3,
+                joint: 2,
+                ..
+            })
         ));
         let (w, l) = case();
         let p = Problem::try_new(&w, &l).unwrap();

@@ -8,11 +8,11 @@
 //!
 //! # Speed scaling
 //!
-//! At the ER20-1780's full limits the optimised trajectories last about 3.3 s, so 1000 of them
-//! would give some 66,000 rows, not the paper's ≈ 280,000. The dataset therefore plans with the
+//! At the ER20-1780's full limits the PSO-optimised trajectories last 5.55 s on average (seed 0), so 1000 of them
+//! would give some 112,000 rows, not the paper's ≈ 280,000. The dataset therefore plans with the
 //! velocity limits scaled by `s` and the accelerations by `s²` (default
 //! [`DEFAULT_SPEED_SCALE`]); by time scaling every optimal duration then grows by exactly `1/s`,
-//! the mean trajectory lasts ≈ 14 s and 1000 trajectories give ≈ 280 rows each. The scale, both
+//! the mean trajectory lasts ≈ 13.9 s and 1000 trajectories give ≈ 278 rows each. The scale, both
 //! limit sets, `d6`, the seed and the settings are recorded in the file's metadata.
 //!
 //! # Determinism
@@ -38,7 +38,7 @@ use vservo_robot::math::Real;
 use vservo_robot::{Chain, DOF, JointLimits};
 
 /// Default speed scale `s` (module doc): velocity limits × s, acceleration limits × s².
-pub const DEFAULT_SPEED_SCALE: Real = 0.235;
+pub const DEFAULT_SPEED_SCALE: Real = 0.4;
 
 /// Settings of a dataset (module doc).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -101,7 +101,11 @@ impl DatasetConfig {
             return bad("speed_scale", self.speed_scale, "in (0, 1]");
         }
         if !(self.sample_period > 0.0 && self.sample_period.is_finite()) {
-            return bad("sample_period", self.sample_period, "positive and finite (s)");
+            return bad(
+                "sample_period",
+                self.sample_period,
+                "positive and finite (s)",
+            );
         }
         if self.decimation == 0 {
             return bad("decimation", 0.0, "at least 1");
@@ -385,7 +389,10 @@ impl Dataset {
 
     /// Writes the CSV atomically.
     pub fn write_csv(&self, path: &Path) -> Result<()> {
-        Ok(vservo_robot::io::write_atomic(path, self.to_csv()?.as_bytes())?)
+        Ok(vservo_robot::io::write_atomic(
+            path,
+            self.to_csv()?.as_bytes(),
+        )?)
     }
 
     /// Writes the Parquet file atomically.
@@ -461,7 +468,10 @@ mod tests {
                 }
             }
         }
-        assert_eq!(d.meta.rows, d.trajectories.iter().map(|t| t.t.len()).sum::<usize>());
+        assert_eq!(
+            d.meta.rows,
+            d.trajectories.iter().map(|t| t.t.len()).sum::<usize>()
+        );
         let bad = DatasetConfig {
             speed_scale: 0.0,
             ..DatasetConfig::default()

@@ -64,7 +64,9 @@ pub enum Error {
         expected: &'static str,
     },
     /// A waypoint outside the joint position limits.
-    #[error("waypoint {waypoint} joint {joint} position {value:.6} rad lies outside [{min:.6}, {max:.6}] rad")]
+    #[error(
+        "waypoint {waypoint} joint {joint} position {value:.6} rad lies outside [{min:.6}, {max:.6}] rad"
+    )]
     WaypointOutOfLimits {
         /// The waypoint, 0-based (0 start, 1 and 2 vias, 3 end).
         waypoint: usize,
@@ -93,7 +95,9 @@ pub enum Error {
         waypoint: usize,
     },
     /// The 3-5-3 spline through these waypoints leaves the position limits at every timing.
-    #[error("joint {joint} leaves its position limits ({value:.4} rad, limits [{min:.4}, {max:.4}]) for every segment-time ratio tried")]
+    #[error(
+        "joint {joint} leaves its position limits ({value:.4} rad, limits [{min:.4}, {max:.4}]) for every segment-time ratio tried"
+    )]
     PositionInfeasible {
         /// The joint, 1-based.
         joint: usize,

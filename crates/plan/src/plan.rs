@@ -293,9 +293,8 @@ fn equal_split_infeasible(problem: &Problem) -> Error {
     let l = problem.limits();
     let j = (0..DOF)
         .max_by(|&a, &b| {
-            let d = |j: usize| {
-                (l[j].min - peaks[j].min_position).max(peaks[j].max_position - l[j].max)
-            };
+            let d =
+                |j: usize| (l[j].min - peaks[j].min_position).max(peaks[j].max_position - l[j].max);
             d(a).total_cmp(&d(b))
         })
         .unwrap_or(0);
@@ -455,7 +454,10 @@ mod tests {
             let gap = plan.gap_to_exact.unwrap();
             let pso = plan.pso.as_ref().unwrap();
             let raw_gap = pso.raw_cost / plan.exact.unwrap().total - 1.0;
-            eprintln!("case {k}: gap {gap:.2e}, raw {raw_gap:.2e}, ruckig ratio {:.3}", plan.reference_ratio.unwrap());
+            eprintln!(
+                "case {k}: gap {gap:.2e}, raw {raw_gap:.2e}, ruckig ratio {:.3}",
+                plan.reference_ratio.unwrap()
+            );
             assert!(gap < 0.005 && gap > -1e-9, "case {k}: PSO gap {gap}");
             assert!(raw_gap < 0.005, "case {k}: raw PSO gap {raw_gap}");
             assert!(plan.after.iter().sum::<Real>() <= plan.before.iter().sum::<Real>() + 1e-12);

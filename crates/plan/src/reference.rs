@@ -49,7 +49,7 @@ pub fn rest_to_rest(
     validate_limits(limits)?;
     let jerk = max_jerk.copied().unwrap_or([Real::INFINITY; DOF]);
     for (j, &v) in jerk.iter().enumerate() {
-        if !(v > 0.0) || v.is_nan() {
+        if v.is_nan() || v <= 0.0 {
             return Err(Error::InvalidLimit {
                 joint: j + 1,
                 what: "jerk",
@@ -114,7 +114,11 @@ mod tests {
                     )
                 })
                 .fold(0.0, Real::max);
-            assert!((r.moves[k] - want).abs() < 1e-9, "move {k}: {} vs {want}", r.moves[k]);
+            assert!(
+                (r.moves[k] - want).abs() < 1e-9,
+                "move {k}: {} vs {want}",
+                r.moves[k]
+            );
         }
         let jerky = rest_to_rest(&w, &l, Some(&[50.0; DOF])).unwrap();
         assert!(jerky.total > r.total);

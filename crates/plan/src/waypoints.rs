@@ -82,7 +82,7 @@ impl WaypointConfig {
         if !(0.0..=PI).contains(&self.max_tilt) {
             return bad("max_tilt", self.max_tilt, "in [0, π]");
         }
-        if !(self.max_condition > 1.0) {
+        if self.max_condition.is_nan() || self.max_condition <= 1.0 {
             return bad("max_condition", self.max_condition, "greater than 1");
         }
         if self.max_attempts == 0 {
@@ -193,7 +193,7 @@ fn solve(
         }
     };
     let k = chain.condition_number(&sol.q);
-    if !(k <= max_condition) {
+    if k.is_nan() || k > max_condition {
         return Err(Refusal::Singular);
     }
     Ok(sol)
@@ -317,7 +317,10 @@ mod tests {
         let good = chain.fk(&JointVec::new(0.1, 0.2, 0.3, 0.4, 0.5, 0.6));
         let far = Pose::translation(5.0, 0.0, 1.0);
         let err = from_poses(&chain, &[good, good, far, good], &JointVec::zeros()).unwrap_err();
-        assert!(matches!(err, Error::Unreachable { waypoint: 2, .. }), "{err}");
+        assert!(
+            matches!(err, Error::Unreachable { waypoint: 2, .. }),
+            "{err}"
+        );
         assert!(err.to_string().contains("waypoint 2"));
         let ok = from_poses(&chain, &[good; 4], &JointVec::zeros()).unwrap();
         assert!((ok.q[3] - ok.q[0]).norm() < 1e-9);

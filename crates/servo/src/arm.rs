@@ -1,1 +1,363 @@
-//! placeholder
+//! Eye-in-hand servoing on a six-joint arm: the law in joint space, a joint-limit-avoidance
+//! secondary task in the task's null space, singularity slow-down, and whole-vector scaling to
+//! the joint limits; [`JointIntegrator`] integrates under the acceleration limits.
+//!
+//! Stages of [`ArmController::command`], in order (frames: `c` camera, `e` flange, `b` base):
+//!
+//! 1. **Jacobian**: `c_J(q) = c_V_e · e_J_e(q)`, the camera twist per joint rate, taken at the
+//!    camera origin and expressed in the camera frame (the robot crate's
+//!    `jacobian_local(q, Frame::Camera)`; `c_V_e` is the twist transform of `c_m_e = e_m_c⁻¹`).
+//! 2. **Main task**: with `J = L̂ c_J` the law of [`crate::task`] gives
+//!    `q̇₁ = −λ J⁺ e` (equivalently `c_J⁺ v_c` for a full-rank task: `(L̂ c_J)⁺ = c_J⁻¹ L̂⁺`).
+//! 3. **Secondary task**: `q̇ = q̇₁ + (I − J⁺J) q̇₂`, with `q̇₂ = −k g(q)` pushing joints out of
+//!    an activation band of width `ρ (q_max − q_min)` at each end of their range:
+//!    `g_i = (q_i − q_i^hi)/Δ_i` above `q_i^hi = q_max − ρΔ_i`, `(q_i − q_i^lo)/Δ_i` below
+//!    `q_i^lo = q_min + ρΔ_i`, 0 between (Chaumette & Marchand, *A redundancy-based iterative
+//!    approach for avoiding joint limits*, IEEE TRA 2001). The projector `I − J⁺J` keeps the main
+//!    task unaffected to first order. **With a 6-DOF arm and a rank-6 task (four points) the null
+//!    space is empty, `I − J⁺J = 0`, and the secondary task does nothing**; it acts for tasks of
+//!    lower rank (e.g. one centred point, rank 2: a 4-dimensional null space) or when the task
+//!    loses rank.
+//! 4. **Singularity**: with `κ` the 2-norm condition number of `c_J` (mixed units, metres and
+//!    radians: thresholds are for this arm and camera mount), as MoveIt Servo does: if the
+//!    command moves towards the singularity (`κ(q + q̇ Δt) > κ(q)`), it is scaled by
+//!    `1 − (κ − κ_lo)/(κ_stop − κ_lo)` for `κ_lo < κ < κ_stop` and stopped beyond `κ_stop`;
+//!    commands moving away are not scaled.
+//! 5. **Joint velocity limits**: one factor `min_i(q̇_max,i / |q̇_i|)` for the whole vector
+//!    ([`crate::saturation`]): no joint is clipped on its own.
+//! 6. **Joint position limits**: each joint moving towards a limit at distance `d_i` may move at
+//!    most `min(d_i/Δt, √(2 a_max,i d_i))` (it must still be able to brake), again as one factor
+//!    for the whole vector.
+//!
+//! Every factor is reported; none is hidden.
+
+use crate::error::{Error, Result, check_positive};
+use crate::features::Feature;
+use crate::saturation::saturation_scale;
+use crate::task::{LawInput, LawOutput, Task, Workspace};
+use nalgebra::Vector6;
+use serde::{Deserialize, Serialize};
+use vservo_robot::kinematics::condition_number;
+use vservo_robot::math::{Jacobian, JointVec, Twist};
+use vservo_robot::{Chain, Frame, JointLimits};
+
+/// The joint-limit-avoidance secondary task (module doc, stage 3).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct JointLimitAvoidance {
+    /// Gain `k` (rad/s per unit of normalized excursion), `> 0`. Default 1.
+    pub gain: f64,
+    /// Activation band `ρ` as a fraction of each joint's range, in (0, 0.5). Default 0.1.
+    pub activation: f64,
+}
+
+impl Default for JointLimitAvoidance {
+    fn default() -> Self {
+        Self {
+            gain: 1.0,
+            activation: 0.1,
+        }
+    }
+}
+
+impl JointLimitAvoidance {
+    /// `q̇₂ = −k g(q)` (rad/s); joints with infinite limits contribute 0.
+    #[must_use]
+    pub fn command(&self, q: &JointVec, limits: &[JointLimits; 6]) -> JointVec {
+        JointVec::from_fn(|i, _| {
+            let l = &limits[i];
+            let range = l.max - l.min;
+            if !range.is_finite() {
+                return 0.0;
+            }
+            let (lo, hi) = (
+                l.min + self.activation * range,
+                l.max - self.activation * range,
+            );
+            let g = if q[i] > hi {
+                (q[i] - hi) / range
+            } else if q[i] < lo {
+                (q[i] - lo) / range
+            } else {
+                0.0
+            };
+            -self.gain * g
+        })
+    }
+}
+
+/// Configuration of the eye-in-hand controller.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ArmConfig {
+    /// Control period Δt (s), `> 0`. Default 0.04.
+    pub dt: f64,
+    /// Condition number of `c_J` above which commands towards the singularity slow down.
+    /// Default 30 (the ER20 with the default camera mount has κ ≈ 5–10 in its usual workspace
+    /// and κ ≈ 50 at q5 = 0.1 rad).
+    pub condition_slowdown: f64,
+    /// Condition number at which commands towards the singularity stop, `> condition_slowdown`.
+    /// Default 60.
+    pub condition_stop: f64,
+    /// The secondary task; `None` to disable. Default enabled.
+    pub joint_limit_avoidance: Option<JointLimitAvoidance>,
+}
+
+impl Default for ArmConfig {
+    fn default() -> Self {
+        Self {
+            dt: 0.04,
+            condition_slowdown: 30.0,
+            condition_stop: 60.0,
+            joint_limit_avoidance: Some(JointLimitAvoidance::default()),
+        }
+    }
+}
+
+impl ArmConfig {
+    /// Checks every parameter's range.
+    pub fn validate(&self) -> Result<()> {
+        check_positive("arm.dt", self.dt)?;
+        check_positive("arm.condition_slowdown", self.condition_slowdown)?;
+        if self.condition_stop.is_nan() || self.condition_stop <= self.condition_slowdown {
+            return Err(Error::InvalidParameter {
+                name: "arm.condition_stop",
+                value: self.condition_stop,
+                reason: "must be > condition_slowdown",
+            });
+        }
+        if let Some(j) = &self.joint_limit_avoidance {
+            check_positive("arm.joint_limit_avoidance.gain", j.gain)?;
+            if !(j.activation > 0.0 && j.activation < 0.5) {
+                return Err(Error::InvalidParameter {
+                    name: "arm.joint_limit_avoidance.activation",
+                    value: j.activation,
+                    reason: "must lie in (0, 0.5)",
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The joint command of one period and why it is what it is.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct ArmCommand {
+    /// The joint velocity to apply (rad/s), after every scaling.
+    pub q_dot: JointVec,
+    /// The law's output (its `v` is the unscaled main-task joint velocity `q̇₁`).
+    pub law: LawOutput,
+    /// The secondary-task contribution after projection, `(I − J⁺J) q̇₂` (rad/s).
+    pub secondary: JointVec,
+    /// Dimension of the task's null space, `6 − rank`.
+    pub null_space_dim: usize,
+    /// κ(c_J) at `q`.
+    pub condition: f64,
+    /// Singularity factor in [0, 1] (stage 4).
+    pub singularity_scale: f64,
+    /// Velocity-limit factor in (0, 1] (stage 5).
+    pub velocity_scale: f64,
+    /// Position-limit factor in [0, 1] (stage 6).
+    pub position_scale: f64,
+    /// `c_J q̇`: the camera twist the command produces (m/s, rad/s, camera frame).
+    pub camera_twist: Twist,
+}
+
+/// The eye-in-hand controller of one arm (module doc). Pure: [`ArmController::command`] is a
+/// function of the configuration, the joint state and the features.
+#[derive(Debug, Clone)]
+pub struct ArmController {
+    chain: Chain,
+    config: ArmConfig,
+}
+
+impl ArmController {
+    /// A controller for `chain` (its `e_m_c` is the camera mount).
+    pub fn new(chain: Chain, config: ArmConfig) -> Result<Self> {
+        config.validate()?;
+        Ok(Self { chain, config })
+    }
+
+    /// The chain.
+    #[must_use]
+    pub fn chain(&self) -> &Chain {
+        &self.chain
+    }
+    /// The configuration.
+    #[must_use]
+    pub fn config(&self) -> &ArmConfig {
+        &self.config
+    }
+
+    /// The joint velocity for the current features seen at `q` (stages 1–6 of the module doc).
+    /// `input.c_j` is ignored (computed here); its other fields pass to the law.
+    pub fn command(
+        &self,
+        q: &JointVec,
+        task: &Task,
+        current: &[Feature],
+        input: &LawInput<'_>,
+        ws: &mut Workspace,
+    ) -> Result<ArmCommand> {
+        self.chain.check_configuration(q)?;
+        let limits = self.chain.limits();
+        // 1. Jacobian.
+        let c_j = self.chain.jacobian_local(q, Frame::Camera);
+        // 2. Main task in joint space.
+        let law = task.compute(
+            current,
+            &LawInput {
+                c_j: Some(&c_j),
+                ..*input
+            },
+            ws,
+        )?;
+        // 3. Secondary task in the null space.
+        let secondary = match &self.config.joint_limit_avoidance {
+            Some(jla) if law.rank < 6 => ws.null_space_projector() * jla.command(q, &limits),
+            _ => JointVec::zeros(),
+        };
+        let mut q_dot = law.v + secondary;
+        // 4. Singularity.
+        let condition = condition_number(&c_j);
+        let singularity_scale = self.singularity_scale(q, &q_dot, condition);
+        q_dot *= singularity_scale;
+        // 5. Velocity limits.
+        let v_max = Vector6::from_fn(|i, _| limits[i].max_velocity);
+        let velocity_scale = saturation_scale(&q_dot, &v_max);
+        q_dot *= velocity_scale;
+        // 6. Position limits (with room to brake).
+        let position_scale = position_scale(q, &q_dot, &limits, self.config.dt);
+        q_dot *= position_scale;
+        Ok(ArmCommand {
+            q_dot,
+            law,
+            secondary,
+            null_space_dim: 6 - law.rank,
+            condition,
+            singularity_scale,
+            velocity_scale,
+            position_scale,
+            camera_twist: c_j * q_dot,
+        })
+    }
+
+    fn singularity_scale(&self, q: &JointVec, q_dot: &JointVec, condition: f64) -> f64 {
+        let (lo, stop) = (self.config.condition_slowdown, self.config.condition_stop);
+        if condition <= lo {
+            return 1.0;
+        }
+        let ahead = condition_number(
+            &self
+                .chain
+                .jacobian_local(&(q + q_dot * self.config.dt), Frame::Camera),
+        );
+        if ahead.is_nan() || ahead <= condition {
+            return 1.0;
+        }
+        if condition >= stop {
+            0.0
+        } else {
+            1.0 - (condition - lo) / (stop - lo)
+        }
+    }
+}
+
+/// Stage 6: the factor that keeps every joint able to stop before its position limit.
+#[must_use]
+pub fn position_scale(q: &JointVec, q_dot: &JointVec, limits: &[JointLimits; 6], dt: f64) -> f64 {
+    let mut scale: f64 = 1.0;
+    for i in 0..6 {
+        let v = q_dot[i];
+        let l = &limits[i];
+        let d = if v > 0.0 {
+            l.max - q[i]
+        } else if v < 0.0 {
+            q[i] - l.min
+        } else {
+            continue;
+        };
+        let d = d.max(0.0);
+        let allowed = (d / dt).min((2.0 * l.max_acceleration * d).sqrt());
+        if v.abs() > allowed {
+            scale = scale.min(allowed / v.abs());
+        }
+    }
+    scale
+}
+
+/// A joint-space integrator under the robot's limits: `q̇ ← q̇_prev + s (q̇_cmd − q̇_prev)` with
+/// one factor `s` keeping every `|Δq̇_i| ≤ a_max,i Δt`, then `q ← q + q̇ Δt`; the result is checked
+/// against the position and velocity limits.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct JointIntegrator {
+    limits: [JointLimits; 6],
+    dt: f64,
+}
+
+/// The joint state after one [`JointIntegrator::step`].
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct JointStep {
+    /// Positions (rad).
+    pub q: JointVec,
+    /// Velocities applied (rad/s).
+    pub q_dot: JointVec,
+    /// Acceleration factor in [0, 1] (1: the command was reached).
+    pub acceleration_scale: f64,
+}
+
+impl JointIntegrator {
+    /// An integrator with the chain's limits and period `dt` (s, `> 0`).
+    pub fn new(chain: &Chain, dt: f64) -> Result<Self> {
+        check_positive("dt", dt)?;
+        Ok(Self {
+            limits: chain.limits(),
+            dt,
+        })
+    }
+
+    /// One period from `(q, q_dot_prev)` towards `q_dot_cmd`. Errors when a joint would leave its
+    /// position limits or exceed its velocity limit (the controller's stages prevent both).
+    pub fn step(
+        &self,
+        q: &JointVec,
+        q_dot_prev: &JointVec,
+        q_dot_cmd: &JointVec,
+    ) -> Result<JointStep> {
+        let dv = q_dot_cmd - q_dot_prev;
+        let a_max = Vector6::from_fn(|i, _| self.limits[i].max_acceleration * self.dt);
+        let acceleration_scale = saturation_scale(&dv, &a_max);
+        let q_dot = q_dot_prev + dv * acceleration_scale;
+        let q_next = q + q_dot * self.dt;
+        for i in 0..6 {
+            let l = &self.limits[i];
+            if !l.contains(q_next[i]) {
+                return Err(Error::JointLimitViolated {
+                    joint: i + 1,
+                    value: q_next[i],
+                    min: l.min,
+                    max: l.max,
+                });
+            }
+            if q_dot[i].abs() > l.max_velocity * (1.0 + 1e-12) {
+                return Err(Error::JointVelocityExceeded {
+                    joint: i + 1,
+                    value: q_dot[i],
+                    max: l.max_velocity,
+                });
+            }
+        }
+        Ok(JointStep {
+            q: q_next,
+            q_dot,
+            acceleration_scale,
+        })
+    }
+}
+
+/// `c_J(q)` of `chain` (camera frame, camera origin), re-exported for callers that build their
+/// own loop.
+#[must_use]
+pub fn camera_jacobian(chain: &Chain, q: &JointVec) -> Jacobian {
+    chain.jacobian_local(q, Frame::Camera)
+}

@@ -85,6 +85,16 @@ pub enum Error {
         /// Upper limit (rad).
         max: f64,
     },
+    /// A joint velocity beyond its limit (a bug in the limit stages if it ever happens).
+    #[error("joint {joint} velocity {value:.6} rad/s exceeds its limit {max:.6} rad/s")]
+    JointVelocityExceeded {
+        /// The joint, 1-based.
+        joint: usize,
+        /// The velocity (rad/s).
+        value: f64,
+        /// The limit (rad/s).
+        max: f64,
+    },
     /// From the robot crate (kinematics, IK).
     #[error(transparent)]
     Robot(#[from] vservo_robot::Error),

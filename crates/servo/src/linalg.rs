@@ -67,7 +67,8 @@ pub fn jacobi_svd(a: &mut DMatrix<f64>) -> Svd6 {
     while sweeps < JACOBI_MAX_SWEEPS {
         sweeps += 1;
         for (j, n) in norms.iter_mut().enumerate() {
-            *n = data[j * m..(j + 1) * m].iter().map(|x| x * x).sum();
+            let col = &data[j * m..(j + 1) * m];
+            *n = dot(col, col);
         }
         let mut rotated = false;
         for round in &ROUND_ROBIN {
@@ -114,6 +115,25 @@ const ROUND_ROBIN: [[(usize, usize); 3]; 5] = [
     [(0, 1), (2, 5), (3, 4)],
 ];
 
+/// `xᵀy` with four accumulators (shorter dependency chain than a sequential sum).
+#[inline]
+fn dot(x: &[f64], y: &[f64]) -> f64 {
+    let mut acc = [0.0; 4];
+    let (cx, cy) = (x.chunks_exact(4), y.chunks_exact(4));
+    let tail: f64 = cx
+        .remainder()
+        .iter()
+        .zip(cy.remainder())
+        .map(|(a, b)| a * b)
+        .sum();
+    for (a, b) in cx.zip(cy) {
+        for i in 0..4 {
+            acc[i] += a[i] * b[i];
+        }
+    }
+    (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
+}
+
 /// One Jacobi rotation of columns `p < q` of `data` (`m` rows, column-major) and of `v`;
 /// returns whether it rotated.
 #[inline]
@@ -129,7 +149,7 @@ fn rotate_pair(
     let (head, tail) = data.split_at_mut(q * m);
     let ap = &mut head[p * m..(p + 1) * m];
     let aq = &mut tail[..m];
-    let gamma: f64 = ap.iter().zip(aq.iter()).map(|(x, y)| x * y).sum();
+    let gamma = dot(ap, aq);
     if gamma == 0.0 || gamma * gamma <= JACOBI_EPS * JACOBI_EPS * alpha * beta {
         return false;
     }
@@ -301,7 +321,10 @@ mod tests {
             let mut cols = std::collections::HashSet::new();
             for &(p, q) in round {
                 assert!(p < q);
-                assert!(cols.insert(p) && cols.insert(q), "pairs of a round are disjoint");
+                assert!(
+                    cols.insert(p) && cols.insert(q),
+                    "pairs of a round are disjoint"
+                );
                 assert!(seen.insert((p, q)));
             }
         }

@@ -2,7 +2,7 @@
 //! `tutorial-ibvs-4pts`) and matches, at every iteration, the error `e`, the features `s`, the
 //! law's twist `v`, the applied (saturated) twist `vs`, the gain, the camera pose, and the first
 //! iteration with `‖e‖ < 1e-6`, to 1e-9.
-#![allow(clippy::unwrap_used, clippy::expect_used)]
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::needless_range_loop)]
 
 use std::collections::HashMap;
 use std::path::PathBuf;

@@ -290,7 +290,13 @@ impl Texture {
     pub fn checker(n: usize, a: [f32; 3], b: [f32; 3]) -> Self {
         let n = n.max(1);
         let texels = (0..n * n)
-            .map(|i| if (i / n + i % n) % 2 == 0 { a } else { b })
+            .map(|i| {
+                if (i / n + i % n).is_multiple_of(2) {
+                    a
+                } else {
+                    b
+                }
+            })
             .collect();
         Self {
             width: n,
@@ -466,6 +472,7 @@ impl ClipVert {
 /// The rasteriser, with scratch buffers reused across frames.
 #[derive(Debug, Default)]
 pub struct Renderer {
+    tri_of: Vec<u32>,
     verts: Vec<ClipVert>,
     tris: Vec<ScreenTri>,
     bins: Vec<Vec<u32>>,
@@ -543,33 +550,35 @@ impl Renderer {
         let tris = &self.tris;
         let bins = &self.bins;
         let far = clip.far;
+        self.tri_of.resize(width * height, u32::MAX);
         frame
             .rgb
             .par_chunks_mut(BAND * width * 3)
             .zip(frame.depth.par_chunks_mut(BAND * width))
             .zip(frame.ids.par_chunks_mut(BAND * width))
+            .zip(self.tri_of.par_chunks_mut(BAND * width))
             .enumerate()
-            .for_each(|(b, ((rgb, depth), ids))| {
-                for px in rgb.chunks_exact_mut(3) {
-                    px.copy_from_slice(&shade.background);
-                }
+            .for_each(|(b, (((rgb, depth), ids), tri_of))| {
+                // Visibility first (depth and the nearest triangle per pixel), then one shading
+                // per pixel: overdraw costs only the depth test.
                 depth.fill(f32::INFINITY);
-                ids.fill(0);
+                tri_of.fill(u32::MAX);
                 let y0 = b * BAND;
                 let rows = depth.len() / width;
                 for &ti in &bins[b] {
-                    raster(
-                        &tris[ti as usize],
-                        scene,
-                        &shade,
-                        width,
-                        y0,
-                        rows,
-                        far,
-                        rgb,
-                        depth,
-                        ids,
-                    );
+                    raster_depth(&tris[ti as usize], ti, width, y0, rows, far, depth, tri_of);
+                }
+                for (i, (&ti, px)) in tri_of.iter().zip(rgb.chunks_exact_mut(3)).enumerate() {
+                    if ti == u32::MAX {
+                        px.copy_from_slice(&shade.background);
+                        ids[i] = 0;
+                        continue;
+                    }
+                    let t = &tris[ti as usize];
+                    let inst = &scene[t.inst as usize];
+                    ids[i] = inst.id;
+                    let (x, y) = ((i % width) as f64 + 0.5, (y0 + i / width) as f64 + 0.5);
+                    shade_pixel(t, inst, &shade, x, y, f64::from(depth[i]), px);
                 }
             });
     }
@@ -680,83 +689,102 @@ impl Renderer {
     }
 }
 
+/// Edge functions of a screen triangle, scaled by 1/area: `λ_k(x, y) = A_k x + B_k y + C_k`.
+#[inline]
+fn edges(t: &ScreenTri) -> Option<[[f64; 3]; 3]> {
+    let [a, b, c] = t.p;
+    let area = (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]);
+    if area == 0.0 || !area.is_finite() {
+        return None;
+    }
+    let inv = 1.0 / area;
+    // Edge k is opposite vertex k.
+    let edge = |p: [f64; 2], q: [f64; 2]| {
+        [
+            (p[1] - q[1]) * inv,
+            (q[0] - p[0]) * inv,
+            (p[0] * q[1] - p[1] * q[0]) * inv,
+        ]
+    };
+    Some([edge(b, c), edge(c, a), edge(a, b)])
+}
+
 #[allow(clippy::too_many_arguments)]
 #[inline]
-fn raster(
+fn raster_depth(
     t: &ScreenTri,
-    scene: &[Instance<'_>],
-    shade: &Shade,
+    ti: u32,
     width: usize,
     y0: usize,
     rows: usize,
     far: f64,
-    rgb: &mut [u8],
     depth: &mut [f32],
-    ids: &mut [u16],
+    tri_of: &mut [u32],
 ) {
-    let [a, b, c] = t.p;
-    let area = (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]);
-    if area == 0.0 || !area.is_finite() {
-        return;
-    }
-    // Edge k is opposite vertex k: E_k(x, y) = A_k x + B_k y + C_k, λ_k = E_k / area.
-    let edge = |p: [f64; 2], q: [f64; 2]| (p[1] - q[1], q[0] - p[0], p[0] * q[1] - p[1] * q[0]);
-    let es = [edge(b, c), edge(c, a), edge(a, b)];
-    let inv_area = 1.0 / area;
+    let Some(es) = edges(t) else { return };
     let row_lo = t.bbox[2].max(y0);
     let row_hi = t.bbox[3].min(y0 + rows - 1);
-    let inst = &scene[t.inst as usize];
-    let id = inst.id;
+    let step = [es[0][0], es[1][0], es[2][0]];
     for y in row_lo..=row_hi {
         let py = y as f64 + 0.5;
         let px0 = t.bbox[0] as f64 + 0.5;
-        let mut e = es.map(|(ea, eb, ec)| (ea * px0 + eb * py + ec) * inv_area);
-        let step = es.map(|(ea, _, _)| ea * inv_area);
+        let mut e = es.map(|[ea, eb, ec]| ea * px0 + eb * py + ec);
         let row = (y - y0) * width;
         for x in t.bbox[0]..=t.bbox[1] {
             if e[0] >= 0.0 && e[1] >= 0.0 && e[2] >= 0.0 {
-                let wsum = e[0] * t.w[0] + e[1] * t.w[1] + e[2] * t.w[2];
-                let z = 1.0 / wsum;
+                let z = 1.0 / (e[0] * t.w[0] + e[1] * t.w[1] + e[2] * t.w[2]);
                 let i = row + x;
                 if (z as f32) < depth[i] && z <= far {
                     depth[i] = z as f32;
-                    ids[i] = id;
-                    let mut n = Vec3::zeros();
-                    for k in 0..3 {
-                        n += Vec3::from(t.n[k]) * e[k];
-                    }
-                    let n = n.try_normalize(1e-300).unwrap_or_else(Vec3::z);
-                    let albedo = match inst.albedo {
-                        Albedo::Color(c) => *c,
-                        Albedo::Texture { texture, scale } => {
-                            let u = (e[0] * t.uv[0][0] + e[1] * t.uv[1][0] + e[2] * t.uv[2][0]) * z;
-                            let v = (e[0] * t.uv[0][1] + e[1] * t.uv[1][1] + e[2] * t.uv[2][1]) * z;
-                            texture.sample(u * scale, v * scale)
-                        }
-                    };
-                    // Two-sided: shade the face the camera sees (normal against the pixel's ray).
-                    let ray = Vec3::new(
-                        (x as f64 + 0.5 - shade.ray[0]) * shade.ray[2],
-                        (py - shade.ray[1]) * shade.ray[3],
-                        1.0,
-                    );
-                    let facing = if n.dot(&ray) > 0.0 { -n } else { n };
-                    let mut light = shade.ambient;
-                    for (d, intensity) in &shade.lights {
-                        light += intensity * (-facing.dot(d)).max(0.0);
-                    }
-                    let o = &mut rgb[i * 3..i * 3 + 3];
-                    for k in 0..3 {
-                        o[k] = (f64::from(albedo[k]) * light * 255.0)
-                            .round()
-                            .clamp(0.0, 255.0) as u8;
-                    }
+                    tri_of[i] = ti;
                 }
             }
-            for k in 0..3 {
-                e[k] += step[k];
-            }
+            e[0] += step[0];
+            e[1] += step[1];
+            e[2] += step[2];
         }
+    }
+}
+
+/// Lambert + ambient shading of the surface of `t` seen at pixel centre `(x, y)`, depth `z`.
+#[inline]
+fn shade_pixel(
+    t: &ScreenTri,
+    inst: &Instance<'_>,
+    shade: &Shade,
+    x: f64,
+    y: f64,
+    z: f64,
+    out: &mut [u8],
+) {
+    let Some(es) = edges(t) else { return };
+    let e = es.map(|[ea, eb, ec]| ea * x + eb * y + ec);
+    let n = (Vec3::from(t.n[0]) * e[0] + Vec3::from(t.n[1]) * e[1] + Vec3::from(t.n[2]) * e[2])
+        .try_normalize(1e-300)
+        .unwrap_or_else(Vec3::z);
+    let albedo = match inst.albedo {
+        Albedo::Color(c) => *c,
+        Albedo::Texture { texture, scale } => {
+            let u = (e[0] * t.uv[0][0] + e[1] * t.uv[1][0] + e[2] * t.uv[2][0]) * z;
+            let v = (e[0] * t.uv[0][1] + e[1] * t.uv[1][1] + e[2] * t.uv[2][1]) * z;
+            texture.sample(u * scale, v * scale)
+        }
+    };
+    // Two-sided: shade the face the camera sees (normal against the pixel's ray).
+    let ray = Vec3::new(
+        (x - shade.ray[0]) * shade.ray[2],
+        (y - shade.ray[1]) * shade.ray[3],
+        1.0,
+    );
+    let facing = if n.dot(&ray) > 0.0 { -n } else { n };
+    let mut light = shade.ambient;
+    for (d, intensity) in &shade.lights {
+        light += intensity * (-facing.dot(d)).max(0.0);
+    }
+    for k in 0..3 {
+        out[k] = (f64::from(albedo[k]) * light * 255.0)
+            .round()
+            .clamp(0.0, 255.0) as u8;
     }
 }
 
@@ -943,7 +971,7 @@ mod tests {
         assert_eq!(f.ids[centre], 2, "the near box hides the plane");
         assert!((f.depth[centre] - 0.9).abs() < 1e-5);
         assert_eq!(f.ids[5 * 640 + 5], 1);
-        assert!(f.depth.iter().all(|z| z.is_nan() == false));
+        assert!(f.depth.iter().all(|z| !z.is_nan()));
         // The far clip drops the plane.
         Renderer::new().render(
             &intr,

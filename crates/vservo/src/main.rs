@@ -28,11 +28,15 @@ enum Command {
     /// The arm: forward and inverse kinematics, Jacobians, workspace, URDF.
     #[command(subcommand)]
     Robot(cmd::robot::RobotCommand),
+    /// The embedded simulator: rendered RGB-D views, scenes, synthetic VOC detection data.
+    #[command(subcommand)]
+    Sim(cmd::sim::SimCommand),
 }
 
 fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Robot(c) => cmd::robot::run(c),
+        Command::Sim(c) => cmd::sim::run(c),
     }
 }
 

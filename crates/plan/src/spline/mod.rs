@@ -200,10 +200,7 @@ impl JointSpline {
         let t2 = self.durations[1];
         let j2_start = 6.0 * b[3];
         let j2_end = 6.0 * b[3] + 24.0 * b[4] * t2 + 60.0 * b[5] * t2 * t2;
-        [
-            j2_start - 6.0 * self.first[3],
-            6.0 * self.last[3] - j2_end,
-        ]
+        [j2_start - 6.0 * self.first[3], 6.0 * self.last[3] - j2_end]
     }
 }
 
@@ -487,11 +484,9 @@ mod tests {
                 dense.include_position(q);
             }
             // Also the left limits at the vias (state_at picks the right segment there).
-            for (c, tt) in [(&s.first, t[0])] {
-                let [_, v, a] = state4(c, tt);
-                dense.velocity = dense.velocity.max(v.abs());
-                dense.acceleration = dense.acceleration.max(a.abs());
-            }
+            let [_, v, a] = state4(&s.first, t[0]);
+            dense.velocity = dense.velocity.max(v.abs());
+            dense.acceleration = dense.acceleration.max(a.abs());
             let h = total / n as Real;
             // Sampling error bound: a smooth extremum is missed by at most ½ f'' (h/2)².
             let tol = |scale: Real| 1e-9 * (1.0 + scale) + scale * 1e-3 + 1e3 * h * h;
@@ -499,7 +494,10 @@ mod tests {
             assert!(exact.acceleration >= dense.acceleration - 1e-12 * (1.0 + dense.acceleration));
             assert!(exact.min_position <= dense.min_position + 1e-12);
             assert!(exact.max_position >= dense.max_position - 1e-12);
-            assert!(exact.velocity - dense.velocity <= tol(exact.velocity), "{exact:?} vs {dense:?}");
+            assert!(
+                exact.velocity - dense.velocity <= tol(exact.velocity),
+                "{exact:?} vs {dense:?}"
+            );
             assert!(exact.acceleration - dense.acceleration <= tol(exact.acceleration));
             assert!(dense.min_position - exact.min_position <= tol(1.0));
             assert!(exact.max_position - dense.max_position <= tol(1.0));
@@ -529,8 +527,14 @@ mod tests {
         let eps = 1e-3;
         let j1 = jerk(t[0] + eps) - jerk(t[0] - eps);
         let j2 = jerk(t[0] + t[1] + eps) - jerk(t[0] + t[1] - eps);
-        assert!((j1 - jumps[0]).abs() < 0.05 * (1.0 + jumps[0].abs()), "{j1} vs {jumps:?}");
-        assert!((j2 - jumps[1]).abs() < 0.05 * (1.0 + jumps[1].abs()), "{j2} vs {jumps:?}");
+        assert!(
+            (j1 - jumps[0]).abs() < 0.05 * (1.0 + jumps[0].abs()),
+            "{j1} vs {jumps:?}"
+        );
+        assert!(
+            (j2 - jumps[1]).abs() < 0.05 * (1.0 + jumps[1].abs()),
+            "{j2} vs {jumps:?}"
+        );
     }
 
     #[test]

@@ -17,7 +17,7 @@
 //! root of the quartic `q̇`, bracketed between the roots of `q̈` (see [`super::roots`]).
 
 use super::SegmentPeaks;
-use super::roots::{cubic_in, eval, quadratic_in, quartic_in_with_turns};
+use super::roots::{cubic_in_with_turns, eval, quadratic_in, quartic_in_with_turns};
 use vservo_robot::math::Real;
 
 /// The quintic (ascending powers of `τ`) joining `start = (q, q̇, q̈)` at 0 to `end` at `t` (s).
@@ -57,13 +57,45 @@ pub fn velocity_acceleration_peaks(c: &[Real; 6], t: Real) -> (Real, Real) {
     let a = acceleration_poly(c);
     let mut vp = eval(&v, 0.0).abs().max(eval(&v, t).abs());
     let mut ap = eval(&a, 0.0).abs().max(eval(&a, t).abs());
-    for s in quadratic_in([a[1], 2.0 * a[2], 3.0 * a[3]], 0.0, t).as_slice() {
+    let jerk_roots = quadratic_in([a[1], 2.0 * a[2], 3.0 * a[3]], 0.0, t);
+    for s in jerk_roots.as_slice() {
         ap = ap.max(eval(&a, *s).abs());
     }
-    for s in cubic_in(a, 0.0, t).as_slice() {
+    for s in cubic_in_with_turns(a, jerk_roots.as_slice(), 0.0, t).as_slice() {
         vp = vp.max(eval(&v, *s).abs());
     }
     (vp, ap)
+}
+
+/// Bounds `[lo, hi]` on the quintic's values over `[0, t]` from the convex-hull property of its
+/// Bernstein form: with `a_k = c_k t^k`, the Bernstein coefficients are
+/// `β_i = Σ_{k≤i} C(i, k)/C(5, k) a_k`, and `q([0, t]) ⊂ [min β_i, max β_i]`. A cheap, safe test
+/// that the position range cannot leave the limits.
+#[must_use]
+#[inline]
+pub fn bernstein_bounds(c: &[Real; 6], t: Real) -> (Real, Real) {
+    // C(i, k) / C(5, k) for i, k ≤ 5.
+    const W: [[Real; 6]; 6] = [
+        [1.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        [1.0, 0.2, 0.0, 0.0, 0.0, 0.0],
+        [1.0, 0.4, 0.1, 0.0, 0.0, 0.0],
+        [1.0, 0.6, 0.3, 0.1, 0.0, 0.0],
+        [1.0, 0.8, 0.6, 0.4, 0.2, 0.0],
+        [1.0, 1.0, 1.0, 1.0, 1.0, 1.0],
+    ];
+    let mut a = *c;
+    let mut tk = 1.0;
+    for ak in &mut a {
+        *ak *= tk;
+        tk *= t;
+    }
+    let (mut lo, mut hi) = (Real::INFINITY, Real::NEG_INFINITY);
+    for row in &W {
+        let b: Real = row.iter().zip(&a).map(|(w, x)| w * x).sum();
+        lo = lo.min(b);
+        hi = hi.max(b);
+    }
+    (lo, hi)
 }
 
 /// Exact peaks of the quintic on `[0, t]`, position range included (module doc).
@@ -74,10 +106,11 @@ pub fn peaks(c: &[Real; 6], t: Real) -> SegmentPeaks {
     let mut p = SegmentPeaks::at_ends(eval(c, 0.0), eval(c, t));
     p.velocity = eval(&v, 0.0).abs().max(eval(&v, t).abs());
     p.acceleration = eval(&a, 0.0).abs().max(eval(&a, t).abs());
-    for s in quadratic_in([a[1], 2.0 * a[2], 3.0 * a[3]], 0.0, t).as_slice() {
+    let jerk_roots = quadratic_in([a[1], 2.0 * a[2], 3.0 * a[3]], 0.0, t);
+    for s in jerk_roots.as_slice() {
         p.acceleration = p.acceleration.max(eval(&a, *s).abs());
     }
-    let turns = cubic_in(a, 0.0, t);
+    let turns = cubic_in_with_turns(a, jerk_roots.as_slice(), 0.0, t);
     for s in turns.as_slice() {
         p.velocity = p.velocity.max(eval(&v, *s).abs());
     }
@@ -90,6 +123,17 @@ pub fn peaks(c: &[Real; 6], t: Real) -> SegmentPeaks {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn bernstein_bounds_contain_the_exact_range() {
+        let c = hermite([0.2, 1.1, -3.0], [-0.7, 0.4, 2.5], 1.7);
+        let p = peaks(&c, 1.7);
+        let (lo, hi) = bernstein_bounds(&c, 1.7);
+        assert!(
+            lo <= p.min_position && hi >= p.max_position,
+            "{lo} {hi} {p:?}"
+        );
+    }
 
     #[test]
     fn hermite_meets_both_states() {

@@ -49,7 +49,13 @@ pub fn eval<const N: usize>(c: &[Real; N], s: Real) -> Real {
 #[must_use]
 #[inline]
 pub fn derivative<const N: usize>(c: &[Real; N]) -> [Real; N] {
-    std::array::from_fn(|k| if k + 1 < N { c[k + 1] * (k + 1) as Real } else { 0.0 })
+    std::array::from_fn(|k| {
+        if k + 1 < N {
+            c[k + 1] * (k + 1) as Real
+        } else {
+            0.0
+        }
+    })
 }
 
 /// The real roots of `c0 + c1 s + c2 s²` strictly inside `(lo, hi)`, ascending.
@@ -105,7 +111,7 @@ fn roots_between<const N: usize, const M: usize>(
                 out.push(a);
             }
         } else if fb != 0.0 && (fa < 0.0) != (fb < 0.0) {
-            out.push(newton_bracketed(c, d, a, b, fa));
+            out.push(newton_bracketed(c, d, a, b, fa, fb));
         }
         a = b;
         fa = fb;
@@ -121,9 +127,14 @@ fn newton_bracketed<const N: usize>(
     mut a: Real,
     mut b: Real,
     fa: Real,
+    fb: Real,
 ) -> Real {
     let a_negative = fa < 0.0;
-    let mut x = 0.5 * (a + b);
+    // Start at the secant point (inside the bracket since f(a), f(b) differ in sign).
+    let mut x = a + (b - a) * fa / (fa - fb);
+    if x.is_nan() || x <= a || x >= b {
+        x = 0.5 * (a + b);
+    }
     for _ in 0..100 {
         let fx = eval(c, x);
         if fx == 0.0 {
@@ -157,6 +168,15 @@ pub fn cubic_in(c: [Real; 4], lo: Real, hi: Real) -> Roots<3> {
     roots_between(&c, &d, turns.as_slice(), lo, hi)
 }
 
+/// The sign-changing real roots of the cubic `c` inside `(lo, hi)`, given the roots of its
+/// derivative there (`turns`, ascending).
+#[must_use]
+#[inline]
+pub fn cubic_in_with_turns(c: [Real; 4], turns: &[Real], lo: Real, hi: Real) -> Roots<3> {
+    let d = derivative(&c);
+    roots_between(&c, &d, turns, lo, hi)
+}
+
 /// The sign-changing real roots of the quartic `c` inside `(lo, hi)`, ascending, given the
 /// sign-changing roots of its derivative there (`turns`; a touching root of the derivative is no
 /// turn of the quartic).
@@ -177,7 +197,11 @@ mod tests {
         assert_eq!(r.as_slice().len(), 2);
         assert!((r.as_slice()[0] - 1e-9).abs() < 1e-22);
         assert!((r.as_slice()[1] - 1.0).abs() < 1e-15);
-        assert!(quadratic_in([1.0, 0.0, 1.0], -5.0, 5.0).as_slice().is_empty());
+        assert!(
+            quadratic_in([1.0, 0.0, 1.0], -5.0, 5.0)
+                .as_slice()
+                .is_empty()
+        );
         assert_eq!(quadratic_in([-1.0, 2.0, 0.0], 0.0, 1.0).as_slice(), &[0.5]);
     }
 

@@ -4,9 +4,9 @@
 //! With `θ ∈ [0, π]` and `u` the unit axis (Malis, Chaumette & Boudet, *2½D visual servoing*,
 //! IEEE TRA 1999; Chaumette & Hutchinson 2006, eq. 26):
 //!
-//! `L = [0₃ₓ₃ | L_ω]`, `L_ω = I₃ − (θ/2) [u]× + (1 − sinc θ / sinc²(θ/2)) [u]×²`
+//! `L = [0₃ₓ₃ | L_ω]`, `L_ω = I₃ + (θ/2) [u]× + (1 − sinc θ / sinc²(θ/2)) [u]×²`
 //!
-//! written with `w = θu` as `I − ½[w]× + c(θ)[w]×²`, `c(θ) = (1 − sinc θ / sinc²(θ/2)) / θ²`,
+//! written with `w = θu` as `I + ½[w]× + c(θ)[w]×²`, `c(θ) = (1 − sinc θ / sinc²(θ/2)) / θ²`,
 //! which tends to 1/12 as θ → 0 (series used below θ = 1e-4). `L_ω` is singular at θ = 2π only,
 //! so the feature is well defined on `[0, π]`.
 
@@ -54,7 +54,7 @@ impl ThetaU {
             (1.0 - sinc(theta) / (h * h)) / (theta * theta)
         };
         let w = skew(&self.tu);
-        let l_w: Matrix3<f64> = Matrix3::identity() - 0.5 * w + c * w * w;
+        let l_w: Matrix3<f64> = Matrix3::identity() + 0.5 * w + c * w * w;
         let mut l = Matrix3x6::zeros();
         l.fixed_view_mut::<3, 3>(0, 3).copy_from(&l_w);
         l

@@ -1,0 +1,389 @@
+//! The comparison table: every model over several seeds plus the five baselines, on one
+//! by-trajectory split, reported as mean ± std per horizon (markdown + JSON).
+//!
+//! Seeds change initialisation and batch order; the split, noise and statistics are those of
+//! `data` (fixed), so the spread measures training randomness only. Baselines are
+//! deterministic (std 0). With `out_dir`, every run checkpoints to
+//! `out_dir/ckpt/{model}-s{seed}.ckpt` and saves `out_dir/models/{model}-s{seed}.vsl`, so an
+//! interrupted bench resumes where it stopped.
+
+use std::ops::ControlFlow;
+use std::path::{Path, PathBuf};
+
+use burn::tensor::Device;
+use serde::{Deserialize, Serialize};
+
+use crate::baselines::fit_baselines;
+use crate::data::{DataConfig, Dataset, prepare};
+use crate::error::Result;
+use crate::eval::{EvalReport, evaluate_baseline, evaluate_model};
+use crate::metrics::HorizonMetrics;
+use crate::models::ModelConfig;
+use crate::train::{EpochStats, Progress, StopReason, TrainConfig, save_model, train};
+
+/// What to compare.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct BenchConfig {
+    /// Data protocol.
+    pub data: DataConfig,
+    /// Training options shared by all models (`seed` and `checkpoint` are set per run).
+    pub train: TrainConfig,
+    /// Models (default: all eight, window/horizon taken from `data`).
+    pub models: Vec<ModelConfig>,
+    /// Seeds (default 0, 1, 2).
+    pub seeds: Vec<u64>,
+    /// Output folder for checkpoints, models and the tables (default none).
+    pub out_dir: Option<PathBuf>,
+}
+
+impl Default for BenchConfig {
+    fn default() -> Self {
+        Self {
+            data: DataConfig::default(),
+            train: TrainConfig::default(),
+            models: ModelConfig::all(),
+            seeds: vec![0, 1, 2],
+            out_dir: None,
+        }
+    }
+}
+
+/// Mean and sample standard deviation.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct MeanStd {
+    /// Mean.
+    pub mean: f64,
+    /// Sample std (0 for one value).
+    pub std: f64,
+}
+
+impl MeanStd {
+    /// Of the values.
+    #[must_use]
+    pub fn of(v: &[f64]) -> Self {
+        let n = v.len().max(1) as f64;
+        let mean = v.iter().sum::<f64>() / n;
+        let std = if v.len() > 1 {
+            (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt()
+        } else {
+            0.0
+        };
+        Self { mean, std }
+    }
+}
+
+/// Aggregated per-horizon metrics of one predictor.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct HorizonRow {
+    /// Horizon (1-based).
+    pub h: usize,
+    /// MSE, standardised units.
+    pub mse_std: MeanStd,
+    /// MSE, mm².
+    pub mse_mm2: MeanStd,
+    /// RMSE, mm.
+    pub rmse_mm: MeanStd,
+    /// p95 error, mm.
+    pub p95_mm: MeanStd,
+    /// R² on positions.
+    pub r2_pos: MeanStd,
+    /// R² on displacements.
+    pub r2_disp: MeanStd,
+    /// RMSE near vias, mm.
+    pub rmse_via_mm: MeanStd,
+    /// RMSE inside segments, mm.
+    pub rmse_segment_mm: MeanStd,
+}
+
+/// One line of the table.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct BenchRow {
+    /// Predictor name.
+    pub name: String,
+    /// Baseline or network.
+    pub baseline: bool,
+    /// Parameters.
+    pub params: usize,
+    /// Runs aggregated.
+    pub runs: usize,
+    /// Training time, s.
+    pub train_seconds: MeanStd,
+    /// Batch-1 latency per window, µs.
+    pub latency_us: MeanStd,
+    /// Per-horizon metrics.
+    pub horizons: Vec<HorizonRow>,
+}
+
+/// One training run of the bench, with what the CLI needs for curves.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct BenchRun {
+    /// Model name.
+    pub model: String,
+    /// Seed.
+    pub seed: u64,
+    /// Per-epoch train/val MSE and R².
+    pub history: Vec<EpochStats>,
+    /// Epoch kept.
+    pub best_epoch: usize,
+    /// Why it stopped.
+    pub stop: StopReason,
+    /// Test evaluation (includes the predicted-vs-true series).
+    pub report: EvalReport,
+}
+
+/// Everything [`bench`] produced.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct BenchReport {
+    /// The configuration.
+    pub config: BenchConfig,
+    /// Trajectories per split part (train, val, test) and windows per part.
+    pub sizes: [usize; 6],
+    /// Aggregated rows, baselines first.
+    pub rows: Vec<BenchRow>,
+    /// Baseline evaluations.
+    pub baselines: Vec<EvalReport>,
+    /// Every model run.
+    pub runs: Vec<BenchRun>,
+    /// The hook stopped the bench early (rows cover the finished runs).
+    pub interrupted: bool,
+}
+
+/// Progress of a bench.
+#[derive(Clone, Debug)]
+#[non_exhaustive]
+pub enum BenchProgress<'a> {
+    /// Starting run `index` of `total`.
+    Run {
+        /// Model name.
+        model: &'a str,
+        /// Seed.
+        seed: u64,
+        /// 0-based run index.
+        index: usize,
+        /// Number of runs.
+        total: usize,
+    },
+    /// Training progress of the current run.
+    Train(&'a Progress),
+}
+
+fn aggregate(name: &str, reports: &[&EvalReport]) -> BenchRow {
+    let hz = reports.first().map_or(0, |r| r.metrics.len());
+    let col = |k: usize, f: &dyn Fn(&HorizonMetrics) -> f64| {
+        MeanStd::of(&reports.iter().map(|r| f(&r.metrics[k])).collect::<Vec<_>>())
+    };
+    BenchRow {
+        name: name.to_owned(),
+        baseline: reports.first().is_some_and(|r| r.baseline),
+        params: reports.first().map_or(0, |r| r.params),
+        runs: reports.len(),
+        train_seconds: MeanStd::of(&reports.iter().map(|r| r.train_seconds).collect::<Vec<_>>()),
+        latency_us: MeanStd::of(&reports.iter().map(|r| r.latency_us).collect::<Vec<_>>()),
+        horizons: (0..hz)
+            .map(|k| HorizonRow {
+                h: k + 1,
+                mse_std: col(k, &|m| m.mse_std),
+                mse_mm2: col(k, &|m| m.mse_mm2),
+                rmse_mm: col(k, &|m| m.rmse_mm),
+                p95_mm: col(k, &|m| m.p95_mm),
+                r2_pos: col(k, &|m| m.r2_pos),
+                r2_disp: col(k, &|m| m.r2_disp),
+                rmse_via_mm: col(k, &|m| m.rmse_via_mm),
+                rmse_segment_mm: col(k, &|m| m.rmse_segment_mm),
+            })
+            .collect(),
+    }
+}
+
+/// Train and evaluate every model for every seed, plus the baselines.
+pub fn bench(
+    ds: &Dataset,
+    cfg: &BenchConfig,
+    device: &Device,
+    hook: &mut dyn FnMut(&BenchProgress<'_>) -> ControlFlow<()>,
+) -> Result<BenchReport> {
+    let prep = prepare(ds, &cfg.data)?;
+    let ids = |i: usize| ds.trajectories.get(i).map_or(-1, |t| t.id);
+    let baselines: Vec<EvalReport> = fit_baselines(&prep.train, &prep.val, prep.dt)?
+        .iter()
+        .map(|b| evaluate_baseline(b, &prep, &ids))
+        .collect();
+    let total = cfg.models.len() * cfg.seeds.len();
+    let mut runs = Vec::with_capacity(total);
+    let mut stopped = false;
+    'outer: for (mi, m) in cfg.models.iter().enumerate() {
+        let m = m
+            .clone()
+            .with_window(cfg.data.window)
+            .with_horizon(cfg.data.horizon);
+        let name = m.name();
+        for (si, &seed) in cfg.seeds.iter().enumerate() {
+            if hook(&BenchProgress::Run {
+                model: &name,
+                seed,
+                index: mi * cfg.seeds.len() + si,
+                total,
+            })
+            .is_break()
+            {
+                stopped = true;
+                break 'outer;
+            }
+            let mut tc = cfg.train.clone();
+            tc.seed = seed;
+            tc.checkpoint = cfg
+                .out_dir
+                .as_ref()
+                .map(|d| d.join("ckpt").join(format!("{name}-s{seed}.ckpt")));
+            let mut brk = false;
+            let tm = train(&prep, &m, &tc, device, &mut |p| {
+                let r = hook(&BenchProgress::Train(p));
+                brk |= r.is_break();
+                r
+            })?;
+            if let Some(d) = &cfg.out_dir {
+                save_model(&tm, &d.join("models").join(format!("{name}-s{seed}.vsl")))?;
+            }
+            let report = evaluate_model(&tm, &prep, &ids, device)?;
+            runs.push(BenchRun {
+                model: name.clone(),
+                seed,
+                history: tm.history,
+                best_epoch: tm.best_epoch,
+                stop: tm.stop,
+                report,
+            });
+            if brk {
+                stopped = true;
+                break 'outer;
+            }
+        }
+    }
+    let mut rows: Vec<BenchRow> = baselines.iter().map(|b| aggregate(&b.name, &[b])).collect();
+    for m in &cfg.models {
+        let name = m.name();
+        let reps: Vec<&EvalReport> = runs
+            .iter()
+            .filter(|r| r.model == name)
+            .map(|r| &r.report)
+            .collect();
+        if !reps.is_empty() {
+            rows.push(aggregate(&name, &reps));
+        }
+    }
+    let report = BenchReport {
+        config: cfg.clone(),
+        sizes: [
+            prep.split.train.len(),
+            prep.split.val.len(),
+            prep.split.test.len(),
+            prep.train.len(),
+            prep.val.len(),
+            prep.test.len(),
+        ],
+        rows,
+        baselines,
+        runs,
+        interrupted: stopped,
+    };
+    if let Some(d) = &cfg.out_dir {
+        write_bench(&report, d)?;
+    }
+    Ok(report)
+}
+
+fn ms(v: MeanStd, prec: usize) -> String {
+    if v.std == 0.0 {
+        format!("{:.prec$}", v.mean)
+    } else {
+        format!("{:.prec$} ± {:.prec$}", v.mean, v.std)
+    }
+}
+
+/// The markdown tables.
+#[must_use]
+pub fn markdown(r: &BenchReport) -> String {
+    use std::fmt::Write as _;
+    let d = &r.config.data;
+    let h = d.horizon;
+    let mid = h.div_ceil(2);
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "# Motion prediction benchmark\n\nSplit by trajectory: {} / {} / {} trajectories \
+         ({} / {} / {} windows). W = {}, H = {}, target = {:?}, input noise σ = {} mm, \
+         seeds = {:?}. Test-set numbers, mean ± std over seeds.\n",
+        r.sizes[0],
+        r.sizes[1],
+        r.sizes[2],
+        r.sizes[3],
+        r.sizes[4],
+        r.sizes[5],
+        d.window,
+        h,
+        d.target,
+        d.noise_mm,
+        r.config.seeds
+    );
+    let _ = writeln!(
+        s,
+        "| predictor | params | train s | latency µs | MSE_std (mean h) | RMSE mm h=1 | RMSE mm h={mid} | RMSE mm h={h} | p95 mm h={h} | R²_pos h={h} | R²_disp h={h} | via / segment RMSE mm h={h} |"
+    );
+    let _ = writeln!(
+        s,
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"
+    );
+    for row in &r.rows {
+        let Some(last) = row.horizons.last() else {
+            continue;
+        };
+        let mean_mse = MeanStd {
+            mean: row.horizons.iter().map(|x| x.mse_std.mean).sum::<f64>() / h.max(1) as f64,
+            std: row.horizons.iter().map(|x| x.mse_std.std).sum::<f64>() / h.max(1) as f64,
+        };
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} / {} |",
+            row.name,
+            row.params,
+            ms(row.train_seconds, 1),
+            ms(row.latency_us, 1),
+            ms(mean_mse, 4),
+            ms(row.horizons[0].rmse_mm, 3),
+            ms(row.horizons[mid - 1].rmse_mm, 3),
+            ms(last.rmse_mm, 3),
+            ms(last.p95_mm, 3),
+            ms(last.r2_pos, 5),
+            ms(last.r2_disp, 4),
+            ms(last.rmse_via_mm, 3),
+            ms(last.rmse_segment_mm, 3),
+        );
+    }
+    let _ = writeln!(s, "\n## RMSE (mm) per horizon\n");
+    let _ = write!(s, "| predictor |");
+    for k in 1..=h {
+        let _ = write!(s, " h={k} |");
+    }
+    let _ = writeln!(s, "\n|---|{}", "---:|".repeat(h));
+    for row in &r.rows {
+        let _ = write!(s, "| {} |", row.name);
+        for x in &row.horizons {
+            let _ = write!(s, " {} |", ms(x.rmse_mm, 3));
+        }
+        let _ = writeln!(s);
+    }
+    let _ = writeln!(
+        s,
+        "\nMSE_std: squared error in per-horizon, per-axis standardised target units (the \
+         scale of the paper's 0.019). R²_pos is what the paper reports; R²_disp is R² of \
+         the displacement p(t+h) − p(t) and is ≤ 0 for \"hold\"."
+    );
+    s
+}
+
+/// Write `bench.md` and `bench.json` into `dir` atomically.
+pub fn write_bench(r: &BenchReport, dir: &Path) -> Result<()> {
+    vservo_robot::io::write_atomic(&dir.join("bench.md"), markdown(r).as_bytes())?;
+    vservo_robot::io::write_atomic(&dir.join("bench.json"), &serde_json::to_vec_pretty(r)?)?;
+    Ok(())
+}

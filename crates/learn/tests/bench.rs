@@ -1,0 +1,128 @@
+//! Bench and eval end to end on tiny data; step-time measurement (ignored by default).
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::ops::ControlFlow;
+
+use burn::tensor::Device;
+use vservo_learn::bench::{BenchConfig, BenchProgress, bench};
+use vservo_learn::data::{DataConfig, synthetic};
+use vservo_learn::eval::{eval_on_dataset, prepare_for};
+use vservo_learn::models::{EncoderKind, HeadKind, ModelConfig};
+use vservo_learn::train::{TrainConfig, load_model};
+
+fn cfg(dir: &std::path::Path) -> BenchConfig {
+    let m = |e, h| ModelConfig::new(e, h).with_hidden(8).with_kan_hidden(4);
+    BenchConfig {
+        data: DataConfig {
+            window: 6,
+            horizon: 3,
+            ..DataConfig::default()
+        },
+        train: TrainConfig {
+            epochs: 2,
+            batch_size: 64,
+            lr: 1e-2,
+            ..TrainConfig::default()
+        },
+        models: vec![
+            m(EncoderKind::BiLstm, HeadKind::Mlp),
+            m(EncoderKind::BiLstm, HeadKind::Kan),
+        ],
+        seeds: vec![0, 1],
+        out_dir: Some(dir.to_path_buf()),
+    }
+}
+
+#[test]
+fn bench_writes_tables_and_resumes() {
+    let dir = std::env::temp_dir().join(format!("vservo-learn-bench-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let ds = synthetic(20, 40, 0.05, 4);
+    let device = Device::default();
+    let mut runs = 0;
+    let r = bench(&ds, &cfg(&dir), &device, &mut |p| {
+        if matches!(p, BenchProgress::Run { .. }) {
+            runs += 1;
+        }
+        ControlFlow::Continue(())
+    })
+    .unwrap();
+    assert_eq!(runs, 4);
+    assert_eq!(r.rows.len(), 5 + 2);
+    assert_eq!(r.rows[5].runs, 2);
+    assert_eq!(r.rows[5].horizons.len(), 3);
+    assert!(
+        r.rows
+            .iter()
+            .all(|row| row.horizons[0].rmse_mm.mean.is_finite())
+    );
+    let md = std::fs::read_to_string(dir.join("bench.md")).unwrap();
+    assert!(md.contains("| kalman-ca |") && md.contains("bilstm-kan") && md.contains("±"));
+    let json: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("bench.json")).unwrap()).unwrap();
+    assert_eq!(json["runs"].as_array().unwrap().len(), 4);
+    let series = &json["runs"][0]["report"]["series"];
+    assert_eq!(series["pred"].as_array().unwrap().len(), 3);
+    assert!(!json["runs"][0]["history"].as_array().unwrap().is_empty());
+
+    // A second bench over the same folder resumes every run from its final checkpoint.
+    let again = bench(&ds, &cfg(&dir), &device, &mut |_| ControlFlow::Continue(())).unwrap();
+    for (a, b) in r.runs.iter().zip(&again.runs) {
+        assert_eq!(a.history, b.history);
+    }
+
+    // Saved models evaluate on the same dataset and refuse another one.
+    let tm = load_model(&dir.join("models/bilstm-kan-s1.vsl"), &device).unwrap();
+    let rep = eval_on_dataset(&tm, &ds, &device).unwrap();
+    assert_eq!(rep.name, "bilstm-kan");
+    let want = &r
+        .runs
+        .iter()
+        .find(|x| x.model == "bilstm-kan" && x.seed == 1)
+        .unwrap()
+        .report;
+    assert_eq!(rep.metrics, want.metrics);
+    let other = synthetic(20, 40, 0.05, 5);
+    let e = prepare_for(&tm, &other).unwrap_err().to_string();
+    assert!(e.contains("differ"), "{e}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Step time of a BiLSTM (batch 256, length 30, hidden 64) on this backend:
+/// `cargo test -p vservo-learn --release --test bench -- --ignored --nocapture`.
+#[test]
+#[ignore = "timing, run by hand"]
+fn step_time_bilstm() {
+    use burn::module::Module;
+    use burn::optim::{AdamWConfig, GradientsParams};
+    use burn::tensor::{Distribution, Tensor};
+    let device = Device::default().autodiff();
+    for head in [HeadKind::Mlp, HeadKind::Kan] {
+        let mcfg = ModelConfig::new(EncoderKind::BiLstm, head)
+            .with_window(30)
+            .with_hidden(64);
+        let mut model = mcfg.init(&device).unwrap();
+        let mut opt = AdamWConfig::new().init();
+        let x = Tensor::<3>::random([256, 30, 6], Distribution::Normal(0.0, 1.0), &device);
+        let y = Tensor::<3>::random([256, 10, 3], Distribution::Normal(0.0, 1.0), &device);
+        let mut times = Vec::new();
+        for i in 0..8 {
+            let t = std::time::Instant::now();
+            let loss = (model.forward(x.clone()) - y.clone()).powi_scalar(2).mean();
+            let g = GradientsParams::from_grads(loss.backward(), &model);
+            model = opt.step(1e-3, model, g);
+            let _ = model.num_params();
+            let _: f32 = loss.into_scalar();
+            if i >= 2 {
+                times.push(t.elapsed().as_secs_f64() * 1e3);
+            }
+        }
+        times.sort_by(f64::total_cmp);
+        println!(
+            "bilstm-{} params {} step median {:.1} ms",
+            head.name(),
+            model.num_params(),
+            times[times.len() / 2]
+        );
+    }
+}

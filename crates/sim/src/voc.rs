@@ -1,0 +1,274 @@
+//! Synthetic detection data in the PASCAL VOC layout, for the detector:
+//! `JPEGImages/<id>.png`, `Annotations/<id>.xml` (size, and per object its name, `bndbox` in
+//! 1-based inclusive pixels, `truncated`, `difficult`), `ImageSets/Main/{train,val,test}.txt`.
+//!
+//! Each image draws, from ChaCha8 stream `i` of the seed: 2–5 objects of the workbench classes
+//! placed on the table (random position, yaw, colour, scale ±15%), a chair on the floor half of
+//! the time, a light of random direction and intensity, and a camera on a spherical sector
+//! around the table looking at a point near its centre. So the data set is identical for a given
+//! seed whatever the thread count. An object is annotated when at least [`MIN_PIXELS`] of it
+//! are visible; `difficult = 1` when its visible fraction is below one half (mostly occluded or
+//! truncated), `truncated = 1` when its box touches the image border. The split is 70/15/15 by
+//! image index order of a seeded shuffle.
+
+use crate::error::Result;
+use crate::output::write_rgb_png;
+use crate::scene::{CameraConfig, ObjectConfig, SceneConfig};
+use crate::world::{CameraId, World};
+use rand::seq::SliceRandom;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+use std::fmt::Write as _;
+use std::path::Path;
+use toml::Spanned;
+use vservo_vision::render::{DirectionalLight, Frame};
+
+/// Fewest visible pixels for an object to be annotated.
+pub const MIN_PIXELS: usize = 20;
+
+/// The classes placed on the table.
+pub const TABLE_CLASSES: &[&str] = &[
+    "bottle",
+    "tvmonitor",
+    "pottedplant",
+    "box",
+    "cylinder",
+    "sphere",
+];
+
+/// One annotated object.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Annotation {
+    /// Class name.
+    pub name: String,
+    /// `[xmin, ymin, xmax, ymax]`, 1-based inclusive pixels.
+    pub bndbox: [usize; 4],
+    /// Box touches the border.
+    pub truncated: bool,
+    /// Visible fraction below ½.
+    pub difficult: bool,
+}
+
+/// The random scene of image `index`.
+#[must_use]
+pub fn random_scene(seed: u64, index: u64) -> SceneConfig {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(index);
+    let mut scene = SceneConfig::default();
+    scene.objects.clear();
+    let t = scene.table.clone();
+    let n = rng.random_range(2..=5);
+    let colour = |rng: &mut ChaCha8Rng| {
+        [
+            rng.random_range(0.05..0.95),
+            rng.random_range(0.05..0.95),
+            rng.random_range(0.05..0.95),
+        ]
+    };
+    for k in 0..n {
+        let class = TABLE_CLASSES[rng.random_range(0..TABLE_CLASSES.len())];
+        let x = t.centre[0] + rng.random_range(-0.4..0.4) * (t.size[0] - 0.15);
+        let y = t.centre[1] + rng.random_range(-0.4..0.4) * (t.size[1] - 0.15);
+        let c = colour(&mut rng);
+        scene.objects.push(Spanned::new(
+            0..0,
+            ObjectConfig {
+                name: format!("{class}{k}"),
+                class: class.into(),
+                position: [x, y, t.height],
+                yaw: rng.random_range(-std::f64::consts::PI..std::f64::consts::PI),
+                scale: rng.random_range(0.85..1.15),
+                colour: Some(c),
+                texture: (rng.random_range(0.0..1.0) < 0.15).then(|| "checker".to_string()),
+                ..ObjectConfig::default()
+            },
+        ));
+    }
+    if rng.random_range(0.0..1.0) < 0.5 {
+        let side = if rng.random_range(0.0..1.0) < 0.5 {
+            1.0
+        } else {
+            -1.0
+        };
+        scene.objects.push(Spanned::new(
+            0..0,
+            ObjectConfig {
+                name: "chair".into(),
+                class: "chair".into(),
+                position: [
+                    t.centre[0] + rng.random_range(-0.3..0.3),
+                    side * (t.size[1] / 2.0 + rng.random_range(0.3..0.6)),
+                    0.0,
+                ],
+                yaw: rng.random_range(-std::f64::consts::PI..std::f64::consts::PI),
+                colour: Some(colour(&mut rng)),
+                ..ObjectConfig::default()
+            },
+        ));
+    }
+    let az: f64 = rng.random_range(-2.6..2.6);
+    let el: f64 = rng.random_range(0.35..1.1);
+    let dist = rng.random_range(1.2..2.4);
+    let target = [
+        t.centre[0] + rng.random_range(-0.15..0.15),
+        t.centre[1] + rng.random_range(-0.15..0.15),
+        t.height + 0.1,
+    ];
+    scene.side_camera = CameraConfig {
+        eye: Some([
+            target[0] + dist * el.cos() * az.cos(),
+            target[1] + dist * el.cos() * az.sin(),
+            target[2] + dist * el.sin(),
+        ]),
+        target: Some(target),
+        ..CameraConfig::default()
+    };
+    scene.lighting.ambient = rng.random_range(0.2..0.5);
+    scene.lighting.lights = vec![DirectionalLight {
+        direction: [
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-1.0..1.0),
+            -1.0,
+        ],
+        intensity: rng.random_range(0.5..0.9),
+    }];
+    // The arm stays out of the way (folded back) so it rarely hides the table.
+    scene.robot.q = [3.0, -0.6, 1.2, 0.0, 0.5, 0.0];
+    scene
+}
+
+fn xml_escape(s: &str) -> String {
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+}
+
+/// The VOC annotation XML of one image.
+#[must_use]
+pub fn annotation_xml(id: &str, width: usize, height: usize, objects: &[Annotation]) -> String {
+    let mut s = String::new();
+    let _ = write!(
+        s,
+        "<annotation>\n\t<folder>VOCvservo</folder>\n\t<filename>{id}.png</filename>\n\t<source>\n\t\t<database>vservo synthetic</database>\n\t</source>\n\t<size>\n\t\t<width>{width}</width>\n\t\t<height>{height}</height>\n\t\t<depth>3</depth>\n\t</size>\n\t<segmented>0</segmented>\n"
+    );
+    for o in objects {
+        let _ = write!(
+            s,
+            "\t<object>\n\t\t<name>{}</name>\n\t\t<pose>Unspecified</pose>\n\t\t<truncated>{}</truncated>\n\t\t<difficult>{}</difficult>\n\t\t<bndbox>\n\t\t\t<xmin>{}</xmin>\n\t\t\t<ymin>{}</ymin>\n\t\t\t<xmax>{}</xmax>\n\t\t\t<ymax>{}</ymax>\n\t\t</bndbox>\n\t</object>\n",
+            xml_escape(&o.name),
+            u8::from(o.truncated),
+            u8::from(o.difficult),
+            o.bndbox[0],
+            o.bndbox[1],
+            o.bndbox[2],
+            o.bndbox[3]
+        );
+    }
+    s.push_str("</annotation>\n");
+    s
+}
+
+/// Renders image `index` of the data set and its annotations.
+pub fn render_sample(seed: u64, index: u64) -> Result<(Frame, Vec<Annotation>)> {
+    let scene = random_scene(seed, index);
+    let mut world = World::new(scene, Path::new("random-scene.toml"), None)?;
+    let intr = world.intrinsics(CameraId::Side)?;
+    let mut frame = Frame::new(&intr);
+    world.render(CameraId::Side, &mut frame)?;
+    let truth = world.truth(CameraId::Side, &frame)?;
+    let (w, h) = (frame.width, frame.height);
+    let ann = truth
+        .iter()
+        .filter(|t| t.pixels >= MIN_PIXELS)
+        .filter_map(|t| {
+            let b = t.bbox?;
+            Some(Annotation {
+                name: t.class.clone(),
+                bndbox: [b[0] + 1, b[1] + 1, b[2] + 1, b[3] + 1],
+                truncated: b[0] == 0 || b[1] == 0 || b[2] + 1 == w || b[3] + 1 == h,
+                difficult: t.visible_fraction < 0.5,
+            })
+        })
+        .collect();
+    Ok((frame, ann))
+}
+
+/// Summary of a written data set.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct DatasetSummary {
+    /// Images written.
+    pub images: usize,
+    /// Objects annotated, per class.
+    pub objects: std::collections::BTreeMap<String, usize>,
+    /// Of those, marked difficult.
+    pub difficult: usize,
+    /// Split sizes (train, val, test).
+    pub split: [usize; 3],
+}
+
+/// Writes `images` images with `seed` under `dir`; `progress(done)` is called after each image.
+pub fn write_dataset(
+    dir: &Path,
+    images: usize,
+    seed: u64,
+    progress: &(dyn Fn(usize) + Sync),
+) -> Result<DatasetSummary> {
+    if images == 0 {
+        return Err(crate::Error::Invalid(
+            "the data set needs at least one image".into(),
+        ));
+    }
+    let done = std::sync::atomic::AtomicUsize::new(0);
+    let results: Vec<Result<Vec<Annotation>>> = (0..images)
+        .into_par_iter()
+        .map(|i| {
+            let (frame, ann) = render_sample(seed, i as u64)?;
+            let id = format!("{i:06}");
+            write_rgb_png(&dir.join("JPEGImages").join(format!("{id}.png")), &frame)?;
+            vservo_robot::io::write_atomic(
+                &dir.join("Annotations").join(format!("{id}.xml")),
+                annotation_xml(&id, frame.width, frame.height, &ann).as_bytes(),
+            )?;
+            progress(done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1);
+            Ok(ann)
+        })
+        .collect();
+    let mut summary = DatasetSummary {
+        images,
+        objects: Default::default(),
+        difficult: 0,
+        split: [0; 3],
+    };
+    for r in results {
+        for a in r? {
+            *summary.objects.entry(a.name.clone()).or_default() += 1;
+            summary.difficult += usize::from(a.difficult);
+        }
+    }
+    let mut order: Vec<usize> = (0..images).collect();
+    order.shuffle(&mut ChaCha8Rng::seed_from_u64(seed ^ 0x5EED_5917));
+    let n_train = images * 70 / 100;
+    let n_val = images * 15 / 100;
+    let parts = [
+        &order[..n_train],
+        &order[n_train..n_train + n_val],
+        &order[n_train + n_val..],
+    ];
+    for (name, (k, ids)) in ["train", "val", "test"]
+        .iter()
+        .zip(parts.iter().enumerate())
+    {
+        let mut ids = ids.to_vec();
+        ids.sort_unstable();
+        let text: String = ids.iter().map(|i| format!("{i:06}\n")).collect();
+        vservo_robot::io::write_atomic(
+            &dir.join("ImageSets")
+                .join("Main")
+                .join(format!("{name}.txt")),
+            text.as_bytes(),
+        )?;
+        summary.split[k] = ids.len();
+    }
+    Ok(summary)
+}

@@ -1,0 +1,259 @@
+//! `vservo sim …`: the embedded simulator.
+
+use crate::out;
+use anyhow::{Context, bail};
+use clap::{Subcommand, ValueEnum};
+use indicatif::{ProgressBar, ProgressStyle};
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+use vservo_robot::math::JointVec;
+use vservo_sim::{CameraId, SceneConfig, World, output, voc};
+use vservo_vision::render::Frame;
+
+/// A camera, for --camera.
+#[derive(Copy, Clone, Debug, ValueEnum)]
+pub enum CameraArg {
+    /// Eye-in-hand, on the flange.
+    Hand,
+    /// Fixed side camera.
+    Side,
+}
+
+impl From<CameraArg> for CameraId {
+    fn from(c: CameraArg) -> Self {
+        match c {
+            CameraArg::Hand => CameraId::Hand,
+            CameraArg::Side => CameraId::Side,
+        }
+    }
+}
+
+/// `vservo sim` subcommands.
+#[derive(Subcommand)]
+pub enum SimCommand {
+    /// Renders one RGB-D frame of a scene (the built-in one by default).
+    ///
+    /// Example: vservo sim render --camera side --out side.png --depth side-depth.png
+    Render {
+        /// Scene file (TOML); `vservo sim scene --out FILE` writes the default to start from.
+        #[arg(long)]
+        scene: Option<PathBuf>,
+        /// Joint angles q1,…,q6 (rad; degrees with --deg), instead of the scene's.
+        #[arg(long, allow_hyphen_values = true, value_name = "Q")]
+        q: Option<String>,
+        /// Angles in degrees.
+        #[arg(long)]
+        deg: bool,
+        /// Time at which moving objects are placed (s).
+        #[arg(long, default_value_t = 0.0)]
+        time: f64,
+        /// Which camera.
+        #[arg(long, value_enum, default_value = "hand")]
+        camera: CameraArg,
+        /// Colour image (PNG).
+        #[arg(long)]
+        out: PathBuf,
+        /// Depth image: 16-bit PNG in millimetres (0 = no return).
+        #[arg(long)]
+        depth: Option<PathBuf>,
+        /// Print the ground truth (boxes, visible fractions, poses) as JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Plays a scene for T seconds at the cameras' rate: frames of both views and an animated PNG.
+    Play {
+        /// Scene file (TOML); the built-in scene when absent.
+        #[arg(long)]
+        scene: Option<PathBuf>,
+        /// Duration (s).
+        #[arg(long, default_value_t = 3.0)]
+        seconds: f64,
+        /// Output folder: hand/NNNNN.png, side/NNNNN.png, play.png (APNG of both views).
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Writes a PASCAL VOC style detection data set of random workbench scenes.
+    Dataset {
+        /// Number of images.
+        #[arg(long, default_value_t = 500)]
+        images: usize,
+        /// Random seed (identical output for any thread count).
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Output folder (JPEGImages/, Annotations/, ImageSets/Main/).
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Writes the built-in scene as TOML, a starting point for your own.
+    Scene {
+        /// Output file.
+        #[arg(long)]
+        out: PathBuf,
+    },
+}
+
+fn load(scene: Option<&Path>) -> anyhow::Result<World> {
+    let trajectories = crate::cmd::plan_source();
+    Ok(match scene {
+        Some(p) => World::new(SceneConfig::from_file(p)?, p, Some(&trajectories))?,
+        None => World::default_world(Some(&trajectories))?,
+    })
+}
+
+/// Runs one `vservo sim` command.
+pub fn run(cmd: SimCommand) -> anyhow::Result<()> {
+    match cmd {
+        SimCommand::Render {
+            scene,
+            q,
+            deg,
+            time,
+            camera,
+            out: path,
+            depth,
+            json,
+        } => {
+            let mut world = load(scene.as_deref())?;
+            if let Some(q) = q {
+                let v = crate::args::floats(&q, 6, "--q")?;
+                let k = if deg { 1f64.to_radians() } else { 1.0 };
+                world
+                    .set_joints(&(JointVec::from_column_slice(&v) * k))
+                    .context("--q")?;
+            }
+            world.set_time(time)?;
+            let cam = CameraId::from(camera);
+            let mut frame = Frame::new(&world.intrinsics(cam)?);
+            world.render(cam, &mut frame)?;
+            output::write_rgb_png(&path, &frame)?;
+            if let Some(d) = &depth {
+                output::write_depth_png(d, &frame)?;
+            }
+            let truth = world.truth(cam, &frame)?;
+            if json {
+                #[derive(Serialize)]
+                struct R<'a> {
+                    camera: CameraId,
+                    time: f64,
+                    image: String,
+                    objects: &'a [vservo_sim::ObjectTruth],
+                }
+                return out::json(&R {
+                    camera: cam,
+                    time,
+                    image: path.display().to_string(),
+                    objects: &truth,
+                });
+            }
+            let mut s = format!(
+                "wrote {} ({}×{})\n",
+                path.display(),
+                frame.width,
+                frame.height
+            );
+            for t in &truth {
+                match t.bbox {
+                    Some(b) => {
+                        s += &format!(
+                            "  {:<12} {:<12} box [{}, {}, {}, {}] px, {:>5.1}% visible, Z {:.3} m\n",
+                            t.name,
+                            t.class,
+                            b[0],
+                            b[1],
+                            b[2],
+                            b[3],
+                            100.0 * t.visible_fraction,
+                            t.c_t_o[2]
+                        )
+                    }
+                    None => s += &format!("  {:<12} {:<12} not visible\n", t.name, t.class),
+                }
+            }
+            out::text(&s)
+        }
+        SimCommand::Play {
+            scene,
+            seconds,
+            out: dir,
+        } => {
+            if !(seconds > 0.0 && seconds.is_finite()) {
+                bail!("--seconds must be positive, got {seconds}");
+            }
+            let mut world = load(scene.as_deref())?;
+            let rate = world.config().hand_camera.rate_hz;
+            let n = (seconds * rate).round().max(1.0) as usize;
+            let bar = ProgressBar::new(n as u64).with_style(
+                ProgressStyle::with_template(
+                    "{spinner} rendering {pos}/{len} frames [{elapsed_precise}] {wide_bar}",
+                )
+                .unwrap_or_else(|_| ProgressStyle::default_bar()),
+            );
+            let mut hand = Frame::new(&world.intrinsics(CameraId::Hand)?);
+            let mut side = Frame::new(&world.intrinsics(CameraId::Side)?);
+            let mut anim = Vec::with_capacity(n);
+            let mut size = (0, 0);
+            for k in 0..n {
+                world.set_time(k as f64 / rate)?;
+                world.render(CameraId::Hand, &mut hand)?;
+                world.render(CameraId::Side, &mut side)?;
+                output::write_rgb_png(&dir.join("hand").join(format!("{k:05}.png")), &hand)?;
+                output::write_rgb_png(&dir.join("side").join(format!("{k:05}.png")), &side)?;
+                let (w, h, both) = output::side_by_side(&hand, &side);
+                let (hw, hh, small) = output::half(w, h, &both);
+                size = (hw, hh);
+                anim.push(small);
+                bar.inc(1);
+            }
+            bar.finish_and_clear();
+            output::write_apng(
+                &dir.join("play.png"),
+                size.0,
+                size.1,
+                &anim,
+                rate.round() as u16,
+            )?;
+            out::text(&format!(
+                "wrote {n} frames of each camera under {} and the animation {}\n",
+                dir.display(),
+                dir.join("play.png").display()
+            ))
+        }
+        SimCommand::Dataset {
+            images,
+            seed,
+            out: dir,
+        } => {
+            if images == 0 {
+                bail!("--images must be at least 1");
+            }
+            let bar = ProgressBar::new(images as u64).with_style(
+                ProgressStyle::with_template("{spinner} rendering {pos}/{len} images [{elapsed_precise}, eta {eta}] {wide_bar}").unwrap_or_else(|_| ProgressStyle::default_bar()),
+            );
+            let summary = voc::write_dataset(&dir, images, seed, &|_| bar.inc(1))?;
+            bar.finish_and_clear();
+            vservo_robot::io::write_atomic(
+                &dir.join("summary.json"),
+                serde_json::to_string_pretty(&summary)?.as_bytes(),
+            )?;
+            let per: Vec<String> = summary
+                .objects
+                .iter()
+                .map(|(k, v)| format!("{k} {v}"))
+                .collect();
+            out::text(&format!(
+                "wrote {} images to {} (train/val/test {}/{}/{}); objects: {}; difficult {}\n",
+                summary.images,
+                dir.display(),
+                summary.split[0],
+                summary.split[1],
+                summary.split[2],
+                per.join(", "),
+                summary.difficult
+            ))
+        }
+        SimCommand::Scene { out: path } => {
+            vservo_robot::io::write_atomic(&path, SceneConfig::default().to_toml()?.as_bytes())?;
+            out::text(&format!("wrote {}\n", path.display()))
+        }
+    }
+}

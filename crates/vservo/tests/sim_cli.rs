@@ -1,0 +1,97 @@
+#![allow(clippy::unwrap_used, clippy::expect_used)] // test helpers may panic
+
+//! End-to-end tests of `vservo sim …`.
+
+use std::process::{Command, Output};
+
+fn vservo(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_vservo"))
+        .args(args)
+        .output()
+        .expect("vservo runs")
+}
+
+fn tmp(name: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("vservo-simcli-{}-{name}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+#[test]
+fn render_writes_png_depth_and_truth() {
+    let d = tmp("render");
+    let (rgb, depth) = (d.join("side.png"), d.join("depth.png"));
+    let o = vservo(&[
+        "sim",
+        "render",
+        "--camera",
+        "side",
+        "--out",
+        rgb.to_str().unwrap(),
+        "--depth",
+        depth.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert!(
+        v["objects"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|o| o["bbox"].is_array())
+    );
+    let img = image::open(&rgb).unwrap();
+    assert_eq!((img.width(), img.height()), (640, 480));
+    let dimg = image::open(&depth).unwrap();
+    assert!(matches!(dimg.color(), image::ColorType::L16));
+    std::fs::remove_dir_all(&d).unwrap();
+}
+
+#[test]
+fn scene_file_round_trip_and_play() {
+    let d = tmp("play");
+    let scene = d.join("scene.toml");
+    assert!(
+        vservo(&["sim", "scene", "--out", scene.to_str().unwrap()])
+            .status
+            .success()
+    );
+    let o = vservo(&[
+        "sim",
+        "play",
+        "--scene",
+        scene.to_str().unwrap(),
+        "--seconds",
+        "0.1",
+        "--out",
+        d.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(d.join("hand/00000.png").is_file() && d.join("side/00002.png").is_file());
+    let apng = std::fs::read(d.join("play.png")).unwrap();
+    assert!(apng.windows(4).any(|w| w == b"acTL"), "an animated PNG");
+    std::fs::remove_dir_all(&d).unwrap();
+}
+
+#[test]
+fn bad_scene_is_one_line_with_file_and_line() {
+    let d = tmp("bad");
+    let scene = d.join("bad.toml");
+    std::fs::write(&scene, "[robot]\nq = [0, 0, 0]\n").unwrap();
+    let o = vservo(&[
+        "sim",
+        "render",
+        "--scene",
+        scene.to_str().unwrap(),
+        "--out",
+        d.join("x.png").to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        e.contains("bad.toml:2") && e.trim_end().lines().count() == 1,
+        "{e}"
+    );
+    std::fs::remove_dir_all(&d).unwrap();
+}
