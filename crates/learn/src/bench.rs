@@ -28,7 +28,7 @@ pub struct BenchConfig {
     pub data: DataConfig,
     /// Training options shared by all models (`seed` and `checkpoint` are set per run).
     pub train: TrainConfig,
-    /// Models (default: all eight, window/horizon taken from `data`).
+    /// Models (default: all eight; window, horizon and input width are taken from `data`).
     pub models: Vec<ModelConfig>,
     /// Seeds (default 0, 1, 2).
     pub seeds: Vec<u64>,
@@ -131,7 +131,7 @@ pub struct BenchRun {
     pub report: EvalReport,
 }
 
-/// Everything [`bench`] produced.
+/// Everything [`bench()`] produced.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct BenchReport {
     /// The configuration.
@@ -212,10 +212,7 @@ pub fn bench(
     let mut runs = Vec::with_capacity(total);
     let mut stopped = false;
     'outer: for (mi, m) in cfg.models.iter().enumerate() {
-        let m = m
-            .clone()
-            .with_window(cfg.data.window)
-            .with_horizon(cfg.data.horizon);
+        let m = m.for_data(&cfg.data);
         let name = m.name();
         for (si, &seed) in cfg.seeds.iter().enumerate() {
             if hook(&BenchProgress::Run {

@@ -9,8 +9,9 @@
 //! - split by trajectory, 70/10/20 by default, seeded ([`split_by_trajectory`]); never by row;
 //! - a sample is anchored at step `t`: the history `p(t−W+1) … p(t)` (optionally with Gaussian
 //!   measurement noise of σ mm) and the clean future `p(t+1) … p(t+H)`;
-//! - network inputs per history step are 6 features: the standardised absolute position
-//!   `(p − μ_p)/σ_p` and the standardised offset from the anchor `(p − p(t))/σ_rel`;
+//! - network inputs per history step are the standardised offset from the anchor
+//!   `(p − p(t))/σ_rel` (3 features) preceded, when `absolute_inputs` is on (default), by the
+//!   standardised absolute position `(p − μ_p)/σ_p` (6 features in all);
 //! - targets are `d_h = p(t+h) − p(t)` (default) or `p(t+h)` ([`TargetKind`]), standardised
 //!   per horizon and axis: `(d_h − μ_h)/σ_h`. All statistics are fitted on train windows only
 //!   and stored with the model ([`Standardizer`]).
@@ -408,6 +409,8 @@ pub struct DataConfig {
     pub via: ViaRule,
     /// Seed of the measurement noise (default 7).
     pub noise_seed: u64,
+    /// Feed absolute positions besides anchor offsets (default true).
+    pub absolute_inputs: bool,
 }
 
 impl Default for DataConfig {
@@ -421,11 +424,18 @@ impl Default for DataConfig {
             split: SplitConfig::default(),
             via: ViaRule::default(),
             noise_seed: 7,
+            absolute_inputs: true,
         }
     }
 }
 
 impl DataConfig {
+    /// Input features per history step: 6, or 3 without absolute inputs.
+    #[must_use]
+    pub fn d_input(&self) -> usize {
+        if self.absolute_inputs { 6 } else { 3 }
+    }
+
     /// Range checks: `W ≥ 3` (the constant-acceleration baseline needs 3), `H ≥ 1`,
     /// stride ≥ 1, noise ≥ 0.
     pub fn validate(&self) -> Result<()> {
@@ -465,6 +475,8 @@ pub struct Standardizer {
     pub target_std: Vec<[f64; 3]>,
     /// Target kind the target statistics refer to.
     pub target: TargetKind,
+    /// Whether inputs include absolute positions.
+    pub absolute_inputs: bool,
 }
 
 /// Windows of one split part. Flat row-major arrays; `N` windows.
@@ -611,7 +623,7 @@ fn mean_std(vals: impl Iterator<Item = [f64; 3]>) -> ([f64; 3], [f64; 3]) {
 
 impl Standardizer {
     /// Fit on training windows.
-    pub fn fit(train: &WindowSet, kind: TargetKind) -> Result<Self> {
+    pub fn fit(train: &WindowSet, kind: TargetKind, absolute_inputs: bool) -> Result<Self> {
         if train.is_empty() {
             return Err(Error::Dataset(
                 "no training windows (trajectories shorter than W + H?)".into(),
@@ -639,19 +651,29 @@ impl Standardizer {
             target_mean,
             target_std,
             target: kind,
+            absolute_inputs,
         })
     }
 
-    /// Network inputs for all windows: `[N, W, 6]` flattened.
+    /// Input features per step (6 or 3).
+    #[must_use]
+    pub fn d_input(&self) -> usize {
+        if self.absolute_inputs { 6 } else { 3 }
+    }
+
+    /// Network inputs for all windows: `[N, W, d_input]` flattened.
     #[must_use]
     pub fn inputs(&self, ws: &WindowSet) -> Vec<f32> {
-        let mut out = Vec::with_capacity(ws.len() * ws.window * 6);
+        let mut out = Vec::with_capacity(ws.len() * ws.window * self.d_input());
         for i in 0..ws.len() {
             let a = ws.anchor(i);
             for p in ws.history(i) {
                 let z = [0, 1, 2].map(|ax| (p[ax] - self.pos_mean[ax]) / self.pos_std[ax]);
                 let r = [0, 1, 2].map(|ax| (p[ax] - a[ax]) / self.rel_std[ax]);
-                out.extend(z.iter().chain(&r).map(|&v| v as f32));
+                if self.absolute_inputs {
+                    out.extend(z.map(|v| v as f32));
+                }
+                out.extend(r.map(|v| v as f32));
             }
         }
         out
@@ -729,7 +751,7 @@ pub fn prepare(ds: &Dataset, cfg: &DataConfig) -> Result<Prepared> {
             "validation or test part has no windows".into(),
         ));
     }
-    let standardizer = Standardizer::fit(&train, cfg.target)?;
+    let standardizer = Standardizer::fit(&train, cfg.target, cfg.absolute_inputs)?;
     Ok(Prepared {
         config: cfg.clone(),
         dt,

@@ -271,24 +271,24 @@ impl KanLinear {
         let [b, n_in] = x.dims();
         let grid = self.grid.val();
         let n = grid.dims()[1];
-        let g = grid.unsqueeze_dim::<3>(0).expand([b, n_in, n]);
-        let xe = x.unsqueeze_dim::<3>(2).expand([b, n_in, n]);
+        // Knot-only terms stay [1, in, ·] and broadcast over the batch.
+        let g = grid.unsqueeze_dim::<3>(0);
+        let x = x.unsqueeze_dim::<3>(2); // [b, in, 1]
         let k0 = n - 1;
-        let xk = xe.clone().narrow(2, 0, k0);
-        let mut bases = xk
+        let xe = x.clone().expand([b, n_in, k0]);
+        let mut bases = xe
             .clone()
-            .greater_equal(g.clone().narrow(2, 0, k0))
-            .bool_and(xk.lower(g.clone().narrow(2, 1, k0)))
+            .greater_equal(g.clone().narrow(2, 0, k0).expand([b, n_in, k0]))
+            .bool_and(xe.lower(g.clone().narrow(2, 1, k0).expand([b, n_in, k0])))
             .float();
         for k in 1..=self.spline_order {
             let m = n - k - 1;
-            let xk = xe.clone().narrow(2, 0, m);
             let g_lo = g.clone().narrow(2, 0, m);
-            let g_k = g.clone().narrow(2, k, m);
             let g_k1 = g.clone().narrow(2, k + 1, m);
-            let g_1 = g.clone().narrow(2, 1, m);
-            let left = (xk.clone() - g_lo.clone()) / (g_k - g_lo) * bases.clone().narrow(2, 0, m);
-            let right = (g_k1.clone() - xk) / (g_k1 - g_1) * bases.narrow(2, 1, m);
+            let inv_l = (g.clone().narrow(2, k, m) - g_lo.clone()).recip();
+            let inv_r = (g_k1.clone() - g.clone().narrow(2, 1, m)).recip();
+            let left = (x.clone() - g_lo) * inv_l * bases.clone().narrow(2, 0, m);
+            let right = (g_k1 - x.clone()) * inv_r * bases.narrow(2, 1, m);
             bases = left + right;
         }
         bases

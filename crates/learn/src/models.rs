@@ -156,6 +156,15 @@ impl ModelConfig {
         }
     }
 
+    /// Copy with window, horizon and input width taken from the data options.
+    #[must_use]
+    pub fn for_data(&self, data: &crate::data::DataConfig) -> Self {
+        self.clone()
+            .with_window(data.window)
+            .with_horizon(data.horizon)
+            .with_d_input(data.d_input())
+    }
+
     /// All eight models with default sizes.
     #[must_use]
     pub fn all() -> Vec<Self> {

@@ -244,6 +244,7 @@ pub(crate) struct HostSet {
     pub n: usize,
     pub w: usize,
     pub h: usize,
+    pub d: usize,
 }
 
 impl HostSet {
@@ -254,11 +255,12 @@ impl HostSet {
             n: ws.len(),
             w: ws.window,
             h: ws.horizon,
+            d: st.d_input(),
         }
     }
 
     pub(crate) fn batch(&self, idx: &[usize], device: &Device) -> (Tensor<3>, Tensor<3>) {
-        let (fx, fy) = (self.w * 6, self.h * 3);
+        let (fx, fy) = (self.w * self.d, self.h * 3);
         let mut x = Vec::with_capacity(idx.len() * fx);
         let mut y = Vec::with_capacity(idx.len() * fy);
         for &i in idx {
@@ -267,7 +269,7 @@ impl HostSet {
         }
         let b = idx.len();
         (
-            Tensor::from_data(TensorData::new(x, [b, self.w, 6]), device),
+            Tensor::from_data(TensorData::new(x, [b, self.w, self.d]), device),
             Tensor::from_data(TensorData::new(y, [b, self.h, 3]), device),
         )
     }
@@ -415,11 +417,17 @@ pub fn train(
 ) -> Result<TrainedModel> {
     cfg.validate()?;
     model_cfg.validate()?;
-    if model_cfg.window != prep.config.window || model_cfg.horizon != prep.config.horizon {
+    if model_cfg.window != prep.config.window
+        || model_cfg.horizon != prep.config.horizon
+        || model_cfg.d_input != prep.standardizer.d_input()
+    {
         return Err(Error::InvalidConfig {
-            field: "model window/horizon",
-            value: format!("{}/{}", model_cfg.window, model_cfg.horizon),
-            expected: "equal to the data config's window/horizon",
+            field: "model window/horizon/d_input",
+            value: format!(
+                "{}/{}/{}",
+                model_cfg.window, model_cfg.horizon, model_cfg.d_input
+            ),
+            expected: "equal to the data's (use ModelConfig::for_data)",
         });
     }
     let ad = device.clone().autodiff();

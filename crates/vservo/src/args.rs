@@ -27,7 +27,6 @@ pub fn floats(s: &str, n: usize, what: &str) -> anyhow::Result<Vec<f64>> {
 }
 
 /// A value parser for clap: a positive finite number.
-#[allow(dead_code)] // used by the plan and servo commands
 pub fn positive(s: &str) -> Result<f64, String> {
     match s.parse::<f64>() {
         Ok(v) if v.is_finite() && v > 0.0 => Ok(v),

@@ -28,6 +28,9 @@ enum Command {
     /// The arm: forward and inverse kinematics, Jacobians, workspace, URDF.
     #[command(subcommand)]
     Robot(cmd::robot::RobotCommand),
+    /// Image-based visual servoing: ViSP's four-point scene, free-flying or on the arm.
+    #[command(subcommand)]
+    Servo(cmd::servo::ServoCommand),
     /// The embedded simulator: rendered RGB-D views, scenes, synthetic VOC detection data.
     #[command(subcommand)]
     Sim(cmd::sim::SimCommand),
@@ -36,6 +39,7 @@ enum Command {
 fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Robot(c) => cmd::robot::run(c),
+        Command::Servo(c) => cmd::servo::run(c),
         Command::Sim(c) => cmd::sim::run(c),
     }
 }

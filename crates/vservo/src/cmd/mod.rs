@@ -1,6 +1,7 @@
 //! One module per command group; each turns its clap structs into library calls.
 
 pub mod robot;
+pub mod servo;
 pub mod sim;
 
 /// The planner's trajectories as target motions for the simulator: seed → (period, flange

@@ -1,0 +1,495 @@
+//! `vservo servo …`: the IBVS law on ViSP's four-point scene, free-flying or on the arm.
+
+use crate::args::{floats, positive};
+use crate::out;
+use anyhow::bail;
+use clap::{Args, Subcommand, ValueEnum};
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+use vservo_plot::{Panel, Series, figure};
+use vservo_robot::math::JointVec;
+use vservo_servo::gain::Gain;
+use vservo_servo::scenario::PoseSpec;
+use vservo_servo::scenario::arm::{ArmRun, ArmScenarioConfig, run_arm, run_arm_seeded};
+use vservo_servo::scenario::four_points::{FourPointsConfig, FourPointsRun, run_four_points};
+use vservo_servo::task::InteractionKind;
+
+/// Interaction matrix choice.
+#[derive(Copy, Clone, Debug, ValueEnum)]
+pub enum InteractionArg {
+    /// L(s), from the current features.
+    Current,
+    /// L(s*), from the desired features (ViSP's default).
+    Desired,
+    /// ½(L(s) + L(s*)).
+    Mean,
+}
+
+impl From<InteractionArg> for InteractionKind {
+    fn from(i: InteractionArg) -> Self {
+        match i {
+            InteractionArg::Current => InteractionKind::Current,
+            InteractionArg::Desired => InteractionKind::Desired,
+            InteractionArg::Mean => InteractionKind::Mean,
+        }
+    }
+}
+
+/// The law's settings, shared by both scenes.
+#[derive(Args, Debug, Clone)]
+pub struct LawArgs {
+    /// Interaction matrix: current (the ViSP tutorial's), desired or mean.
+    #[arg(long, value_enum)]
+    interaction: Option<InteractionArg>,
+    /// Constant gain λ (1/s).
+    #[arg(long, value_parser = positive, conflicts_with = "adaptive", allow_negative_numbers = true)]
+    lambda: Option<f64>,
+    /// ViSP's adaptive gain λ0,λ∞,λ'0 (e.g. 4,0.4,30).
+    #[arg(long, value_name = "L0,LINF,SLOPE0")]
+    adaptive: Option<String>,
+    /// Continuous start (Mansard): subtract λ L⁺e(0) e^(−μt), with this μ (1/s).
+    #[arg(long, value_parser = positive, value_name = "MU")]
+    continuous: Option<f64>,
+    /// Iterations to run (a cap when --until is given).
+    #[arg(long)]
+    iterations: Option<usize>,
+    /// Stop when ‖e‖₂ falls below EPS.
+    #[arg(long, value_parser = positive, value_name = "EPS")]
+    until: Option<f64>,
+    /// Per iteration, one line of JSON; then a summary line.
+    #[arg(long)]
+    json: bool,
+    /// Write PNG plots (image-plane trajectories, ‖e‖, v) into this folder.
+    #[arg(long, value_name = "DIR")]
+    plot: Option<PathBuf>,
+}
+
+impl LawArgs {
+    fn gain(&self) -> anyhow::Result<Option<Gain>> {
+        if let Some(a) = &self.adaptive {
+            let v = floats(a, 3, "--adaptive")?;
+            let g = Gain::adaptive(v[0], v[1], v[2]);
+            g.validate()?;
+            return Ok(Some(g));
+        }
+        Ok(self.lambda.map(|lambda| Gain::Constant { lambda }))
+    }
+}
+
+/// `vservo servo` subcommands.
+#[derive(Subcommand)]
+pub enum ServoCommand {
+    /// ViSP's tutorial-ibvs-4pts on a free-flying camera: prints ‖e‖, e and v per iteration.
+    ///
+    /// Defaults are the tutorial's: current interaction matrix, λ = 0.5, Δt = 0.04 s,
+    /// cMo = 0.15,-0.1,1,10,-10,50 and cdMo = 0,0,0.75,0,0,0 (θu in degrees).
+    /// Example: vservo servo four-points --until 1e-6 --plot out/4pts
+    FourPoints {
+        #[command(flatten)]
+        law: LawArgs,
+        /// Initial object pose in the camera frame tx,ty,tz,tux,tuy,tuz (m, degrees).
+        #[arg(long = "cMo", allow_hyphen_values = true, value_name = "POSE")]
+        c_m_o: Option<String>,
+        /// Desired object pose in the camera frame (m, degrees).
+        #[arg(long = "cdMo", allow_hyphen_values = true, value_name = "POSE")]
+        cd_m_o: Option<String>,
+        /// Sampling period (s).
+        #[arg(long, value_parser = positive, default_value_t = 0.04, allow_negative_numbers = true)]
+        dt: f64,
+    },
+    /// The same four points seen by the camera on the ER20 flange, servoed through joint
+    /// velocities (limits, singularity slow-down). Reports convergence, limits and κ(J).
+    ///
+    /// Example: vservo servo arm --seed 3 --plot out/arm;  vservo servo arm --runs 100
+    Arm {
+        #[command(flatten)]
+        law: LawArgs,
+        /// Seed of the random feasible start.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Start configuration q1,…,q6 (rad) instead of a random one.
+        #[arg(long, allow_hyphen_values = true, value_name = "Q")]
+        q: Option<String>,
+        /// Run this many seeded starts (seed, seed+1, …) and print one summary.
+        #[arg(long)]
+        runs: Option<usize>,
+    },
+}
+
+fn pose_spec(s: &str, what: &str) -> anyhow::Result<PoseSpec> {
+    let v = floats(s, 6, what)?;
+    Ok(PoseSpec::from_deg([v[0], v[1], v[2]], [v[3], v[4], v[5]]))
+}
+
+fn fmt_vec(v: &[f64]) -> String {
+    v.iter()
+        .map(|x| format!("{x:>10.6}"))
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
+/// Runs one `vservo servo` command.
+pub fn run(cmd: ServoCommand) -> anyhow::Result<()> {
+    match cmd {
+        ServoCommand::FourPoints {
+            law,
+            c_m_o,
+            cd_m_o,
+            dt,
+        } => {
+            let mut cfg = FourPointsConfig::default();
+            if let Some(i) = law.interaction {
+                cfg.law.interaction = i.into();
+            }
+            if let Some(g) = law.gain()? {
+                cfg.law.gain = g;
+            }
+            cfg.law.continuous_mu = law.continuous;
+            cfg.robot.dt = dt;
+            if let Some(p) = &c_m_o {
+                cfg.c_m_o = pose_spec(p, "--cMo")?;
+            }
+            if let Some(p) = &cd_m_o {
+                cfg.cd_m_o = pose_spec(p, "--cdMo")?;
+            }
+            if let Some(eps) = law.until {
+                cfg.converged_below = eps;
+                cfg.stop_when_converged = true;
+                cfg.iterations = law.iterations.unwrap_or(100_000);
+            } else if let Some(n) = law.iterations {
+                cfg.iterations = n;
+            }
+            if cfg.iterations == 0 {
+                bail!("--iterations must be at least 1");
+            }
+            let run = run_four_points(&cfg)?;
+            print_four_points(&run, law.json)?;
+            if let Some(dir) = &law.plot {
+                plot_four_points(dir, &run, cfg.robot.dt)?;
+            }
+            Ok(())
+        }
+        ServoCommand::Arm { law, seed, q, runs } => {
+            let mut cfg = ArmScenarioConfig::default();
+            if let Some(i) = law.interaction {
+                cfg.law.interaction = i.into();
+            }
+            if let Some(g) = law.gain()? {
+                cfg.law.gain = g;
+            }
+            cfg.law.continuous_mu = law.continuous;
+            if let Some(eps) = law.until {
+                cfg.converged_below = eps;
+            }
+            if let Some(n) = law.iterations {
+                if n == 0 {
+                    bail!("--iterations must be at least 1");
+                }
+                cfg.iterations = n;
+            }
+            if let Some(n) = runs {
+                return campaign(&cfg, seed, n, law.json);
+            }
+            let run = match &q {
+                Some(q) => run_arm(&cfg, &JointVec::from_column_slice(&floats(q, 6, "--q")?))?,
+                None => run_arm_seeded(&cfg, seed)?,
+            };
+            print_arm(&run, law.json)?;
+            if let Some(dir) = &law.plot {
+                plot_arm(dir, &run, cfg.arm.dt)?;
+            }
+            Ok(())
+        }
+    }
+}
+
+fn print_four_points(run: &FourPointsRun, json: bool) -> anyhow::Result<()> {
+    #[derive(Serialize)]
+    struct Summary {
+        iterations: usize,
+        first_converged: Option<usize>,
+        final_norm_e: f64,
+        saturated_iterations: usize,
+    }
+    let summary = Summary {
+        iterations: run.records.len(),
+        first_converged: run.first_converged,
+        final_norm_e: run.final_norm_e,
+        saturated_iterations: run.saturated_iterations,
+    };
+    let mut s = String::new();
+    if json {
+        for r in &run.records {
+            s += &serde_json::to_string(r)?;
+            s.push('\n');
+        }
+        s += &serde_json::to_string(&summary)?;
+        s.push('\n');
+        return out::text(&s);
+    }
+    s += "iter      ‖e‖  e (x0 y0 … x3 y3) | v (vx vy vz wx wy wz, m/s rad/s)\n";
+    for r in &run.records {
+        s += &format!(
+            "{:>4} {:.3e}  {} | {}\n",
+            r.iter,
+            r.norm_e,
+            fmt_vec(&r.e),
+            fmt_vec(&r.v)
+        );
+    }
+    s += &format!(
+        "{} iterations; {}; final ‖e‖ = {:.3e}; {} saturated\n",
+        summary.iterations,
+        summary
+            .first_converged
+            .map_or("‖e‖ threshold not reached".into(), |k| format!(
+                "‖e‖ below the threshold first at iteration {k}"
+            )),
+        summary.final_norm_e,
+        summary.saturated_iterations
+    );
+    out::text(&s)
+}
+
+fn plot_four_points(dir: &Path, run: &FourPointsRun, dt: f64) -> anyhow::Result<()> {
+    let pixels: Vec<Vec<[f64; 2]>> = run.records.iter().map(|r| r.pixels.clone()).collect();
+    let norms: Vec<(f64, f64)> = run.records.iter().map(|r| (r.t, r.norm_e)).collect();
+    let v: Vec<[f64; 6]> = run.records.iter().map(|r| r.v).collect();
+    common_plots(dir, &pixels, &norms, &v, dt, "free-flying camera")?;
+    out::text(&format!("plots in {}\n", dir.display()))
+}
+
+fn common_plots(
+    dir: &Path,
+    pixels: &[Vec<[f64; 2]>],
+    norms: &[(f64, f64)],
+    v: &[[f64; 6]],
+    dt: f64,
+    what: &str,
+) -> anyhow::Result<()> {
+    let n_points = pixels.first().map_or(0, Vec::len);
+    let mut image = Panel::new(
+        "image-plane trajectories (○ start, × end)",
+        "u (px)",
+        "v (px)",
+    )
+    .equal_axes()
+    .flip_y();
+    for k in 0..n_points {
+        image = image.with(Series::path(
+            format!("point {k}"),
+            pixels.iter().map(|p| (p[k][0], p[k][1])).collect(),
+        ));
+    }
+    figure(
+        &dir.join("image_plane.png"),
+        &format!("IBVS, {what}: image plane"),
+        &[image],
+        1,
+        (720, 560),
+    )?;
+    let err = Panel::new("‖e‖ (log scale)", "t (s)", "‖e‖")
+        .with(Series::line("‖e‖", norms.to_vec()))
+        .log_y();
+    figure(
+        &dir.join("error.png"),
+        &format!("IBVS, {what}: error norm"),
+        &[err],
+        1,
+        (720, 420),
+    )?;
+    let names = [
+        "vx (m/s)",
+        "vy (m/s)",
+        "vz (m/s)",
+        "ωx (rad/s)",
+        "ωy (rad/s)",
+        "ωz (rad/s)",
+    ];
+    let mut lin = Panel::new("translational velocity", "t (s)", "m/s");
+    let mut ang = Panel::new("rotational velocity", "t (s)", "rad/s");
+    for (k, name) in names.iter().enumerate() {
+        let series = Series::line(
+            *name,
+            v.iter()
+                .enumerate()
+                .map(|(i, x)| (i as f64 * dt, x[k]))
+                .collect(),
+        );
+        if k < 3 {
+            lin = lin.with(series);
+        } else {
+            ang = ang.with(series);
+        }
+    }
+    figure(
+        &dir.join("velocity.png"),
+        &format!("IBVS, {what}: camera velocity"),
+        &[lin, ang],
+        2,
+        (640, 420),
+    )?;
+    Ok(())
+}
+
+fn print_arm(run: &ArmRun, json: bool) -> anyhow::Result<()> {
+    #[derive(Serialize)]
+    struct Summary<'a> {
+        q_start: [f64; 6],
+        converged: bool,
+        first_converged: Option<usize>,
+        iterations: usize,
+        final_norm_e: f64,
+        limit_scaled_iterations: usize,
+        singularity_scaled_iterations: usize,
+        min_condition: f64,
+        max_condition: f64,
+        always_visible: bool,
+        q_final: Option<&'a [f64; 6]>,
+    }
+    let summary = Summary {
+        q_start: run.q_start,
+        converged: run.converged,
+        first_converged: run.first_converged,
+        iterations: run.iterations,
+        final_norm_e: run.final_norm_e,
+        limit_scaled_iterations: run.limit_scaled_iterations,
+        singularity_scaled_iterations: run.singularity_scaled_iterations,
+        min_condition: run.min_condition,
+        max_condition: run.max_condition,
+        always_visible: run.always_visible,
+        q_final: run.records.last().map(|r| &r.q),
+    };
+    let mut s = String::new();
+    if json {
+        for r in &run.records {
+            s += &serde_json::to_string(r)?;
+            s.push('\n');
+        }
+        s += &serde_json::to_string(&summary)?;
+        s.push('\n');
+        return out::text(&s);
+    }
+    s += "iter      ‖e‖    κ(J)  q̇ (rad/s)\n";
+    for r in &run.records {
+        s += &format!(
+            "{:>4} {:.3e} {:>7.2}  {}\n",
+            r.iter,
+            r.norm_e,
+            r.condition,
+            fmt_vec(&r.q_dot)
+        );
+    }
+    s += &format!(
+        "start q = [{}]\n{} after {} iterations (final ‖e‖ = {:.3e}); command scaled by joint limits in {} iterations, by the singularity stage in {}; κ(J) {:.2} … {:.2}; points {} visible\n",
+        fmt_vec(&run.q_start),
+        if run.converged {
+            "converged"
+        } else {
+            "NOT converged"
+        },
+        run.iterations,
+        run.final_norm_e,
+        run.limit_scaled_iterations,
+        run.singularity_scaled_iterations,
+        run.min_condition,
+        run.max_condition,
+        if run.always_visible {
+            "always"
+        } else {
+            "not always"
+        }
+    );
+    out::text(&s)
+}
+
+fn plot_arm(dir: &Path, run: &ArmRun, dt: f64) -> anyhow::Result<()> {
+    let pixels: Vec<Vec<[f64; 2]>> = run.records.iter().map(|r| r.pixels.clone()).collect();
+    let norms: Vec<(f64, f64)> = run.records.iter().map(|r| (r.t, r.norm_e)).collect();
+    let v: Vec<[f64; 6]> = run.records.iter().map(|r| r.camera_twist).collect();
+    common_plots(dir, &pixels, &norms, &v, dt, "eye-in-hand ER20")?;
+    let mut q = Panel::new("joint positions", "t (s)", "rad");
+    let mut qd = Panel::new("joint velocities", "t (s)", "rad/s");
+    for k in 0..6 {
+        q = q.with(Series::line(
+            format!("q{}", k + 1),
+            run.records.iter().map(|r| (r.t, r.q[k])).collect(),
+        ));
+        qd = qd.with(Series::line(
+            format!("q̇{}", k + 1),
+            run.records.iter().map(|r| (r.t, r.q_dot[k])).collect(),
+        ));
+    }
+    let cond =
+        Panel::new("condition number of the camera Jacobian", "t (s)", "κ").with(Series::line(
+            "κ(J)",
+            run.records.iter().map(|r| (r.t, r.condition)).collect(),
+        ));
+    figure(
+        &dir.join("joints.png"),
+        "IBVS, eye-in-hand ER20: joints",
+        &[q, qd, cond],
+        3,
+        (560, 420),
+    )?;
+    out::text(&format!("plots in {}\n", dir.display()))
+}
+
+fn campaign(cfg: &ArmScenarioConfig, seed: u64, n: usize, json: bool) -> anyhow::Result<()> {
+    if n == 0 {
+        bail!("--runs must be at least 1");
+    }
+    #[derive(Serialize, Default)]
+    struct Campaign {
+        runs: usize,
+        converged: usize,
+        always_visible: usize,
+        limit_scaled_runs: usize,
+        singularity_scaled_runs: usize,
+        mean_iterations: f64,
+        max_iterations: usize,
+        max_condition: f64,
+        failed_seeds: Vec<u64>,
+    }
+    let mut c = Campaign {
+        runs: n,
+        ..Campaign::default()
+    };
+    let mut total = 0usize;
+    for k in 0..n as u64 {
+        let r = run_arm_seeded(cfg, seed + k)?;
+        if r.converged {
+            c.converged += 1;
+        } else {
+            c.failed_seeds.push(seed + k);
+        }
+        c.always_visible += usize::from(r.always_visible);
+        c.limit_scaled_runs += usize::from(r.limit_scaled_iterations > 0);
+        c.singularity_scaled_runs += usize::from(r.singularity_scaled_iterations > 0);
+        total += r.iterations;
+        c.max_iterations = c.max_iterations.max(r.iterations);
+        c.max_condition = c.max_condition.max(r.max_condition);
+    }
+    c.mean_iterations = total as f64 / n as f64;
+    if json {
+        return out::json(&c);
+    }
+    out::text(&format!(
+        "{} seeded starts ({}…{}): {} converged, {} with every point always visible; mean {:.1} iterations, worst {}; command scaled by joint limits in {} runs, by the singularity stage in {}; max κ(J) {:.2}{}\n",
+        n,
+        seed,
+        seed + n as u64 - 1,
+        c.converged,
+        c.always_visible,
+        c.mean_iterations,
+        c.max_iterations,
+        c.limit_scaled_runs,
+        c.singularity_scaled_runs,
+        c.max_condition,
+        if c.failed_seeds.is_empty() {
+            String::new()
+        } else {
+            format!("; failed seeds {:?}", c.failed_seeds)
+        }
+    ))
+}
