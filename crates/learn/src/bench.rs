@@ -138,6 +138,8 @@ pub struct BenchReport {
     pub config: BenchConfig,
     /// Trajectories per split part (train, val, test) and windows per part.
     pub sizes: [usize; 6],
+    /// The trajectory split (indices into the dataset).
+    pub split: crate::data::Split,
     /// Aggregated rows, baselines first.
     pub rows: Vec<BenchRow>,
     /// Baseline evaluations.
@@ -278,6 +280,7 @@ pub fn bench(
             prep.val.len(),
             prep.test.len(),
         ],
+        split: prep.split.clone(),
         rows,
         baselines,
         runs,

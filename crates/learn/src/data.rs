@@ -16,7 +16,7 @@
 //!   per horizon and axis: `(d_h − μ_h)/σ_h`. All statistics are fitted on train windows only
 //!   and stored with the model ([`Standardizer`]).
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
@@ -732,8 +732,6 @@ pub struct Prepared {
     pub val: WindowSet,
     /// Test windows (stride 1).
     pub test: WindowSet,
-    /// Where the data came from, if a file.
-    pub source: Option<PathBuf>,
 }
 
 /// Split, window and standardise `ds`.
@@ -760,7 +758,6 @@ pub fn prepare(ds: &Dataset, cfg: &DataConfig) -> Result<Prepared> {
         train,
         val,
         test,
-        source: None,
     })
 }
 
@@ -860,9 +857,11 @@ mod tests {
             match col {
                 0 => c.typed::<Int32Type>().write_batch(&[0, 0, 1], None, None),
                 1 => c.typed::<Int32Type>().write_batch(&[0, 1, 0], None, None),
-                _ => c
-                    .typed::<DoubleType>()
-                    .write_batch(&[0.0, 0.05 * f64::from(col), 1.0], None, None),
+                _ => c.typed::<DoubleType>().write_batch(
+                    &[0.0, 0.05 * f64::from(col), 1.0],
+                    None,
+                    None,
+                ),
             }
             .unwrap();
             c.close().unwrap();
@@ -870,12 +869,16 @@ mod tests {
         }
         rg.close().unwrap();
         let bytes = w.into_inner().unwrap();
-        let path = std::env::temp_dir().join(format!("vservo-learn-{}.parquet", std::process::id()));
+        let path =
+            std::env::temp_dir().join(format!("vservo-learn-{}.parquet", std::process::id()));
         std::fs::write(&path, bytes).unwrap();
         let ds = load_dataset(&path).unwrap();
         let _ = std::fs::remove_file(&path);
         assert_eq!(ds.trajectories.len(), 2);
-        assert_eq!(ds.trajectories[0].p[1], [0.05 * 3.0, 0.05 * 4.0, 0.05 * 5.0]);
+        assert_eq!(
+            ds.trajectories[0].p[1],
+            [0.05 * 3.0, 0.05 * 4.0, 0.05 * 5.0]
+        );
         assert_eq!(ds.trajectories[1].t, vec![1.0]);
     }
 

@@ -235,7 +235,9 @@ fn relative_inputs_need_a_matching_model() {
     let p = prepare(&ds, &data).unwrap();
     let device = Device::default();
     let m = small(EncoderKind::Lstm, HeadKind::Mlp);
-    let e = train(&p, &m, &quick(1), &device, &mut no_hook).unwrap_err().to_string();
+    let e = train(&p, &m, &quick(1), &device, &mut no_hook)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("d_input"), "{e}");
     let tm = train(&p, &m.for_data(&data), &quick(1), &device, &mut no_hook).unwrap();
     assert_eq!(tm.model_config.d_input, 3);

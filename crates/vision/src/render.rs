@@ -441,11 +441,18 @@ impl Frame {
 #[derive(Debug, Clone, Copy)]
 struct ScreenTri {
     p: [[f64; 2]; 3],
+    /// Edge functions scaled by 1/area: `λ_k = es[k]·(x, y, 1)`.
+    es: [[f64; 3]; 3],
     w: [f64; 3],
     n: [[f64; 3]; 3],
     uv: [[f64; 2]; 3],
     inst: u32,
     bbox: [usize; 4],
+    /// The camera-facing normal when all three vertex normals agree (planar faces).
+    flat_normal: Option<Vec3>,
+    /// Lighting factor of a flat triangle, and its colour when the albedo is uniform.
+    flat_light: f64,
+    flat_rgb: Option<[u8; 3]>,
 }
 
 /// A camera-frame vertex with its attributes.
@@ -519,16 +526,6 @@ impl Renderer {
                 inst.mesh,
             );
         }
-        let bands = height.div_ceil(BAND);
-        self.bins.resize_with(bands, Vec::new);
-        for b in &mut self.bins {
-            b.clear();
-        }
-        for (i, t) in self.tris.iter().enumerate() {
-            for b in t.bbox[2] / BAND..=(t.bbox[3] / BAND).min(bands - 1) {
-                self.bins[b].push(i as u32);
-            }
-        }
         let shade = Shade {
             ray: [
                 intrinsics.cx_px,
@@ -547,6 +544,24 @@ impl Renderer {
                 .collect(),
             background: lighting.background,
         };
+        for t in &mut self.tris {
+            if let Some(n) = t.flat_normal {
+                t.flat_light = shade.light(&n);
+                if let Albedo::Color(c) = scene[t.inst as usize].albedo {
+                    t.flat_rgb = Some(to_rgb(*c, t.flat_light));
+                }
+            }
+        }
+        let bands = height.div_ceil(BAND);
+        self.bins.resize_with(bands, Vec::new);
+        for b in &mut self.bins {
+            b.clear();
+        }
+        for (i, t) in self.tris.iter().enumerate() {
+            for b in t.bbox[2] / BAND..=(t.bbox[3] / BAND).min(bands - 1) {
+                self.bins[b].push(i as u32);
+            }
+        }
         let tris = &self.tris;
         let bins = &self.bins;
         let far = clip.far;
@@ -678,21 +693,31 @@ impl Renderer {
         if cx1 < cx0 as isize || cy1 < cy0 as isize {
             return;
         }
+        let Some(es) = edges(&p) else { return };
+        let flat_normal = ((v[0].n - v[1].n).norm_squared() < 1e-18
+            && (v[0].n - v[2].n).norm_squared() < 1e-18)
+            .then(|| v[0].n.try_normalize(1e-300))
+            .flatten()
+            .map(|n| if n.dot(&v[0].p) > 0.0 { -n } else { n });
         self.tris.push(ScreenTri {
             p,
+            es,
             w: ws,
             n,
             uv,
             inst,
             bbox: [cx0, cx1 as usize, cy0, cy1 as usize],
+            flat_normal,
+            flat_light: 0.0,
+            flat_rgb: None,
         });
     }
 }
 
 /// Edge functions of a screen triangle, scaled by 1/area: `λ_k(x, y) = A_k x + B_k y + C_k`.
 #[inline]
-fn edges(t: &ScreenTri) -> Option<[[f64; 3]; 3]> {
-    let [a, b, c] = t.p;
+fn edges(p: &[[f64; 2]; 3]) -> Option<[[f64; 3]; 3]> {
+    let [a, b, c] = *p;
     let area = (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]);
     if area == 0.0 || !area.is_finite() {
         return None;
@@ -721,28 +746,63 @@ fn raster_depth(
     depth: &mut [f32],
     tri_of: &mut [u32],
 ) {
-    let Some(es) = edges(t) else { return };
+    let es = &t.es;
     let row_lo = t.bbox[2].max(y0);
     let row_hi = t.bbox[3].min(y0 + rows - 1);
-    let step = [es[0][0], es[1][0], es[2][0]];
+    // 1/Z = Σ λ_k w_k is affine in x along a row: W(x) = W0 + x dW.
+    let dw = es[0][0] * t.w[0] + es[1][0] * t.w[1] + es[2][0] * t.w[2];
     for y in row_lo..=row_hi {
         let py = y as f64 + 0.5;
-        let px0 = t.bbox[0] as f64 + 0.5;
-        let mut e = es.map(|[ea, eb, ec]| ea * px0 + eb * py + ec);
+        // The span of pixel centres x + ½ where every λ_k ≥ 0.
+        let (mut lo, mut hi) = (t.bbox[0] as f64, t.bbox[1] as f64);
+        for e in es {
+            let c = e[1] * py + e[2];
+            if e[0] > 0.0 {
+                lo = lo.max((-c / e[0] - 0.5).ceil());
+            } else if e[0] < 0.0 {
+                hi = hi.min((-c / e[0] - 0.5).floor());
+            } else if c < 0.0 {
+                hi = -1.0;
+            }
+        }
+        if hi < lo {
+            continue;
+        }
+        let (lo, hi) = (lo as usize, hi as usize);
+        let mut e0 = es.map(|[a, b, c]| a * (lo as f64 + 0.5) + b * py + c);
+        let step = [es[0][0], es[1][0], es[2][0]];
+        let mut w = e0[0] * t.w[0] + e0[1] * t.w[1] + e0[2] * t.w[2];
         let row = (y - y0) * width;
-        for x in t.bbox[0]..=t.bbox[1] {
-            if e[0] >= 0.0 && e[1] >= 0.0 && e[2] >= 0.0 {
-                let z = 1.0 / (e[0] * t.w[0] + e[1] * t.w[1] + e[2] * t.w[2]);
+        for x in lo..=hi {
+            // Re-check the edges: the span bounds are exact up to rounding.
+            if e0[0] >= 0.0 && e0[1] >= 0.0 && e0[2] >= 0.0 {
+                let z = 1.0 / w;
                 let i = row + x;
                 if (z as f32) < depth[i] && z <= far {
                     depth[i] = z as f32;
                     tri_of[i] = ti;
                 }
             }
-            e[0] += step[0];
-            e[1] += step[1];
-            e[2] += step[2];
+            e0[0] += step[0];
+            e0[1] += step[1];
+            e0[2] += step[2];
+            w += dw;
         }
+    }
+}
+
+fn to_rgb(albedo: [f32; 3], light: f64) -> [u8; 3] {
+    albedo.map(|a| (f64::from(a) * light * 255.0).round().clamp(0.0, 255.0) as u8)
+}
+
+impl Shade {
+    /// `ambient + Σ_l I_l max(0, −n · d_l)` for a camera-facing unit normal.
+    fn light(&self, n: &Vec3) -> f64 {
+        let mut light = self.ambient;
+        for (d, intensity) in &self.lights {
+            light += intensity * (-n.dot(d)).max(0.0);
+        }
+        light
     }
 }
 
@@ -757,11 +817,11 @@ fn shade_pixel(
     z: f64,
     out: &mut [u8],
 ) {
-    let Some(es) = edges(t) else { return };
-    let e = es.map(|[ea, eb, ec]| ea * x + eb * y + ec);
-    let n = (Vec3::from(t.n[0]) * e[0] + Vec3::from(t.n[1]) * e[1] + Vec3::from(t.n[2]) * e[2])
-        .try_normalize(1e-300)
-        .unwrap_or_else(Vec3::z);
+    if let Some(rgb) = t.flat_rgb {
+        out.copy_from_slice(&rgb);
+        return;
+    }
+    let e = t.es.map(|[ea, eb, ec]| ea * x + eb * y + ec);
     let albedo = match inst.albedo {
         Albedo::Color(c) => *c,
         Albedo::Texture { texture, scale } => {
@@ -770,22 +830,21 @@ fn shade_pixel(
             texture.sample(u * scale, v * scale)
         }
     };
-    // Two-sided: shade the face the camera sees (normal against the pixel's ray).
-    let ray = Vec3::new(
-        (x - shade.ray[0]) * shade.ray[2],
-        (y - shade.ray[1]) * shade.ray[3],
-        1.0,
-    );
-    let facing = if n.dot(&ray) > 0.0 { -n } else { n };
-    let mut light = shade.ambient;
-    for (d, intensity) in &shade.lights {
-        light += intensity * (-facing.dot(d)).max(0.0);
-    }
-    for k in 0..3 {
-        out[k] = (f64::from(albedo[k]) * light * 255.0)
-            .round()
-            .clamp(0.0, 255.0) as u8;
-    }
+    let light = if t.flat_normal.is_some() {
+        t.flat_light
+    } else {
+        let n = (Vec3::from(t.n[0]) * e[0] + Vec3::from(t.n[1]) * e[1] + Vec3::from(t.n[2]) * e[2])
+            .try_normalize(1e-300)
+            .unwrap_or_else(Vec3::z);
+        // Two-sided: shade the face the camera sees (normal against the pixel's ray).
+        let ray = Vec3::new(
+            (x - shade.ray[0]) * shade.ray[2],
+            (y - shade.ray[1]) * shade.ray[3],
+            1.0,
+        );
+        shade.light(&if n.dot(&ray) > 0.0 { -n } else { n })
+    };
+    out.copy_from_slice(&to_rgb(albedo, light));
 }
 
 #[cfg(test)]
