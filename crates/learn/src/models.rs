@@ -19,6 +19,8 @@
 //! - MLP: `Linear(F → m) → GELU → Linear(m → 3H)`;
 //! - KAN: `KAN([F, kan_hidden, 3H])` ([`crate::kan`]).
 //!
+//! Optionally (`linear_skip`) a linear map of the whole window is added to the output.
+//!
 //! The MLP width `m` defaults to the value that makes both heads' parameter counts equal as
 //! nearly as an integer width allows ([`ModelConfig::matched_mlp_hidden`]); encoders are
 //! identical across heads, so whole models are matched too.
@@ -132,26 +134,37 @@ pub struct ModelConfig {
     /// MLP hidden width; `None` = matched to the KAN head's parameter count.
     #[config(default = "None")]
     pub mlp_hidden: Option<usize>,
+    /// Add a linear map of the whole window to the output, `ŷ = head(enc(x)) + A·vec(x) + b`
+    /// (LSTNet's autoregressive component, Lai et al. 2018; default false = paper-faithful).
+    /// Same for both heads, so head matching is unaffected.
+    #[config(default = false)]
+    pub linear_skip: bool,
 }
 
 impl ModelConfig {
-    /// `"{encoder}-{head}"`, e.g. `"bilstm-kan"`.
+    /// `"{encoder}-{head}"`, e.g. `"bilstm-kan"`, with `"+skip"` appended when
+    /// `linear_skip` is on.
     #[must_use]
     pub fn name(&self) -> String {
-        format!("{}-{}", self.encoder.name(), self.head.name())
+        let skip = if self.linear_skip { "+skip" } else { "" };
+        format!("{}-{}{skip}", self.encoder.name(), self.head.name())
     }
 
-    /// Parse a `"{encoder}-{head}"` name.
+    /// Parse a `"{encoder}-{head}[+skip]"` name (default sizes).
     pub fn from_name(name: &str) -> Result<Self> {
-        let (e, h) = name.split_once('-').unwrap_or((name, ""));
+        let (base, skip) = match name.strip_suffix("+skip") {
+            Some(b) => (b, true),
+            None => (name, false),
+        };
+        let (e, h) = base.split_once('-').unwrap_or((base, ""));
         let encoder = EncoderKind::ALL.into_iter().find(|k| k.name() == e);
         let head = HeadKind::ALL.into_iter().find(|k| k.name() == h);
         match (encoder, head) {
-            (Some(e), Some(h)) => Ok(Self::new(e, h)),
+            (Some(e), Some(h)) => Ok(Self::new(e, h).with_linear_skip(skip)),
             _ => Err(Error::InvalidConfig {
                 field: "model",
                 value: name.to_owned(),
-                expected: "{lstm,bilstm,tcn,transformer}-{mlp,kan}",
+                expected: "{lstm,bilstm,tcn,transformer}-{mlp,kan}[+skip]",
             }),
         }
     }
@@ -311,9 +324,13 @@ impl ModelConfig {
                 kan: self.kan_config().init(device),
             }),
         };
+        let skip = self
+            .linear_skip
+            .then(|| LinearConfig::new(self.window * self.d_input, self.d_out()).init(device));
         Ok(Predictor {
             encoder,
             head,
+            skip,
             horizon: self.horizon,
         })
     }
@@ -441,6 +458,8 @@ pub struct Predictor {
     pub encoder: Encoder,
     /// Output head.
     pub head: Head,
+    /// Optional linear skip from the flattened window.
+    pub skip: Option<Linear>,
     /// Horizons `H`.
     pub horizon: usize,
 }
@@ -448,11 +467,19 @@ pub struct Predictor {
 impl Predictor {
     /// `[batch, W, d_input] → [batch, H, 3]` (standardised targets).
     pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
-        let b = x.dims()[0];
+        let [b, w, d] = x.dims();
+        let lin = self
+            .skip
+            .as_ref()
+            .map(|s| s.forward(x.clone().reshape([b, w * d])));
         let f = self.encoder.forward(x);
         let y = match &self.head {
             Head::Mlp(m) => m.l2.forward(gelu(m.l1.forward(m.norm.forward(f)))),
             Head::Kan(k) => k.kan.forward(k.norm.forward(f)),
+        };
+        let y = match lin {
+            Some(l) => y + l,
+            None => y,
         };
         y.reshape([b, self.horizon, 3])
     }
@@ -476,7 +503,9 @@ impl Predictor {
                 let kan = k.kan.update_grid(z, margin)?;
                 Ok(Self {
                     head: Head::Kan(KanHead { norm: k.norm, kan }),
-                    ..self
+                    encoder: self.encoder,
+                    skip: self.skip,
+                    horizon: self.horizon,
                 })
             }
             Head::Mlp(_) => Ok(self),
@@ -531,6 +560,11 @@ mod tests {
             assert_eq!(y.dims(), [2, 10, 3], "{}", cfg.name());
             assert!(m.trainable_params() > 0);
             assert_eq!(ModelConfig::from_name(&cfg.name()).unwrap().head, cfg.head);
+            let skip = cfg.clone().with_linear_skip(true).init(&device).unwrap();
+            assert_eq!(skip.forward(x.clone()).dims(), [2, 10, 3]);
+            assert_eq!(skip.trainable_params(), m.trainable_params() + 60 * 30 + 30);
+            let parsed = ModelConfig::from_name(&format!("{}+skip", cfg.name())).unwrap();
+            assert!(parsed.linear_skip && parsed.name().ends_with("+skip"));
         }
     }
 

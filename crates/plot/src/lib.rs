@@ -305,8 +305,19 @@ fn draw_panel(
                         .map_err(e)?,
                     Style::Points => {
                         // Dense clouds: small translucent dots so the density shows.
-                        let (r, alpha) = if pts.len() > 2000 { (1, 0.2) } else { (2, 1.0) };
-                        chart.draw_series(pts.iter().map(|p| Circle::new(*p, r, color.mix(alpha).filled()))).map_err(e)?
+                        let (r, alpha) = if pts.len() > 2000 {
+                            (1, 0.2)
+                        } else if pts.len() < 50 {
+                            (4, 1.0)
+                        } else {
+                            (2, 1.0)
+                        };
+                        chart
+                            .draw_series(
+                                pts.iter()
+                                    .map(|p| Circle::new(*p, r, color.mix(alpha).filled())),
+                            )
+                            .map_err(e)?
                     }
                 };
                 if !s.name.is_empty() {

@@ -440,7 +440,6 @@ impl Frame {
 /// A triangle in screen space, attributes premultiplied by `w = 1/Z`.
 #[derive(Debug, Clone, Copy)]
 struct ScreenTri {
-    p: [[f64; 2]; 3],
     /// Edge functions scaled by 1/area: `λ_k = es[k]·(x, y, 1)`.
     es: [[f64; 3]; 3],
     w: [f64; 3],
@@ -700,7 +699,6 @@ impl Renderer {
             .flatten()
             .map(|n| if n.dot(&v[0].p) > 0.0 { -n } else { n });
         self.tris.push(ScreenTri {
-            p,
             es,
             w: ws,
             n,

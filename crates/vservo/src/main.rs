@@ -28,6 +28,9 @@ enum Command {
     /// The arm: forward and inverse kinematics, Jacobians, workspace, URDF.
     #[command(subcommand)]
     Robot(cmd::robot::RobotCommand),
+    /// Trajectory planning: 3-5-3 splines timed by PSO, and the prediction dataset.
+    #[command(subcommand)]
+    Plan(cmd::plan::PlanCommand),
     /// Image-based visual servoing: ViSP's four-point scene, free-flying or on the arm.
     #[command(subcommand)]
     Servo(cmd::servo::ServoCommand),
@@ -39,6 +42,7 @@ enum Command {
 fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Robot(c) => cmd::robot::run(c),
+        Command::Plan(c) => cmd::plan::run(c),
         Command::Servo(c) => cmd::servo::run(c),
         Command::Sim(c) => cmd::sim::run(c),
     }

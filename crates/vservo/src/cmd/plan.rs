@@ -1,0 +1,343 @@
+//! `vservo plan …`: 3-5-3 trajectories with PSO-timed segments, and the trajectory dataset.
+
+use crate::args::positive;
+use crate::out;
+use anyhow::bail;
+use clap::{Subcommand, ValueEnum};
+use indicatif::{ProgressBar, ProgressStyle};
+use std::path::{Path, PathBuf};
+use vservo_plan::dataset::{self, DatasetConfig};
+use vservo_plan::plan::{PlanConfig, PlannedTrajectory, Samples, Solver, plan_random};
+use vservo_plan::pso::PsoConfig;
+use vservo_plan::waypoints::WaypointConfig;
+use vservo_plot::{Panel, Series, figure};
+use vservo_robot::Chain;
+use vservo_robot::math::Vec3;
+
+/// Who sets the segment durations.
+#[derive(Copy, Clone, Debug, ValueEnum)]
+pub enum SolverArg {
+    /// The paper's particle swarm (Table 7).
+    Pso,
+    /// The exact 2-D search over duration ratios.
+    Ratio,
+}
+
+impl From<SolverArg> for Solver {
+    fn from(s: SolverArg) -> Self {
+        match s {
+            SolverArg::Pso => Solver::Pso,
+            SolverArg::Ratio => Solver::RatioSearch,
+        }
+    }
+}
+
+/// `vservo plan` subcommands.
+#[derive(Subcommand)]
+pub enum PlanCommand {
+    /// Plans one random 3-5-3 trajectory (start, two vias, end) and draws the paper's
+    /// Figs. 35-37: the route, the PSO best-cost history, joints before and after optimisation.
+    ///
+    /// Example: vservo plan trajectory --seed 7 --out out/traj
+    Trajectory {
+        /// Random seed of the waypoints and of the swarm.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Output folder: trajectory.json, route.png, pso.png, joints.png.
+        #[arg(long)]
+        out: PathBuf,
+        /// Duration solver.
+        #[arg(long, value_enum, default_value = "pso")]
+        solver: SolverArg,
+        /// PSO with Table 7's c1 = c2 = 4 as printed (outside the stable region; default 2).
+        #[arg(long)]
+        table7_as_printed: bool,
+        /// Scale of the joint speed limits (accelerations by its square), in (0, 1].
+        #[arg(long, default_value_t = 1.0, value_parser = positive)]
+        speed_scale: f64,
+        /// Flange offset d6 (m).
+        #[arg(long, default_value_t = 0.104, value_parser = positive)]
+        d6: f64,
+        /// Print the summary as JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Generates the motion-prediction dataset: N random trajectories sampled every 0.05 s.
+    ///
+    /// Columns traj_id, step, t, x, y, z (flange, m; with --joints also q, q̇, q̈). The default
+    /// (1000 trajectories, speed scale 0.4) gives about 280,000 rows, as the paper's.
+    /// Example: vservo plan dataset --trajectories 1000 --seed 0 --out data/traj.parquet
+    Dataset {
+        /// Number of trajectories.
+        #[arg(long, default_value_t = 1000)]
+        trajectories: usize,
+        /// Random seed (identical output for any thread count).
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Output file: .parquet (or .pq) for Parquet, anything else CSV.
+        #[arg(long)]
+        out: PathBuf,
+        /// Also write joint positions, velocities and accelerations.
+        #[arg(long)]
+        joints: bool,
+        /// Scale of the joint speed limits (accelerations by its square).
+        #[arg(long, value_parser = positive)]
+        speed_scale: Option<f64>,
+        /// Duration solver.
+        #[arg(long, value_enum, default_value = "pso")]
+        solver: SolverArg,
+    },
+}
+
+/// Runs one `vservo plan` command.
+pub fn run(cmd: PlanCommand) -> anyhow::Result<()> {
+    match cmd {
+        PlanCommand::Trajectory {
+            seed,
+            out: dir,
+            solver,
+            table7_as_printed,
+            speed_scale,
+            d6,
+            json,
+        } => {
+            if speed_scale > 1.0 {
+                bail!("--speed-scale {speed_scale} exceeds 1: the robot's limits are the ceiling");
+            }
+            let chain = Chain::er20_1780(d6)?;
+            let limits = vservo_plan::cost::scale_limits(&chain.limits(), speed_scale);
+            let cfg = PlanConfig {
+                solver: solver.into(),
+                pso: if table7_as_printed {
+                    PsoConfig::table7_as_printed()
+                } else {
+                    PsoConfig::table7()
+                },
+                ..PlanConfig::default()
+            };
+            let (plan, rejections) =
+                plan_random(&chain, &limits, &WaypointConfig::default(), &cfg, seed)?;
+            vservo_robot::io::write_atomic(
+                &dir.join("trajectory.json"),
+                serde_json::to_string_pretty(&plan)?.as_bytes(),
+            )?;
+            draw_trajectory(&dir, &plan)?;
+            if json {
+                #[derive(serde::Serialize)]
+                struct S<'a> {
+                    seed: u64,
+                    before: [f64; 3],
+                    after: [f64; 3],
+                    exact: Option<[f64; 3]>,
+                    gap_to_exact: Option<f64>,
+                    reference_total: Option<f64>,
+                    reference_ratio: Option<f64>,
+                    rejections: &'a vservo_plan::waypoints::Rejections,
+                }
+                return out::json(&S {
+                    seed,
+                    before: plan.before,
+                    after: plan.after,
+                    exact: plan.exact.as_ref().map(|e| e.durations),
+                    gap_to_exact: plan.gap_to_exact,
+                    reference_total: plan.reference.as_ref().map(|r| r.total),
+                    reference_ratio: plan.reference_ratio,
+                    rejections: &rejections,
+                });
+            }
+            let total = |d: &[f64; 3]| d.iter().sum::<f64>();
+            let mut s = format!(
+                "3-5-3 trajectory, seed {seed} ({} waypoint draws rejected)\n  equal split meeting the limits: {:.3} + {:.3} + {:.3} = {:.3} s\n  {:<30} {:.3} + {:.3} + {:.3} = {:.3} s\n",
+                rejections.total(),
+                plan.before[0],
+                plan.before[1],
+                plan.before[2],
+                total(&plan.before),
+                match solver {
+                    SolverArg::Pso => "after PSO (rescaled to limits):",
+                    SolverArg::Ratio => "after the exact ratio search:",
+                },
+                plan.after[0],
+                plan.after[1],
+                plan.after[2],
+                total(&plan.after)
+            );
+            if let (Some(e), Some(g)) = (&plan.exact, plan.gap_to_exact) {
+                s += &format!("  exact optimum {:.3} s; gap {:+.3}%\n", e.total, 100.0 * g);
+            }
+            if let (Some(r), Some(ratio)) = (&plan.reference, plan.reference_ratio) {
+                s += &format!(
+                    "  time-optimal rest-to-rest reference (rsruckig) {:.3} s; 3-5-3 takes {:.2}× as long\n",
+                    r.total, ratio
+                );
+            }
+            s += &format!(
+                "wrote {}/{{trajectory.json, route.png, pso.png, joints.png}}\n",
+                dir.display()
+            );
+            out::text(&s)
+        }
+        PlanCommand::Dataset {
+            trajectories,
+            seed,
+            out: path,
+            joints,
+            speed_scale,
+            solver,
+        } => {
+            if trajectories == 0 {
+                bail!("--trajectories must be at least 1");
+            }
+            let chain = Chain::er20_1780(0.104)?;
+            let mut cfg = DatasetConfig {
+                trajectories,
+                seed,
+                joint_columns: joints,
+                solver: solver.into(),
+                ..DatasetConfig::default()
+            };
+            if let Some(s) = speed_scale {
+                cfg.speed_scale = s;
+            }
+            let bar = ProgressBar::new(trajectories as u64).with_style(
+                ProgressStyle::with_template("{spinner} planning {pos}/{len} trajectories [{elapsed_precise}, eta {eta}] {wide_bar}")
+                    .unwrap_or_else(|_| ProgressStyle::default_bar()),
+            );
+            let start = std::time::Instant::now();
+            let data = dataset::generate(&chain, &cfg, &|done| bar.set_position(done as u64))?;
+            bar.finish_and_clear();
+            data.write(&path)?;
+            let m = &data.meta;
+            out::text(&format!(
+                "wrote {} rows of {} trajectories to {} in {:.1} s (rows 0.05 s apart; mean duration {:.2} s, {:.2} s with the equal split; {} waypoint draws rejected)\n",
+                m.rows,
+                trajectories,
+                path.display(),
+                start.elapsed().as_secs_f64(),
+                m.mean_duration,
+                m.mean_duration_before,
+                m.rejections.total()
+            ))
+        }
+    }
+}
+
+fn joint_panels(samples: &Samples, title: &str) -> [Panel; 3] {
+    let mut p = Panel::new(format!("position, {title}"), "t (s)", "q (rad)");
+    let mut v = Panel::new(format!("velocity, {title}"), "t (s)", "q̇ (rad/s)");
+    let mut a = Panel::new(format!("acceleration, {title}"), "t (s)", "q̈ (rad/s²)");
+    for k in 0..6 {
+        let col = |x: &[vservo_robot::math::JointVec]| {
+            samples
+                .t
+                .iter()
+                .zip(x)
+                .map(|(t, q)| (*t, q[k]))
+                .collect::<Vec<_>>()
+        };
+        p = p.with(Series::line(format!("q{}", k + 1), col(&samples.q)));
+        v = v.with(Series::line(format!("q{}", k + 1), col(&samples.qd)));
+        a = a.with(Series::line(format!("q{}", k + 1), col(&samples.qdd)));
+    }
+    [p, v, a]
+}
+
+fn draw_trajectory(dir: &Path, plan: &PlannedTrajectory) -> anyhow::Result<()> {
+    let route: Vec<Vec3> = plan.route.clone();
+    let names = ["x", "y", "z"];
+    let panels: Vec<Panel> = [(0, 1), (0, 2), (1, 2)]
+        .iter()
+        .map(|&(a, b)| {
+            Panel::new(
+                format!(
+                    "{}{} projection",
+                    names[a].to_uppercase(),
+                    names[b].to_uppercase()
+                ),
+                format!("{} (m)", names[a]),
+                format!("{} (m)", names[b]),
+            )
+            .with(Series::line(
+                "route",
+                route.iter().map(|p| (p[a], p[b])).collect(),
+            ))
+            .with(Series::points(
+                "start, vias, end",
+                plan.waypoint_positions
+                    .iter()
+                    .map(|p| (p[a], p[b]))
+                    .collect(),
+            ))
+            .equal_axes()
+        })
+        .collect();
+    figure(
+        &dir.join("route.png"),
+        "Planned flange route (Fig. 35)",
+        &panels,
+        3,
+        (480, 460),
+    )?;
+    if let Some(pso) = &plan.pso {
+        let hist = Panel::new(
+            "best cost per iteration",
+            "iteration",
+            "best cost (s, penalised)",
+        )
+        .with(Series::line(
+            "gbest",
+            pso.history
+                .iter()
+                .enumerate()
+                .map(|(i, c)| (i as f64, *c))
+                .collect(),
+        ));
+        figure(
+            &dir.join("pso.png"),
+            "PSO best-cost history (Fig. 36)",
+            &[hist],
+            1,
+            (720, 420),
+        )?;
+    }
+    let before = joint_panels(&plan.before_samples, "equal split");
+    let after = joint_panels(&plan.after_samples, "optimised");
+    let grid: Vec<Panel> = before
+        .into_iter()
+        .zip(after)
+        .flat_map(|(b, a)| [b, a])
+        .collect();
+    figure(
+        &dir.join("joints.png"),
+        "Joints before and after optimisation (Fig. 37)",
+        &grid,
+        2,
+        (620, 360),
+    )?;
+    Ok(())
+}
+
+/// The planner's trajectories as target motions for the simulator: seed → (period, flange
+/// displacement from its start), planned with the dataset's defaults.
+pub fn source() -> impl Fn(u64) -> vservo_sim::Result<(f64, Vec<Vec3>)> {
+    |seed| {
+        let err = |e: String| {
+            vservo_sim::Error::Invalid(format!("trajectory353 motion, seed {seed}: {e}"))
+        };
+        let chain = Chain::er20_1780(0.104).map_err(|e| err(e.to_string()))?;
+        let d = DatasetConfig::default();
+        let limits = vservo_plan::cost::scale_limits(&chain.limits(), d.speed_scale);
+        let cfg = PlanConfig {
+            compare_exact: false,
+            compare_reference: false,
+            ..PlanConfig::default()
+        };
+        let (plan, _) = plan_random(&chain, &limits, &d.waypoints, &cfg, seed)
+            .map_err(|e| err(e.to_string()))?;
+        let start = plan.route.first().copied().unwrap_or_else(Vec3::zeros);
+        Ok((
+            cfg.sample_period,
+            plan.route.iter().map(|p| p - start).collect(),
+        ))
+    }
+}
