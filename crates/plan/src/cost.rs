@@ -12,7 +12,11 @@
 //! constraints sum to at most `T` (shrinking all durations by `1 − ε` saves `εT` and raises a
 //! velocity excess by `ε`, an acceleration excess by `2ε`), so a penalty weight `wT` above every
 //! multiplier makes the penalised minimum equal the constrained one (exact penalty), while every
-//! infeasible candidate keeps a finite, graded cost for the swarm to descend.
+//! infeasible candidate keeps a finite, graded cost for the swarm to descend. The argument holds
+//! for velocity and acceleration, which time scaling repairs; it does not for position limits
+//! (the quintic's overshoot depends on the duration ratios only), so their term is weighted far
+//! more steeply, and the PSO result is repaired towards the equal split if it still overshoots
+//! ([`crate::plan::optimise_pso`]).
 //!
 //! # Time scaling
 //!
@@ -29,6 +33,10 @@ use vservo_robot::{DOF, JointLimits};
 
 /// Default penalty weight `w` of [`Problem::cost`] (dimensionless, must exceed 1).
 pub const DEFAULT_PENALTY_WEIGHT: Real = 10.0;
+
+/// Weight of the relative position excess in [`Problem::cost`] (dimensionless): 1 mrad of
+/// overshoot on a 2π range costs about 16% of the total time.
+pub const POSITION_PENALTY_WEIGHT: Real = 1000.0;
 
 /// Slack (rad) allowed on position limits when judging feasibility.
 pub const POSITION_TOLERANCE: Real = 1e-9;
@@ -80,6 +88,9 @@ pub struct Evaluation {
     pub acceleration_usage: Real,
     /// Largest distance (rad) by which a joint leaves its position limits.
     pub position_excess: Real,
+    /// `Σ_j d_j/(q̄_j − q_j)`: the position part of the excess, kept apart because time scaling
+    /// cannot repair it.
+    pub position_relative: Real,
 }
 
 /// One segment-duration problem: four joint-space waypoints and the joint limits.
@@ -156,6 +167,7 @@ impl Problem {
             velocity_usage: 0.0,
             acceleration_usage: 0.0,
             position_excess: 0.0,
+            position_relative: 0.0,
         };
         for j in 0..DOF {
             let s = JointSpline::new(self.knots[j], *t);
@@ -171,7 +183,7 @@ impl Problem {
                         .max(p.max_position - l.max)
                         .max(0.0);
                     e.position_excess = e.position_excess.max(d);
-                    e.excess += d * self.inv_range[j];
+                    e.position_relative += d * self.inv_range[j];
                 }
             }
             let (vu, au) = (v * self.inv_velocity[j], a * self.inv_acceleration[j]);
@@ -188,7 +200,11 @@ impl Problem {
         Ok(self.evaluate(t))
     }
 
-    /// The penalised cost `J(t) = T (1 + w Σ e_j)` (module doc); `+∞` for invalid durations.
+    /// The penalised cost `J(t) = T (1 + w Σ e_j + W_pos Σ p_j)` (module doc); `+∞` for invalid
+    /// durations. Velocity and acceleration excesses `e_j` can be removed afterwards by time
+    /// scaling, so the weight `w > 1` makes their penalty exact; a position excess `p_j` cannot
+    /// (the path shape does not change with scale), so it gets the much steeper
+    /// [`POSITION_PENALTY_WEIGHT`] and the swarm stays on position-feasible shapes.
     #[must_use]
     #[inline]
     pub fn cost(&self, t: &Durations, weight: Real) -> Real {
@@ -196,7 +212,7 @@ impl Problem {
             return Real::INFINITY;
         }
         let e = self.evaluate(t);
-        e.total * (1.0 + weight * e.excess)
+        e.total * (1.0 + weight * e.excess + POSITION_PENALTY_WEIGHT * e.position_relative)
     }
 
     /// The shortest feasible durations of the same shape as `t` (module doc), or `None` when the

@@ -145,7 +145,16 @@ pub fn optimise_pso<R: Rng + ?Sized>(
     let hi = [total; 3];
     let w = cfg.penalty_weight;
     let out = pso::minimize(&cfg.pso, lo, hi, &[*before], rng, |t| problem.cost(t, w))?;
-    let durations = problem.scale_to_limits(&out.best).unwrap_or(*before);
+    let durations = match problem.scale_to_limits(&out.best) {
+        Some(d) => d,
+        None => repair_towards(problem, before, &out.best),
+    };
+    // Never worse than the equal split the swarm was seeded with.
+    let durations = if durations.iter().sum::<Real>() <= before.iter().sum::<Real>() {
+        durations
+    } else {
+        *before
+    };
     Ok(PsoTiming {
         raw: out.best,
         raw_cost: out.best_cost,
@@ -153,6 +162,23 @@ pub fn optimise_pso<R: Rng + ?Sized>(
         history: out.history,
         evaluations: out.evaluations,
     })
+}
+
+/// The position-feasible shape nearest `best` on the segment from the (feasible) equal split
+/// `before` to `best`, by bisection on the mix, scaled onto the limits.
+fn repair_towards(problem: &Problem, before: &Durations, best: &Durations) -> Durations {
+    let mix =
+        |s: Real| -> Durations { std::array::from_fn(|i| before[i] * (1.0 - s) + best[i] * s) };
+    let (mut ok, mut bad) = (0.0, 1.0);
+    for _ in 0..40 {
+        let mid = 0.5 * (ok + bad);
+        if problem.scale_to_limits(&mix(mid)).is_some() {
+            ok = mid;
+        } else {
+            bad = mid;
+        }
+    }
+    problem.scale_to_limits(&mix(ok)).unwrap_or(*before)
 }
 
 /// `q`, `q̇`, `q̈` of all joints on a time grid.
