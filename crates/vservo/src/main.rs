@@ -31,6 +31,9 @@ enum Command {
     /// Trajectory planning: 3-5-3 splines timed by PSO, and the prediction dataset.
     #[command(subcommand)]
     Plan(cmd::plan::PlanCommand),
+    /// Motion prediction: train, evaluate and benchmark the eight predictors and the baselines.
+    #[command(subcommand)]
+    Learn(cmd::learn::LearnCommand),
     /// Image-based visual servoing: ViSP's four-point scene, free-flying or on the arm.
     #[command(subcommand)]
     Servo(cmd::servo::ServoCommand),
@@ -42,6 +45,7 @@ enum Command {
 fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Robot(c) => cmd::robot::run(c),
+        Command::Learn(c) => cmd::learn::run(c),
         Command::Plan(c) => cmd::plan::run(c),
         Command::Servo(c) => cmd::servo::run(c),
         Command::Sim(c) => cmd::sim::run(c),

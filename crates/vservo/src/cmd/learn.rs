@@ -1,0 +1,463 @@
+//! `vservo learn …`: motion predictors (LSTM, BiLSTM, TCN, Transformer × MLP/KAN heads) and
+//! classical baselines on the planner's dataset.
+
+use crate::out;
+use anyhow::{Context, bail};
+use clap::{Args, Subcommand, ValueEnum};
+use indicatif::{ProgressBar, ProgressStyle};
+use std::ops::ControlFlow;
+use std::path::{Path, PathBuf};
+use vservo_learn::bench::{BenchConfig, BenchProgress, BenchReport, bench, markdown, write_bench};
+use vservo_learn::data::{DataConfig, Dataset, TargetKind, load_dataset};
+use vservo_learn::eval::{EvalReport, eval_on_dataset, evaluate_model};
+use vservo_learn::models::ModelConfig;
+use vservo_learn::train::{EpochStats, Progress, TrainConfig, load_model, save_model, train};
+use vservo_plot::{Panel, Series, figure};
+
+/// Prediction target.
+#[derive(Copy, Clone, Debug, ValueEnum)]
+pub enum TargetArg {
+    /// p(t+h) − p(t): what a reviewer can rank (default).
+    Displacement,
+    /// p(t+h): the paper's reading.
+    Absolute,
+}
+
+/// Protocol and training flags shared by train and bench.
+#[derive(Args, Debug, Clone)]
+pub struct ProtocolArgs {
+    /// History window W (samples, 0.05 s apart).
+    #[arg(long, default_value_t = 10)]
+    window: usize,
+    /// Horizons 1…H control periods predicted at once.
+    #[arg(long, default_value_t = 10)]
+    horizon: usize,
+    /// Target kind.
+    #[arg(long, value_enum, default_value = "displacement")]
+    target: TargetArg,
+    /// Gaussian noise on the observed history (mm), to mimic a measured position.
+    #[arg(long, default_value_t = 0.0)]
+    noise_mm: f64,
+    /// Maximum epochs (early stopping on validation may end sooner).
+    #[arg(long)]
+    epochs: Option<usize>,
+    /// Batch size.
+    #[arg(long)]
+    batch_size: Option<usize>,
+    /// Initial learning rate (cosine schedule, AdamW).
+    #[arg(long)]
+    lr: Option<f64>,
+    /// Use at most this many training windows per epoch (evenly subsampled).
+    #[arg(long)]
+    max_train_windows: Option<usize>,
+    /// Use only the first N trajectories of the dataset.
+    #[arg(long)]
+    trajectories: Option<usize>,
+}
+
+impl ProtocolArgs {
+    fn data(&self) -> DataConfig {
+        DataConfig {
+            window: self.window,
+            horizon: self.horizon,
+            target: match self.target {
+                TargetArg::Displacement => TargetKind::Displacement,
+                TargetArg::Absolute => TargetKind::Absolute,
+            },
+            noise_mm: self.noise_mm,
+            ..DataConfig::default()
+        }
+    }
+    fn train(&self, seed: u64) -> TrainConfig {
+        let d = TrainConfig::default();
+        TrainConfig {
+            epochs: self.epochs.unwrap_or(d.epochs),
+            batch_size: self.batch_size.unwrap_or(d.batch_size),
+            lr: self.lr.unwrap_or(d.lr),
+            max_train_windows: self.max_train_windows.or(d.max_train_windows),
+            seed,
+            ..d
+        }
+    }
+    fn load(&self, path: &Path) -> anyhow::Result<Dataset> {
+        let mut ds = load_dataset(path)?;
+        if let Some(n) = self.trajectories {
+            if n < 10 {
+                bail!("--trajectories {n}: at least 10 are needed for a 70/10/20 split");
+            }
+            ds.trajectories.truncate(n);
+        }
+        Ok(ds)
+    }
+}
+
+/// `vservo learn` subcommands.
+#[derive(Subcommand)]
+pub enum LearnCommand {
+    /// Trains one predictor, with checkpoints every epoch (rerun the same command to resume).
+    ///
+    /// Example: vservo learn train --model bilstm-kan --data data/traj.parquet --out models/bilstm-kan
+    Train {
+        /// Model: {lstm,bilstm,tcn,transformer}-{mlp,kan}.
+        #[arg(long)]
+        model: String,
+        /// Dataset from `vservo plan dataset` (Parquet or CSV).
+        #[arg(long)]
+        data: PathBuf,
+        /// Output folder: model.vsm, checkpoint.ckpt, history.json, eval.json, curves.png, prediction.png.
+        #[arg(long)]
+        out: PathBuf,
+        /// Seed of initialisation and batch order.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Start afresh even if a checkpoint exists.
+        #[arg(long)]
+        no_resume: bool,
+        #[command(flatten)]
+        protocol: ProtocolArgs,
+    },
+    /// Evaluates a trained model on a dataset's test split (per-horizon MSE, RMSE, p95, R²).
+    Eval {
+        /// Model folder (or model.vsm file) written by `vservo learn train`.
+        #[arg(long)]
+        model: PathBuf,
+        /// Dataset (must be the one the model was trained on: the split is checked).
+        #[arg(long)]
+        data: PathBuf,
+        /// One line of JSON instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Trains all eight models over several seeds with the baselines; writes bench.md,
+    /// bench.json and PNG curves (the paper's Figs. 38-45).
+    ///
+    /// Example: vservo learn bench --data data/traj.parquet --out out/bench --quick
+    Bench {
+        /// Dataset (Parquet or CSV).
+        #[arg(long)]
+        data: PathBuf,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// A short run (150 trajectories, 6 epochs, 4096 windows per epoch): minutes, not hours.
+        #[arg(long)]
+        quick: bool,
+        /// Comma-separated models (default all eight).
+        #[arg(long)]
+        models: Option<String>,
+        /// Comma-separated seeds.
+        #[arg(long, default_value = "0,1,2")]
+        seeds: String,
+        #[command(flatten)]
+        protocol: ProtocolArgs,
+    },
+}
+
+fn bar(len: u64) -> ProgressBar {
+    ProgressBar::new(len).with_style(
+        ProgressStyle::with_template("{spinner} {msg} [{elapsed_precise}] {wide_bar} {pos}/{len}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    )
+}
+
+/// Runs one `vservo learn` command.
+pub fn run(cmd: LearnCommand) -> anyhow::Result<()> {
+    let device = vservo_learn::default_device();
+    match cmd {
+        LearnCommand::Train {
+            model,
+            data,
+            out: dir,
+            seed,
+            no_resume,
+            protocol,
+        } => {
+            let ds = protocol.load(&data)?;
+            let dcfg = protocol.data();
+            let prep = vservo_learn::data::prepare(&ds, &dcfg)?;
+            let mcfg = ModelConfig::from_name(&model)?.for_data(&dcfg);
+            let mut tcfg = protocol.train(seed);
+            tcfg.checkpoint = Some(dir.join("checkpoint.ckpt"));
+            tcfg.resume = !no_resume;
+            let pb = bar(tcfg.epochs as u64);
+            pb.set_message(format!("training {model}"));
+            let tm = train(&prep, &mcfg, &tcfg, &device, &mut |p| {
+                match p {
+                    Progress::Batch {
+                        epoch,
+                        batch,
+                        batches,
+                        loss,
+                        ..
+                    } => {
+                        pb.set_message(format!(
+                            "{model} epoch {} batch {}/{} loss {loss:.4}",
+                            epoch + 1,
+                            batch + 1,
+                            batches
+                        ));
+                    }
+                    Progress::Epoch(s) => {
+                        pb.set_position(s.epoch as u64 + 1);
+                        pb.println(format!(
+                            "epoch {:>3}  train MSE {:.4}  val MSE {:.4}  val R² disp {:.4}  RMSE@H {:.2} mm",
+                            s.epoch + 1,
+                            s.train_mse,
+                            s.val_mse,
+                            s.val_r2_disp,
+                            s.val_rmse_last_mm
+                        ));
+                    }
+                    Progress::Resumed { epochs_done } => {
+                        pb.println(format!("resumed after {epochs_done} epochs"))
+                    }
+                    _ => {}
+                }
+                ControlFlow::Continue(())
+            })?;
+            pb.finish_and_clear();
+            save_model(&tm, &dir.join("model.vsm"))?;
+            let ids = |i: usize| ds.trajectories.get(i).map_or(-1, |t| t.id);
+            let report = evaluate_model(&tm, &prep, &ids, &device)?;
+            vservo_robot::io::write_atomic(
+                &dir.join("history.json"),
+                serde_json::to_string_pretty(&tm.history)?.as_bytes(),
+            )?;
+            vservo_robot::io::write_atomic(
+                &dir.join("eval.json"),
+                serde_json::to_string_pretty(&report)?.as_bytes(),
+            )?;
+            curves(
+                &dir.join("curves.png"),
+                &format!("{model}: training curves"),
+                &[(model.clone(), tm.history.clone())],
+            )?;
+            prediction_plot(&dir.join("prediction.png"), &report)?;
+            out::text(&format!("{}wrote {}\n", table(&[&report]), dir.display()))
+        }
+        LearnCommand::Eval { model, data, json } => {
+            let file = if model.is_dir() {
+                model.join("model.vsm")
+            } else {
+                model.clone()
+            };
+            let tm = load_model(&file, &device)
+                .with_context(|| format!("loading {}", file.display()))?;
+            let ds = load_dataset(&data)?;
+            let report = eval_on_dataset(&tm, &ds, &device)?;
+            if json {
+                return out::json(&report);
+            }
+            out::text(&table(&[&report]))
+        }
+        LearnCommand::Bench {
+            data,
+            out: dir,
+            quick,
+            models,
+            seeds,
+            mut protocol,
+        } => {
+            if quick {
+                protocol.trajectories = protocol.trajectories.or(Some(150));
+                protocol.epochs = protocol.epochs.or(Some(6));
+                protocol.max_train_windows = protocol.max_train_windows.or(Some(4096));
+            }
+            let ds = protocol.load(&data)?;
+            let seeds: Vec<u64> = seeds
+                .split(',')
+                .map(|s| {
+                    s.trim()
+                        .parse::<u64>()
+                        .with_context(|| format!("--seeds: `{s}` is not a seed"))
+                })
+                .collect::<anyhow::Result<_>>()?;
+            let models: Vec<ModelConfig> = match models {
+                Some(m) => m
+                    .split(',')
+                    .map(|n| ModelConfig::from_name(n.trim()))
+                    .collect::<Result<_, _>>()?,
+                None => ModelConfig::all(),
+            };
+            let cfg = BenchConfig {
+                data: protocol.data(),
+                train: protocol.train(0),
+                models,
+                seeds,
+                out_dir: Some(dir.clone()),
+            };
+            let runs = (cfg.models.len() * cfg.seeds.len()) as u64;
+            let pb = bar(runs * cfg.train.epochs as u64);
+            let report = bench(&ds, &cfg, &device, &mut |p| {
+                match p {
+                    BenchProgress::Run {
+                        model,
+                        seed,
+                        index,
+                        total,
+                    } => pb.set_message(format!("run {}/{total}: {model} seed {seed}", index + 1)),
+                    BenchProgress::Train(Progress::Epoch(_)) => pb.inc(1),
+                    _ => {}
+                }
+                ControlFlow::Continue(())
+            })?;
+            pb.finish_and_clear();
+            write_bench(&report, &dir)?;
+            draw_bench(&dir, &report)?;
+            out::text(&format!(
+                "{}\nwrote {}/{{bench.md, bench.json, mse_curves.png, r2_curves.png, prediction.png}}\n",
+                markdown(&report),
+                dir.display()
+            ))
+        }
+    }
+}
+
+fn table(reports: &[&EvalReport]) -> String {
+    let mut s = String::from(
+        "model               h   MSE (std)   RMSE (mm)   p95 (mm)   R² pos   R² disp\n",
+    );
+    for r in reports {
+        for m in &r.metrics {
+            s += &format!(
+                "{:<18} {:>2} {:>11.5} {:>11.3} {:>10.3} {:>8.5} {:>9.5}\n",
+                r.name, m.h, m.mse_std, m.rmse_mm, m.p95_mm, m.r2_pos, m.r2_disp
+            );
+        }
+    }
+    s
+}
+
+fn curves(path: &Path, title: &str, runs: &[(String, Vec<EpochStats>)]) -> anyhow::Result<()> {
+    let mut mse = Panel::new("MSE (standardised) per epoch", "epoch", "MSE").log_y();
+    let mut r2 = Panel::new("validation R² per epoch", "epoch", "R²");
+    for (name, h) in runs {
+        mse = mse
+            .with(Series::line(
+                format!("{name} train"),
+                h.iter()
+                    .map(|s| (s.epoch as f64 + 1.0, s.train_mse))
+                    .collect(),
+            ))
+            .with(Series::line(
+                format!("{name} val"),
+                h.iter()
+                    .map(|s| (s.epoch as f64 + 1.0, s.val_mse))
+                    .collect(),
+            ));
+        r2 = r2
+            .with(Series::line(
+                format!("{name} R² displacement"),
+                h.iter()
+                    .map(|s| (s.epoch as f64 + 1.0, s.val_r2_disp))
+                    .collect(),
+            ))
+            .with(Series::line(
+                format!("{name} R² position"),
+                h.iter()
+                    .map(|s| (s.epoch as f64 + 1.0, s.val_r2_pos))
+                    .collect(),
+            ));
+    }
+    figure(path, title, &[mse, r2], 2, (620, 420))?;
+    Ok(())
+}
+
+fn prediction_plot(path: &Path, report: &EvalReport) -> anyhow::Result<()> {
+    let Some(s) = &report.series else {
+        return Ok(());
+    };
+    let h = s.truth.len();
+    let dt = if s.t.len() > 1 { s.t[1] - s.t[0] } else { 0.05 };
+    let axes = ["x", "y", "z"];
+    let panels: Vec<Panel> = (0..3)
+        .map(|k| {
+            Panel::new(
+                format!(
+                    "{} of trajectory {}, {:.2} s ahead",
+                    axes[k],
+                    s.traj_id,
+                    h as f64 * dt
+                ),
+                "t (s)",
+                format!("{} (m)", axes[k]),
+            )
+            .with(Series::line(
+                "true",
+                s.t.iter()
+                    .zip(&s.truth[h - 1])
+                    .map(|(t, p)| (t + h as f64 * dt, p[k]))
+                    .collect(),
+            ))
+            .with(Series::line(
+                "predicted",
+                s.t.iter()
+                    .zip(&s.pred[h - 1])
+                    .map(|(t, p)| (t + h as f64 * dt, p[k]))
+                    .collect(),
+            ))
+        })
+        .collect();
+    figure(
+        path,
+        &format!("{}: predicted vs true position (Fig. 45)", report.name),
+        &panels,
+        3,
+        (520, 380),
+    )?;
+    Ok(())
+}
+
+fn draw_bench(dir: &Path, r: &BenchReport) -> anyhow::Result<()> {
+    let mut mse = Vec::new();
+    let mut r2 = Vec::new();
+    let mut names: Vec<&str> = r.runs.iter().map(|x| x.model.as_str()).collect();
+    names.dedup();
+    for name in &names {
+        let mut m = Panel::new(format!("{name}: val MSE"), "epoch", "MSE (std)").log_y();
+        let mut q = Panel::new(format!("{name}: val R² (displacement)"), "epoch", "R²");
+        for run in r.runs.iter().filter(|x| x.model == *name) {
+            m = m.with(Series::line(
+                format!("seed {}", run.seed),
+                run.history
+                    .iter()
+                    .map(|s| (s.epoch as f64 + 1.0, s.val_mse))
+                    .collect(),
+            ));
+            q = q.with(Series::line(
+                format!("seed {}", run.seed),
+                run.history
+                    .iter()
+                    .map(|s| (s.epoch as f64 + 1.0, s.val_r2_disp))
+                    .collect(),
+            ));
+        }
+        mse.push(m);
+        r2.push(q);
+    }
+    if !mse.is_empty() {
+        figure(
+            &dir.join("mse_curves.png"),
+            "Validation MSE over epochs (Figs. 38-44)",
+            &mse,
+            4,
+            (420, 320),
+        )?;
+        figure(
+            &dir.join("r2_curves.png"),
+            "Validation R² over epochs (Figs. 38-44)",
+            &r2,
+            4,
+            (420, 320),
+        )?;
+    }
+    let pick = r
+        .runs
+        .iter()
+        .find(|x| x.model == "bilstm-kan")
+        .or_else(|| r.runs.first());
+    if let Some(run) = pick {
+        prediction_plot(&dir.join("prediction.png"), &run.report)?;
+    }
+    Ok(())
+}
