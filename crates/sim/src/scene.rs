@@ -186,7 +186,8 @@ pub struct ObjectConfig {
     pub scale: f64,
     /// Main colour (linear RGB); a class default when absent.
     pub colour: Option<[f32; 3]>,
-    /// `"checker"` for a checkered texture on the main part.
+    /// Texture of the main part: `"checker"`, or a PNG/JPEG file relative to the scene file
+    /// (mapped over the part's uvs).
     pub texture: Option<String>,
     /// Box: full sizes; cylinder: (radius, radius, height); sphere: (radius, _, _) (m).
     pub size: Option<[f64; 3]>,
@@ -487,13 +488,11 @@ impl SceneConfig {
             if let Some(t) = &c.texture
                 && t != "checker"
             {
-                {
+                let file = self.resolve(path, t);
+                if !file.is_file() {
                     return Err(err(
                         line,
-                        format!(
-                            "object `{}`: unknown texture `{t}` (known: checker)",
-                            c.name
-                        ),
+                        format!("object `{}`: texture `{t}` is neither `checker` nor an image file ({} not found)", c.name, file.display()),
                     ));
                 }
             }

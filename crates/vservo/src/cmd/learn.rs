@@ -153,6 +153,15 @@ pub enum LearnCommand {
     },
 }
 
+/// A line above the bar, or on stderr when there is no terminal to draw the bar on.
+fn say(pb: &ProgressBar, line: String) {
+    if pb.is_hidden() {
+        eprintln!("{line}");
+    } else {
+        pb.println(line);
+    }
+}
+
 fn bar(len: u64) -> ProgressBar {
     ProgressBar::new(len).with_style(
         ProgressStyle::with_template("{spinner} {msg} [{elapsed_precise}] {wide_bar} {pos}/{len}")
@@ -199,7 +208,7 @@ pub fn run(cmd: LearnCommand) -> anyhow::Result<()> {
                     }
                     Progress::Epoch(s) => {
                         pb.set_position(s.epoch as u64 + 1);
-                        pb.println(format!(
+                        say(&pb, format!(
                             "epoch {:>3}  train MSE {:.4}  val MSE {:.4}  val R² disp {:.4}  RMSE@H {:.2} mm",
                             s.epoch + 1,
                             s.train_mse,
@@ -209,7 +218,7 @@ pub fn run(cmd: LearnCommand) -> anyhow::Result<()> {
                         ));
                     }
                     Progress::Resumed { epochs_done } => {
-                        pb.println(format!("resumed after {epochs_done} epochs"))
+                        say(&pb, format!("resumed after {epochs_done} epochs"))
                     }
                     _ => {}
                 }
