@@ -33,7 +33,11 @@ pub fn build(cfg: &ObjectConfig, scene_path: &Path) -> Result<Vec<Part>> {
     let s = cfg.scale;
     let image = match cfg.texture.as_deref() {
         Some(t) if t != "checker" => {
-            let path = if Path::new(t).is_absolute() { t.into() } else { scene_path.parent().unwrap_or(Path::new(".")).join(t) };
+            let path = if Path::new(t).is_absolute() {
+                t.into()
+            } else {
+                scene_path.parent().unwrap_or(Path::new(".")).join(t)
+            };
             Some(Arc::new(load_texture(&path)?))
         }
         _ => None,
@@ -41,7 +45,10 @@ pub fn build(cfg: &ObjectConfig, scene_path: &Path) -> Result<Vec<Part>> {
     let main = |default: [f32; 3]| -> Albedo {
         let c = cfg.colour.unwrap_or(default);
         match (cfg.texture.as_deref(), &image) {
-            (_, Some(tex)) => Albedo::Texture { texture: tex.clone(), scale: 1.0 },
+            (_, Some(tex)) => Albedo::Texture {
+                texture: tex.clone(),
+                scale: 1.0,
+            },
             (Some("checker"), _) => Albedo::Texture {
                 texture: Arc::new(Texture::checker(8, c, c.map(|v| v * 0.35))),
                 scale: 1.0,
@@ -221,13 +228,28 @@ pub fn build(cfg: &ObjectConfig, scene_path: &Path) -> Result<Vec<Part>> {
 
 /// Loads an image file (PNG, JPEG) as a texture, 8-bit values mapped to [0, 1].
 pub fn load_texture(path: &Path) -> Result<Texture> {
-    let img = image::open(path).map_err(|e| Error::Mesh { path: path.to_path_buf(), message: format!("texture: {e}") })?.to_rgb8();
+    let img = image::open(path)
+        .map_err(|e| Error::Mesh {
+            path: path.to_path_buf(),
+            message: format!("texture: {e}"),
+        })?
+        .to_rgb8();
     let (width, height) = (img.width() as usize, img.height() as usize);
     if width == 0 || height == 0 {
-        return Err(Error::Mesh { path: path.to_path_buf(), message: "texture is empty".into() });
+        return Err(Error::Mesh {
+            path: path.to_path_buf(),
+            message: "texture is empty".into(),
+        });
     }
-    let texels = img.pixels().map(|p| p.0.map(|v| f32::from(v) / 255.0)).collect();
-    Ok(Texture { width, height, texels })
+    let texels = img
+        .pixels()
+        .map(|p| p.0.map(|v| f32::from(v) / 255.0))
+        .collect();
+    Ok(Texture {
+        width,
+        height,
+        texels,
+    })
 }
 
 /// Loads a triangulated OBJ file (all its models merged; normals computed when absent).
@@ -313,12 +335,21 @@ mod tests {
         let m = load_obj(&f).unwrap();
         assert_eq!(m.triangles.len(), 2);
         let png = dir.join("t.png");
-        image::RgbImage::from_pixel(4, 2, image::Rgb([255, 0, 0])).save(&png).unwrap();
+        image::RgbImage::from_pixel(4, 2, image::Rgb([255, 0, 0]))
+            .save(&png)
+            .unwrap();
         let t = load_texture(&png).unwrap();
         assert_eq!((t.width, t.height), (4, 2));
         assert_eq!(t.texels[0], [1.0, 0.0, 0.0]);
-        let cfg = ObjectConfig { class: "box".into(), texture: Some(png.to_string_lossy().into_owned()), ..ObjectConfig::default() };
-        assert!(matches!(build(&cfg, Path::new("x.toml")).unwrap()[0].albedo, Albedo::Texture { .. }));
+        let cfg = ObjectConfig {
+            class: "box".into(),
+            texture: Some(png.to_string_lossy().into_owned()),
+            ..ObjectConfig::default()
+        };
+        assert!(matches!(
+            build(&cfg, Path::new("x.toml")).unwrap()[0].albedo,
+            Albedo::Texture { .. }
+        ));
         let e = load_obj(&dir.join("none.obj")).unwrap_err();
         assert!(e.to_string().contains("none.obj"), "{e}");
         std::fs::remove_dir_all(&dir).unwrap();

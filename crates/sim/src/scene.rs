@@ -492,7 +492,11 @@ impl SceneConfig {
                 if !file.is_file() {
                     return Err(err(
                         line,
-                        format!("object `{}`: texture `{t}` is neither `checker` nor an image file ({} not found)", c.name, file.display()),
+                        format!(
+                            "object `{}`: texture `{t}` is neither `checker` nor an image file ({} not found)",
+                            c.name,
+                            file.display()
+                        ),
                     ));
                 }
             }

@@ -208,14 +208,17 @@ pub fn run(cmd: LearnCommand) -> anyhow::Result<()> {
                     }
                     Progress::Epoch(s) => {
                         pb.set_position(s.epoch as u64 + 1);
-                        say(&pb, format!(
-                            "epoch {:>3}  train MSE {:.4}  val MSE {:.4}  val R² disp {:.4}  RMSE@H {:.2} mm",
-                            s.epoch + 1,
-                            s.train_mse,
-                            s.val_mse,
-                            s.val_r2_disp,
-                            s.val_rmse_last_mm
-                        ));
+                        say(
+                            &pb,
+                            format!(
+                                "epoch {:>3}  train MSE {:.4}  val MSE {:.4}  val R² disp {:.4}  RMSE@H {:.2} mm",
+                                s.epoch + 1,
+                                s.train_mse,
+                                s.val_mse,
+                                s.val_r2_disp,
+                                s.val_rmse_last_mm
+                            ),
+                        );
                     }
                     Progress::Resumed { epochs_done } => {
                         say(&pb, format!("resumed after {epochs_done} epochs"))
