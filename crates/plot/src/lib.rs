@@ -369,27 +369,62 @@ fn draw_panel(
     Ok(())
 }
 
-/// The three orthogonal projections (XY, XZ, YZ) of a point cloud in one figure.
-pub fn projections(path: &Path, title: &str, points: &[[f64; 3]], unit: &str) -> Result<()> {
-    let proj = |a: usize, b: usize| points.iter().map(|p| (p[a], p[b])).collect::<Vec<_>>();
+/// A 3-D series, drawn in each projection.
+#[derive(Debug, Clone)]
+pub struct Series3 {
+    /// Legend text; empty for none.
+    pub name: String,
+    /// Points (in `unit`).
+    pub points: Vec<[f64; 3]>,
+    /// Drawing style.
+    pub style: Style,
+}
+
+/// The three orthogonal projections (XY, XZ, YZ) of 3-D series, as panels with equal axes.
+#[must_use]
+pub fn projection_panels(series: &[Series3], unit: &str) -> Vec<Panel> {
     let names = ["x", "y", "z"];
-    let panels: Vec<Panel> = [(0, 1), (0, 2), (1, 2)]
+    [(0, 1), (0, 2), (1, 2)]
         .iter()
         .map(|&(a, b)| {
-            Panel::new(
-                format!(
-                    "{}{} projection",
-                    names[a].to_uppercase(),
-                    names[b].to_uppercase()
-                ),
+            let title = format!(
+                "{}{} projection",
+                names[a].to_uppercase(),
+                names[b].to_uppercase()
+            );
+            let mut panel = Panel::new(
+                title,
                 format!("{} ({unit})", names[a]),
                 format!("{} ({unit})", names[b]),
             )
-            .with(Series::points("", proj(a, b)))
-            .equal_axes()
+            .equal_axes();
+            for s in series {
+                let points = s.points.iter().map(|p| (p[a], p[b])).collect();
+                panel = panel.with(Series {
+                    name: s.name.clone(),
+                    points,
+                    style: s.style,
+                });
+            }
+            panel
         })
-        .collect();
-    figure(path, title, &panels, 3, (520, 500))
+        .collect()
+}
+
+/// The three orthogonal projections (XY, XZ, YZ) of a point cloud in one figure.
+pub fn projections(path: &Path, title: &str, points: &[[f64; 3]], unit: &str) -> Result<()> {
+    let cloud = Series3 {
+        name: String::new(),
+        points: points.to_vec(),
+        style: Style::Points,
+    };
+    figure(
+        path,
+        title,
+        &projection_panels(&[cloud], unit),
+        3,
+        (520, 500),
+    )
 }
 
 #[cfg(test)]

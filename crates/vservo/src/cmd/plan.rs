@@ -10,7 +10,7 @@ use vservo_plan::dataset::{self, DatasetConfig};
 use vservo_plan::plan::{PlanConfig, PlannedTrajectory, Samples, Solver, plan_random};
 use vservo_plan::pso::PsoConfig;
 use vservo_plan::waypoints::WaypointConfig;
-use vservo_plot::{Panel, Series, figure};
+use vservo_plot::{Panel, Series, Series3, Style, figure, projection_panels};
 use vservo_robot::Chain;
 use vservo_robot::math::Vec3;
 
@@ -243,34 +243,22 @@ fn joint_panels(samples: &Samples, title: &str) -> [Panel; 3] {
 }
 
 fn draw_trajectory(dir: &Path, plan: &PlannedTrajectory) -> anyhow::Result<()> {
-    let route: Vec<Vec3> = plan.route.clone();
-    let names = ["x", "y", "z"];
-    let panels: Vec<Panel> = [(0, 1), (0, 2), (1, 2)]
-        .iter()
-        .map(|&(a, b)| {
-            Panel::new(
-                format!(
-                    "{}{} projection",
-                    names[a].to_uppercase(),
-                    names[b].to_uppercase()
-                ),
-                format!("{} (m)", names[a]),
-                format!("{} (m)", names[b]),
-            )
-            .with(Series::line(
-                "route",
-                route.iter().map(|p| (p[a], p[b])).collect(),
-            ))
-            .with(Series::points(
-                "start, vias, end",
-                plan.waypoint_positions
-                    .iter()
-                    .map(|p| (p[a], p[b]))
-                    .collect(),
-            ))
-            .equal_axes()
-        })
-        .collect();
+    let as_array = |v: &[Vec3]| v.iter().map(|p| [p.x, p.y, p.z]).collect::<Vec<_>>();
+    let panels = projection_panels(
+        &[
+            Series3 {
+                name: "route".into(),
+                points: as_array(&plan.route),
+                style: Style::Line,
+            },
+            Series3 {
+                name: "start, vias, end".into(),
+                points: as_array(&plan.waypoint_positions),
+                style: Style::Points,
+            },
+        ],
+        "m",
+    );
     figure(
         &dir.join("route.png"),
         "Planned flange route (Fig. 35)",

@@ -1,0 +1,80 @@
+#![allow(missing_docs, clippy::unwrap_used, clippy::expect_used)]
+//! Step time of BiLSTM-KAN / BiLSTM-MLP (batch 256, W = 10, hidden 64): one training step
+//! (forward + MSE + backward + AdamW update) and single-window (batch 1) inference.
+//!
+//! `RAYON_NUM_THREADS=1 cargo bench -p vservo-learn --bench step` (flex's matmuls use the
+//! rayon pool, so this sets the thread count); compare with `tools/learn/torch_bench.sh`.
+
+use std::hint::black_box;
+use std::time::Duration;
+
+use burn::optim::{AdamWConfig, GradientsParams};
+use burn::tensor::{Device, Distribution, Tensor};
+use criterion::{Criterion, criterion_group, criterion_main};
+use vservo_learn::models::{EncoderKind, HeadKind, ModelConfig};
+
+const BATCH: usize = 256;
+const WINDOW: usize = 10;
+const HIDDEN: usize = 64;
+
+fn config(head: HeadKind) -> ModelConfig {
+    ModelConfig::new(EncoderKind::BiLstm, head)
+        .with_window(WINDOW)
+        .with_hidden(HIDDEN)
+}
+
+fn train_step(c: &mut Criterion) {
+    let device = Device::default().autodiff();
+    let mut group = c.benchmark_group("train_step_b256_w10_h64");
+    group
+        .sample_size(10)
+        .warm_up_time(Duration::from_secs(2))
+        .measurement_time(Duration::from_secs(8));
+    for head in HeadKind::ALL {
+        let cfg = config(head);
+        let model = cfg.init(&device).unwrap();
+        eprintln!(
+            "{}: {} trainable params (head {})",
+            cfg.name(),
+            model.trainable_params(),
+            model.head_params()
+        );
+        let mut opt = AdamWConfig::new().with_weight_decay(1e-4).init();
+        let x = Tensor::<3>::random([BATCH, WINDOW, 6], Distribution::Normal(0.0, 1.0), &device);
+        let y = Tensor::<3>::random([BATCH, 10, 3], Distribution::Normal(0.0, 1.0), &device);
+        let mut slot = Some(model);
+        group.bench_function(cfg.name(), |b| {
+            b.iter(|| {
+                let m = slot.take().unwrap();
+                let loss = (m.forward(x.clone()) - y.clone()).powi_scalar(2).mean();
+                let grads = GradientsParams::from_grads(loss.backward(), &m);
+                let m = opt.step(1e-3, m, grads);
+                let l: f32 = loss.into_scalar();
+                slot = Some(m);
+                black_box(l)
+            });
+        });
+    }
+    group.finish();
+}
+
+fn inference(c: &mut Criterion) {
+    let device = Device::default();
+    let mut group = c.benchmark_group("infer_b1_w10_h64");
+    group
+        .sample_size(10)
+        .warm_up_time(Duration::from_secs(1))
+        .measurement_time(Duration::from_secs(3));
+    for head in HeadKind::ALL {
+        let cfg = config(head);
+        let model = cfg.init(&device).unwrap();
+        let x = Tensor::<3>::random([1, WINDOW, 6], Distribution::Normal(0.0, 1.0), &device);
+        group.bench_function(cfg.name(), |b| {
+            b.iter(|| black_box(model.forward(x.clone()).into_data()));
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, train_step, inference);
+criterion_main!(benches);
