@@ -10,6 +10,18 @@ pub fn json<T: Serialize>(value: &T) -> anyhow::Result<()> {
     text(&s)
 }
 
+/// Prints one line of JSON per item, then one for the summary (JSON Lines).
+pub fn json_lines<T: Serialize, S: Serialize>(items: &[T], summary: &S) -> anyhow::Result<()> {
+    let mut s = String::new();
+    for item in items {
+        s += &serde_json::to_string(item)?;
+        s.push('\n');
+    }
+    s += &serde_json::to_string(summary)?;
+    s.push('\n');
+    text(&s)
+}
+
 /// Prints text as given.
 pub fn text(s: &str) -> anyhow::Result<()> {
     let mut out = std::io::stdout().lock();

@@ -217,16 +217,10 @@ fn print_four_points(run: &FourPointsRun, json: bool) -> anyhow::Result<()> {
         final_norm_e: run.final_norm_e,
         saturated_iterations: run.saturated_iterations,
     };
-    let mut s = String::new();
     if json {
-        for r in &run.records {
-            s += &serde_json::to_string(r)?;
-            s.push('\n');
-        }
-        s += &serde_json::to_string(&summary)?;
-        s.push('\n');
-        return out::text(&s);
+        return out::json_lines(&run.records, &summary);
     }
+    let mut s = String::new();
     s += "iter      ‖e‖  e (x0 y0 … x3 y3) | v (vx vy vz wx wy wz, m/s rad/s)\n";
     for r in &run.records {
         s += &format!(
@@ -360,16 +354,10 @@ fn print_arm(run: &ArmRun, json: bool) -> anyhow::Result<()> {
         always_visible: run.always_visible,
         q_final: run.records.last().map(|r| &r.q),
     };
-    let mut s = String::new();
     if json {
-        for r in &run.records {
-            s += &serde_json::to_string(r)?;
-            s.push('\n');
-        }
-        s += &serde_json::to_string(&summary)?;
-        s.push('\n');
-        return out::text(&s);
+        return out::json_lines(&run.records, &summary);
     }
+    let mut s = String::new();
     s += "iter      ‖e‖    κ(J)  q̇ (rad/s)\n";
     for r in &run.records {
         s += &format!(
