@@ -14,7 +14,7 @@
 use nalgebra::{DMatrix, Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 
-use crate::data::WindowSet;
+use crate::data::{WindowSet, evenly_spaced};
 use crate::error::{Error, Result};
 
 /// A fitted classical predictor.
@@ -167,32 +167,6 @@ pub fn mse_m2(pred: &[[f64; 3]], ws: &WindowSet) -> f64 {
         / n
 }
 
-/// Evenly spaced subset of at most `max` window indices.
-fn subsample(n: usize, max: usize) -> Vec<usize> {
-    if n <= max {
-        (0..n).collect()
-    } else {
-        (0..max).map(|i| i * n / max).collect()
-    }
-}
-
-fn subset(ws: &WindowSet, idx: &[usize]) -> WindowSet {
-    let mut out = WindowSet {
-        window: ws.window,
-        horizon: ws.horizon,
-        ..WindowSet::default()
-    };
-    for &i in idx {
-        out.hist.extend_from_slice(ws.history(i));
-        out.future.extend_from_slice(ws.future_of(i));
-        out.near_via
-            .extend_from_slice(&ws.near_via[i * ws.horizon..(i + 1) * ws.horizon]);
-        out.traj.push(ws.traj[i]);
-        out.step.push(ws.step[i]);
-    }
-    out
-}
-
 /// Fit the five baselines: Kalman `(q, r)` by grid search on (at most 4000) training windows,
 /// ridge weights on training windows with `λ` picked on validation windows.
 pub fn fit_baselines(train: &WindowSet, val: &WindowSet, dt: f64) -> Result<Vec<Baseline>> {
@@ -201,7 +175,7 @@ pub fn fit_baselines(train: &WindowSet, val: &WindowSet, dt: f64) -> Result<Vec<
             "baselines need train and validation windows".into(),
         ));
     }
-    let tr = subset(train, &subsample(train.len(), 4000));
+    let tr = train.subset(&evenly_spaced(train.len(), Some(4000)));
     let mut best = (f64::INFINITY, Baseline::Hold);
     for qe in -2..=8 {
         for re in [-12, -10, -9, -8, -7, -6, -5] {

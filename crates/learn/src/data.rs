@@ -498,7 +498,35 @@ pub struct WindowSet {
     pub step: Vec<usize>,
 }
 
+/// At most `max` indices of `0..n`, evenly spaced (all of them when `max` is `None` or ≥ `n`).
+#[must_use]
+pub fn evenly_spaced(n: usize, max: Option<usize>) -> Vec<usize> {
+    match max {
+        Some(m) if m < n => (0..m).map(|i| i * n / m.max(1)).collect(),
+        _ => (0..n).collect(),
+    }
+}
+
 impl WindowSet {
+    /// The windows at `idx`, in that order.
+    #[must_use]
+    pub fn subset(&self, idx: &[usize]) -> WindowSet {
+        let mut out = WindowSet {
+            window: self.window,
+            horizon: self.horizon,
+            ..WindowSet::default()
+        };
+        for &i in idx {
+            out.hist.extend_from_slice(self.history(i));
+            out.future.extend_from_slice(self.future_of(i));
+            out.near_via
+                .extend_from_slice(&self.near_via[i * self.horizon..(i + 1) * self.horizon]);
+            out.traj.push(self.traj[i]);
+            out.step.push(self.step[i]);
+        }
+        out
+    }
+
     /// Number of windows `N`.
     #[must_use]
     pub fn len(&self) -> usize {

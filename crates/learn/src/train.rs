@@ -28,7 +28,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use serde_json::json;
 
-use crate::data::{DataConfig, Prepared, Split, Standardizer, WindowSet};
+use crate::data::{DataConfig, Prepared, Split, Standardizer, WindowSet, evenly_spaced};
 use crate::error::{Error, Result};
 use crate::metrics::{HorizonMetrics, horizon_metrics, mean_over};
 use crate::models::{ModelConfig, Predictor};
@@ -230,13 +230,6 @@ pub struct TrainedModel {
     pub params: usize,
 }
 
-fn subsample(n: usize, max: Option<usize>) -> Vec<usize> {
-    match max {
-        Some(m) if m < n => (0..m).map(|i| i * n / m.max(1)).collect(),
-        _ => (0..n).collect(),
-    }
-}
-
 /// Standardised tensors of a window set, kept on the host.
 pub(crate) struct HostSet {
     pub x: Vec<f32>,
@@ -298,23 +291,6 @@ pub fn predict_positions(
         }
     }
     Ok(out)
-}
-
-fn subset(ws: &WindowSet, idx: &[usize]) -> WindowSet {
-    let mut out = WindowSet {
-        window: ws.window,
-        horizon: ws.horizon,
-        ..WindowSet::default()
-    };
-    for &i in idx {
-        out.hist.extend_from_slice(ws.history(i));
-        out.future.extend_from_slice(ws.future_of(i));
-        out.near_via
-            .extend_from_slice(&ws.near_via[i * ws.horizon..(i + 1) * ws.horizon]);
-        out.traj.push(ws.traj[i]);
-        out.step.push(ws.step[i]);
-    }
-    out
 }
 
 fn record_bytes(model: &Predictor) -> Result<Vec<u8>> {
@@ -433,9 +409,11 @@ pub fn train(
     let ad = device.clone().autodiff();
     ad.seed(cfg.seed);
     let st = &prep.standardizer;
-    let train_idx = subsample(prep.train.len(), cfg.max_train_windows);
-    let train_set = HostSet::new(&subset(&prep.train, &train_idx), st);
-    let val_ws = subset(&prep.val, &subsample(prep.val.len(), cfg.max_val_windows));
+    let train_idx = evenly_spaced(prep.train.len(), cfg.max_train_windows);
+    let train_set = HostSet::new(&prep.train.subset(&train_idx), st);
+    let val_ws = prep
+        .val
+        .subset(&evenly_spaced(prep.val.len(), cfg.max_val_windows));
     let mut model = model_cfg.init(&ad)?;
     let params = model.trainable_params();
     let mut optim = AdamWConfig::new()
@@ -524,7 +502,7 @@ pub fn train(
             && epoch < cfg.grid_update_until
             && epoch > 0
         {
-            let idx: Vec<usize> = subsample(n, Some(1024));
+            let idx: Vec<usize> = evenly_spaced(n, Some(1024));
             let (x, _) = train_set.batch(&idx, &ad);
             model = model.update_grid(x, 0.01)?;
         }
