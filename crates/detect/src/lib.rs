@@ -1,0 +1,1 @@
+//! # vservo-detect: DETR detection and VOC evaluation (work in progress).

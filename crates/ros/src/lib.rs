@@ -1,0 +1,1 @@
+//! # vservo-ros: ROS 2 bridge (work in progress).

@@ -1,0 +1,1 @@
+//! # vservo-run: the closed loop (work in progress).
