@@ -165,7 +165,10 @@ mod tests {
         .unwrap_err();
         assert!(matches!(err, Error::Writer { .. }), "{err:?}");
         let msg = err.to_string();
-        assert!(msg.contains("keep.txt") && msg.contains("encoder gave up"), "{msg}");
+        assert!(
+            msg.contains("keep.txt") && msg.contains("encoder gave up"),
+            "{msg}"
+        );
         assert_eq!(std::fs::read(&p).unwrap(), b"old");
         assert_eq!(entries(&dir), ["keep.txt"]);
         std::fs::remove_dir_all(&dir).unwrap();

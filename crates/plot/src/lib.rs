@@ -25,7 +25,7 @@ pub enum Error {
     },
     /// Writing the file failed.
     #[error(transparent)]
-    Io(#[from] vservo_robot::Error),
+    Io(#[from] vservo_io::Error),
     /// Nothing to draw.
     #[error("{0}")]
     Empty(String),
@@ -224,7 +224,7 @@ pub fn figure(
     let mut png = Vec::new();
     img.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
         .map_err(|e| err(e.to_string()))?;
-    vservo_robot::io::write_atomic(path, &png)?;
+    vservo_io::write_atomic(path, &png)?;
     Ok(())
 }
 

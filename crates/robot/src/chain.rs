@@ -27,7 +27,7 @@
 //! 185, 185, 210, 480, 410, 705 °/s; accelerations 1000, 900, 1350, 3000, 2100, 4600 °/s².
 
 use crate::error::{Error, Result};
-use crate::math::{JointVec, Pose, Real, Vec3};
+use crate::math::{JointVec, Pose, Real, Vec3, check_finite};
 use nalgebra::{Translation3, Unit, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::FRAC_PI_2;
@@ -336,18 +336,6 @@ impl Chain {
             }
         }
         Ok(())
-    }
-}
-
-/// Checks every value is finite; the error names the first that is not (1-based index).
-pub fn check_finite(what: &'static str, values: &[Real]) -> Result<()> {
-    match values.iter().position(|v| !v.is_finite()) {
-        Some(i) => Err(Error::NonFinite {
-            what,
-            index: i + 1,
-            value: values[i],
-        }),
-        None => Ok(()),
     }
 }
 

@@ -134,5 +134,15 @@ pub enum Error {
     },
 }
 
+impl From<crate::math::NonFinite> for Error {
+    fn from(e: crate::math::NonFinite) -> Self {
+        Self::NonFinite {
+            what: e.what,
+            index: e.index,
+            value: e.value,
+        }
+    }
+}
+
 /// The robot crate's result type.
 pub type Result<T, E = Error> = std::result::Result<T, E>;

@@ -179,7 +179,7 @@ impl AnalyticIk {
     /// the pose at all; use [`IkSolution::within_limits`] to filter.
     pub fn solve_all(&self, b_m_e: &Pose, seed: &JointVec) -> Result<IkSolutions> {
         check_pose(b_m_e)?;
-        crate::chain::check_finite("seed joint", seed.as_slice())?;
+        crate::math::check_finite("seed joint", seed.as_slice())?;
         let target = self.base_inv * b_m_e;
         let r06: Matrix3<Real> = *target.rotation.to_rotation_matrix().matrix();
         let pw = target.translation.vector - self.d6 * r06.column(2);

@@ -61,7 +61,7 @@ impl NumericIk {
     /// met within the iteration cap.
     pub fn solve(&self, chain: &Chain, b_m_e: &Pose, seed: &JointVec) -> Result<NumericSolution> {
         check_pose(b_m_e)?;
-        crate::chain::check_finite("seed joint", seed.as_slice())?;
+        crate::math::check_finite("seed joint", seed.as_slice())?;
         let limits = chain.limits();
         let clamp = |mut q: JointVec| {
             if self.respect_limits {

@@ -1,58 +1,41 @@
-//! File output shared by every vservo crate: atomic writes (temporary file in the same folder,
-//! then `rename`), so a crash or a full disk never leaves a half-written file behind.
+//! Atomic file writes, kept for crates that have not yet switched to the `vservo-io` crate.
+//!
+//! Deprecated: call [`vservo_io::write_atomic`] directly. This wrapper only maps its error into
+//! [`Error::Io`] and will be removed once no crate uses it. (It is not marked `#[deprecated]`
+//! because the workspace builds with `-D warnings`.)
 
 use crate::error::{Error, Result};
-use std::io::Write;
 use std::path::Path;
 
-/// Writes `bytes` to `path` atomically: a sibling temporary file is written, flushed to disk,
-/// then renamed over `path`. Parent folders are created.
+/// Writes `bytes` to `path` atomically through [`vservo_io::write_atomic`]; parent folders are
+/// created. Deprecated: use `vservo_io::write_atomic`.
+///
+/// # Errors
+/// [`Error::Io`] naming `path` when the write fails.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let io = |source| Error::Io {
-        path: path.to_path_buf(),
-        source,
-    };
-    let dir = match path.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d,
-        _ => Path::new("."),
-    };
-    std::fs::create_dir_all(dir).map_err(io)?;
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let tmp = dir.join(format!(".{name}.{}.tmp", std::process::id()));
-    let result = (|| {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-        std::fs::rename(&tmp, path)
-    })();
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    result.map_err(io)
+    vservo_io::write_atomic(path, bytes).map_err(|e| match e {
+        vservo_io::Error::Io { path, source } => Error::Io { path, source },
+        other => Error::Io {
+            path: path.to_path_buf(),
+            source: std::io::Error::other(other.to_string()),
+        },
+    })
 }
 
 #[cfg(test)]
 mod tests {
+    #![allow(clippy::unwrap_used, clippy::expect_used)]
     use super::*;
 
     #[test]
-    fn writes_and_replaces() {
-        let dir = std::env::temp_dir().join(format!("vservo-io-{}", std::process::id()));
-        let p = dir.join("sub").join("a.txt");
-        write_atomic(&p, b"one").unwrap();
+    fn forwards_and_names_the_path_on_error() {
+        let dir = std::env::temp_dir().join(format!("vservo-robot-io-{}", std::process::id()));
+        let p = dir.join("a.txt");
         write_atomic(&p, b"two").unwrap();
         assert_eq!(std::fs::read(&p).unwrap(), b"two");
-        let left: Vec<_> = std::fs::read_dir(p.parent().unwrap()).unwrap().collect();
-        assert_eq!(left.len(), 1, "no temporary file is left behind");
         std::fs::remove_dir_all(&dir).unwrap();
-    }
-
-    #[test]
-    fn unwritable_path_is_an_error() {
         let err = write_atomic(Path::new("/proc/definitely/not/here.txt"), b"x").unwrap_err();
+        assert!(matches!(err, Error::Io { .. }));
         assert!(err.to_string().contains("/proc/definitely"));
     }
 }

@@ -97,17 +97,69 @@ pub fn pose_error(current: &Pose, target: &Pose) -> Twist {
     Twist::new(dp.x, dp.y, dp.z, dr.x, dr.y, dr.z)
 }
 
+/// A number that must be finite is NaN or infinite: what it is, its 1-based index, its value.
+/// Every crate's `Error` converts from it into its own `NonFinite` variant.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+#[error("{what} {index} is not finite ({value})")]
+pub struct NonFinite {
+    /// What the number is ("joint", "pose component", "knot").
+    pub what: &'static str,
+    /// Its index, 1-based.
+    pub index: usize,
+    /// The value found.
+    pub value: Real,
+}
+
+/// Checks every value is finite; the error names the first that is not (1-based index). The
+/// one finiteness check of the workspace: crates call it with `?` and their `Error` converts.
+///
+/// # Errors
+/// [`NonFinite`] for the first NaN or infinite value.
+pub fn check_finite(what: &'static str, values: &[Real]) -> Result<(), NonFinite> {
+    match values.iter().position(|v| !v.is_finite()) {
+        Some(i) => Err(NonFinite {
+            what,
+            index: i + 1,
+            value: values[i],
+        }),
+        None => Ok(()),
+    }
+}
+
 /// Checks a pose is finite; a non-finite component is a [`crate::Error::NonFinite`].
+///
+/// # Errors
+/// [`crate::Error::NonFinite`] naming the first non-finite component (x y z, then qx qy qz qw).
 pub fn check_pose(p: &Pose) -> crate::Result<()> {
     let t = p.translation.vector;
     let q = p.rotation.coords;
-    crate::chain::check_finite("pose component", &[t.x, t.y, t.z, q.x, q.y, q.z, q.w])
+    Ok(check_finite(
+        "pose component",
+        &[t.x, t.y, t.z, q.x, q.y, q.z, q.w],
+    )?)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use approx::assert_relative_eq;
+
+    #[test]
+    fn check_finite_names_the_first_bad_value() {
+        assert_eq!(check_finite("joint", &[0.0, -1.0, 1e300]), Ok(()));
+        let e = check_finite("knot", &[0.0, f64::INFINITY, f64::NAN]).unwrap_err();
+        assert_eq!(
+            e,
+            NonFinite {
+                what: "knot",
+                index: 2,
+                value: f64::INFINITY
+            }
+        );
+        assert_eq!(e.to_string(), "knot 2 is not finite (inf)");
+        let e = crate::Error::from(check_finite("joint", &[f64::NAN]).unwrap_err());
+        assert!(matches!(e, crate::Error::NonFinite { index: 1, .. }));
+    }
 
     #[test]
     fn tu_round_trip() {
