@@ -12,6 +12,11 @@
 //! converted at the file edge ([`voc::from_devkit`], [`voc::to_devkit`]), except by [`eval`],
 //! which is the devkit metric and works on the files' own numbers.
 
+pub mod boxes;
 pub mod error;
+pub mod eval;
+pub mod lsap;
+pub mod matcher;
+pub mod voc;
 
 pub use error::{Error, Result};
