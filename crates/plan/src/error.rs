@@ -138,14 +138,16 @@ pub enum Error {
 /// The plan crate's result type.
 pub type Result<T, E = Error> = std::result::Result<T, E>;
 
-/// Checks every value is finite; the error names the first that is not (1-based index).
-pub(crate) fn check_finite(what: &'static str, values: &[f64]) -> Result<()> {
-    match values.iter().position(|v| !v.is_finite()) {
-        Some(i) => Err(Error::NonFinite {
-            what,
-            index: i + 1,
-            value: values[i],
-        }),
-        None => Ok(()),
+/// The workspace's one finiteness check; its [`vservo_robot::math::NonFinite`] converts into
+/// [`Error::NonFinite`] with `?`.
+pub(crate) use vservo_robot::math::check_finite;
+
+impl From<vservo_robot::math::NonFinite> for Error {
+    fn from(e: vservo_robot::math::NonFinite) -> Self {
+        Self::NonFinite {
+            what: e.what,
+            index: e.index,
+            value: e.value,
+        }
     }
 }

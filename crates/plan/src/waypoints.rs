@@ -88,7 +88,7 @@ impl WaypointConfig {
         if self.max_attempts == 0 {
             return bad("max_attempts", 0.0, "at least 1");
         }
-        crate::error::check_finite("home joint", &self.home)
+        Ok(crate::error::check_finite("home joint", &self.home)?)
     }
 }
 

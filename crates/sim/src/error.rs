@@ -6,13 +6,14 @@ use std::path::PathBuf;
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum Error {
-    /// A scene file is malformed or inconsistent.
-    #[error("{path}:{line}: {message}")]
+    /// A scene file is malformed or inconsistent: `FILE:LINE: message`, or `FILE: message`
+    /// when no line is known (a whole-table check, an unreadable file).
+    #[error("{}{}: {message}", path.display(), line.map(|l| format!(":{l}")).unwrap_or_default())]
     Scene {
         /// The scene file.
         path: PathBuf,
-        /// 1-based line of the offending entry (0 when unknown).
-        line: usize,
+        /// 1-based line of the offending entry, when known.
+        line: Option<usize>,
         /// What is wrong.
         message: String,
     },
@@ -33,6 +34,9 @@ pub enum Error {
     /// A camera-model error.
     #[error(transparent)]
     Vision(#[from] vservo_vision::Error),
+    /// Writing a file atomically failed.
+    #[error(transparent)]
+    Write(#[from] vservo_io::Error),
     /// Writing output failed.
     #[error("{path}: {message}")]
     Output {

@@ -1,4 +1,4 @@
-//! Image files: RGB PNG, 16-bit depth PNG (millimetres, 0 = no return, as ROS depth images),
+//! Image files: RGB PNG, RGB JPEG (baseline, quality [`JPEG_QUALITY`] by default), 16-bit depth PNG (millimetres, 0 = no return, as ROS depth images),
 //! a colour-mapped depth preview, and animated PNG (APNG) for `sim play`. All written atomically.
 
 use crate::error::{Error, Result};
@@ -41,7 +41,31 @@ pub fn write_rgb_png(path: &Path, frame: &Frame) -> Result<()> {
         png::BitDepth::Eight,
         &frame.rgb,
     )?;
-    vservo_robot::io::write_atomic(path, &bytes)?;
+    vservo_io::write_atomic(path, &bytes)?;
+    Ok(())
+}
+
+/// Default JPEG quality of written colour images (1–100; 95 keeps the renderer's flat shading
+/// and edges free of visible blocking).
+pub const JPEG_QUALITY: u8 = 95;
+
+/// Writes the frame's colour image as an 8-bit RGB baseline JPEG of `quality` (1–100).
+pub fn write_rgb_jpeg(path: &Path, frame: &Frame, quality: u8) -> Result<()> {
+    if !(1..=100).contains(&quality) {
+        return Err(Error::Invalid(format!(
+            "JPEG quality {quality} lies outside 1..=100"
+        )));
+    }
+    let mut bytes = Vec::new();
+    image::codecs::jpeg::JpegEncoder::new_with_quality(&mut bytes, quality)
+        .encode(
+            &frame.rgb,
+            frame.width as u32,
+            frame.height as u32,
+            image::ExtendedColorType::Rgb8,
+        )
+        .map_err(|e| fail(path, e))?;
+    vservo_io::write_atomic(path, &bytes)?;
     Ok(())
 }
 
@@ -60,7 +84,7 @@ pub fn write_depth_png(path: &Path, frame: &Frame) -> Result<()> {
         png::BitDepth::Sixteen,
         &be,
     )?;
-    vservo_robot::io::write_atomic(path, &bytes)?;
+    vservo_io::write_atomic(path, &bytes)?;
     Ok(())
 }
 
@@ -99,7 +123,7 @@ pub fn write_apng(path: &Path, w: usize, h: usize, frames: &[Vec<u8>], fps: u16)
         }
         wr.finish().map_err(|e| fail(path, e))?;
     }
-    vservo_robot::io::write_atomic(path, &out)?;
+    vservo_io::write_atomic(path, &out)?;
     Ok(())
 }
 

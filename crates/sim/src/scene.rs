@@ -263,7 +263,8 @@ pub struct SensorConfig {
     pub depth_noise: f64,
     /// Motion blur: renders averaged over one frame period (1 = off). Default 1.
     pub blur_samples: usize,
-    /// Seed of the noise (frame k uses stream k). Default 0.
+    /// Seed of the noise; a frame's noise depends on this seed, the camera and the scene time
+    /// only. Default 0.
     pub seed: u64,
 }
 
@@ -339,12 +340,20 @@ pub fn line_of(text: &str, at: usize) -> usize {
         + 1
 }
 
+/// 1-based line of the `[name]` table header in `text`, if the file has one.
+fn table_line(text: &str, name: &str) -> Option<usize> {
+    let header = format!("[{name}]");
+    text.lines()
+        .position(|l| l.trim_start().starts_with(&header))
+        .map(|i| i + 1)
+}
+
 impl SceneConfig {
     /// Parses a scene; `path` names the file in errors (and anchors relative mesh paths).
     pub fn from_toml(text: &str, path: &Path) -> Result<Self> {
         let scene: SceneConfig = toml::from_str(text).map_err(|e| Error::Scene {
             path: path.to_path_buf(),
-            line: e.span().map_or(0, |s| line_of(text, s.start)),
+            line: e.span().map(|s| line_of(text, s.start)),
             message: e.message().trim().to_owned(),
         })?;
         scene.validate(path, text)?;
@@ -355,7 +364,7 @@ impl SceneConfig {
     pub fn from_file(path: &Path) -> Result<Self> {
         let text = std::fs::read_to_string(path).map_err(|e| Error::Scene {
             path: path.to_path_buf(),
-            line: 0,
+            line: None,
             message: e.to_string(),
         })?;
         Self::from_toml(&text, path)
@@ -369,7 +378,7 @@ impl SceneConfig {
 
     /// Checks every value; errors name the line of the object they concern.
     pub fn validate(&self, path: &Path, text: &str) -> Result<()> {
-        let err = |line: usize, message: String| Error::Scene {
+        let err = |line: Option<usize>, message: String| Error::Scene {
             path: path.to_path_buf(),
             line,
             message,
@@ -380,7 +389,7 @@ impl SceneConfig {
         ] {
             if c.width == 0 || c.height == 0 || !(c.hfov > 0.0 && c.hfov < 3.1) {
                 return Err(err(
-                    0,
+                    table_line(text, name),
                     format!(
                         "[{name}]: size {}×{} and hfov {} rad must be positive (hfov < π)",
                         c.width, c.height, c.hfov
@@ -394,7 +403,7 @@ impl SceneConfig {
                 && c.rate_hz.is_finite())
             {
                 return Err(err(
-                    0,
+                    table_line(text, name),
                     format!(
                         "[{name}]: need 0 < near < far and a positive rate (near {}, far {}, rate {})",
                         c.near, c.far, c.rate_hz
@@ -403,14 +412,17 @@ impl SceneConfig {
             }
         }
         if self.side_camera.eye.is_none() || self.side_camera.target.is_none() {
-            return Err(err(0, "[side_camera] needs `eye` and `target`".into()));
+            return Err(err(
+                table_line(text, "side_camera"),
+                "[side_camera] needs `eye` and `target`".into(),
+            ));
         }
         if !self.robot.q.iter().all(|v| v.is_finite())
             || self.robot.link_radius.is_nan()
             || self.robot.link_radius <= 0.0
         {
             return Err(err(
-                0,
+                table_line(text, "robot"),
                 "[robot]: q must be finite and link_radius positive".into(),
             ));
         }
@@ -419,16 +431,13 @@ impl SceneConfig {
             || self.sensor.depth_noise < 0.0
         {
             return Err(err(
-                0,
+                table_line(text, "sensor"),
                 "[sensor]: blur_samples ≥ 1 and non-negative noise".into(),
             ));
         }
         for o in &self.objects {
-            let line = if o.span().end > 0 {
-                line_of(text, o.span().start)
-            } else {
-                0
-            };
+            // Objects built in code have no place in a file (an empty span).
+            let line = (o.span().end > 0).then(|| line_of(text, o.span().start));
             let c = o.get_ref();
             if !CLASSES.contains(&c.class.as_str()) {
                 return Err(err(
@@ -582,5 +591,23 @@ mod tests {
         );
         let e = SceneConfig::from_toml("bogus = 1\n", Path::new("s.toml")).unwrap_err();
         assert!(e.to_string().contains("s.toml:1:"), "{e}");
+    }
+
+    #[test]
+    fn errors_without_a_line_print_none() {
+        // Regression: errors with no known line printed `s.toml:0:`.
+        let text = "[robot]\nd6 = 0.1\n\n[sensor]\nblur_samples = 0\n";
+        let e = SceneConfig::from_toml(text, Path::new("s.toml")).unwrap_err();
+        assert!(e.to_string().starts_with("s.toml:4: [sensor]"), "{e}");
+        let mut s = SceneConfig::default();
+        s.sensor.blur_samples = 0;
+        let e = s.validate(Path::new("s.toml"), "").unwrap_err().to_string();
+        assert!(
+            e.starts_with("s.toml: [sensor]") && !e.contains(":0:"),
+            "{e}"
+        );
+        let e = SceneConfig::from_file(Path::new("/nonexistent/s.toml")).unwrap_err();
+        assert!(matches!(e, Error::Scene { line: None, .. }), "{e:?}");
+        assert!(!e.to_string().contains(":0:"), "{e}");
     }
 }

@@ -1,6 +1,10 @@
 //! Synthetic detection data in the PASCAL VOC layout, for the detector:
-//! `JPEGImages/<id>.png`, `Annotations/<id>.xml` (size, and per object its name, `bndbox` in
-//! 1-based inclusive pixels, `truncated`, `difficult`), `ImageSets/Main/{train,val,test}.txt`.
+//! `JPEGImages/<id>.jpg` (baseline JPEG, quality [`JPEG_QUALITY`]; `<id>.png`, lossless, with
+//! [`ImageFormat::Png`]), `Annotations/<id>.xml` (`<filename>` naming that image, its size, and
+//! per object its name, `bndbox` in 1-based inclusive pixels, `truncated`, `difficult`),
+//! `ImageSets/Main/{train,val,test}.txt`. Ids are six digits, `000000`, `000001`, … So the
+//! folder opens as it is in torchvision's `VOCDetection` and detectron2's VOC loader, which
+//! read `JPEGImages/<id>.jpg` by name.
 //!
 //! Each image draws, from ChaCha8 stream `i` of the seed: 2–5 objects of the workbench classes
 //! placed on the table (random position, yaw, colour, scale ±15%), a chair on the floor half of
@@ -11,15 +15,16 @@
 //! truncated), `truncated = 1` when its box touches the image border. The split is 70/15/15 by
 //! image index order of a seeded shuffle.
 
-use crate::error::Result;
-use crate::output::write_rgb_png;
+use crate::error::{Error, Result};
+use crate::output::{JPEG_QUALITY, write_rgb_jpeg, write_rgb_png};
 use crate::scene::{CameraConfig, ObjectConfig, SceneConfig};
 use crate::world::{CameraId, World};
+use quick_xml::Writer;
+use quick_xml::events::BytesText;
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
-use std::fmt::Write as _;
 use std::path::Path;
 use toml::Spanned;
 use vservo_vision::render::{DirectionalLight, Frame};
@@ -138,35 +143,80 @@ pub fn random_scene(seed: u64, index: u64) -> SceneConfig {
     scene
 }
 
-fn xml_escape(s: &str) -> String {
-    s.replace('&', "&amp;")
-        .replace('<', "&lt;")
-        .replace('>', "&gt;")
+/// How the colour images of the data set are stored in `JPEGImages/`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ImageFormat {
+    /// Baseline JPEG of quality [`JPEG_QUALITY`], `<id>.jpg`: what VOC loaders open by name.
+    #[default]
+    Jpeg,
+    /// Lossless PNG, `<id>.png` (the XML's `<filename>` says so; loaders that hard-code `.jpg`
+    /// will not find these).
+    Png,
 }
 
-/// The VOC annotation XML of one image.
-#[must_use]
-pub fn annotation_xml(id: &str, width: usize, height: usize, objects: &[Annotation]) -> String {
-    let mut s = String::new();
-    let _ = write!(
-        s,
-        "<annotation>\n\t<folder>VOCvservo</folder>\n\t<filename>{id}.png</filename>\n\t<source>\n\t\t<database>vservo synthetic</database>\n\t</source>\n\t<size>\n\t\t<width>{width}</width>\n\t\t<height>{height}</height>\n\t\t<depth>3</depth>\n\t</size>\n\t<segmented>0</segmented>\n"
-    );
-    for o in objects {
-        let _ = write!(
-            s,
-            "\t<object>\n\t\t<name>{}</name>\n\t\t<pose>Unspecified</pose>\n\t\t<truncated>{}</truncated>\n\t\t<difficult>{}</difficult>\n\t\t<bndbox>\n\t\t\t<xmin>{}</xmin>\n\t\t\t<ymin>{}</ymin>\n\t\t\t<xmax>{}</xmax>\n\t\t\t<ymax>{}</ymax>\n\t\t</bndbox>\n\t</object>\n",
-            xml_escape(&o.name),
-            u8::from(o.truncated),
-            u8::from(o.difficult),
-            o.bndbox[0],
-            o.bndbox[1],
-            o.bndbox[2],
-            o.bndbox[3]
-        );
+impl ImageFormat {
+    /// The file extension, without the dot: `jpg` or `png`.
+    #[must_use]
+    pub fn extension(self) -> &'static str {
+        match self {
+            Self::Jpeg => "jpg",
+            Self::Png => "png",
+        }
     }
-    s.push_str("</annotation>\n");
-    s
+}
+
+/// The VOC annotation XML of one image: `filename` is the image's name in `JPEGImages/`
+/// (`000005.jpg`). Written with quick-xml, so names are escaped.
+///
+/// # Errors
+/// [`Error::Invalid`] if the XML writer fails (it writes to memory, so only on a bug).
+pub fn annotation_xml(
+    filename: &str,
+    width: usize,
+    height: usize,
+    objects: &[Annotation],
+) -> Result<String> {
+    let mut w = Writer::new_with_indent(Vec::new(), b'\t', 1);
+    let text = |w: &mut Writer<Vec<u8>>, tag: &str, value: &str| -> std::io::Result<()> {
+        w.create_element(tag)
+            .write_text_content(BytesText::new(value))?;
+        Ok(())
+    };
+    w.create_element("annotation")
+        .write_inner_content(|w| {
+            text(w, "folder", "VOCvservo")?;
+            text(w, "filename", filename)?;
+            w.create_element("source")
+                .write_inner_content(|w| text(w, "database", "vservo synthetic"))?;
+            w.create_element("size").write_inner_content(|w| {
+                text(w, "width", &width.to_string())?;
+                text(w, "height", &height.to_string())?;
+                text(w, "depth", "3")
+            })?;
+            text(w, "segmented", "0")?;
+            for o in objects {
+                w.create_element("object").write_inner_content(|w| {
+                    text(w, "name", &o.name)?;
+                    text(w, "pose", "Unspecified")?;
+                    text(w, "truncated", if o.truncated { "1" } else { "0" })?;
+                    text(w, "difficult", if o.difficult { "1" } else { "0" })?;
+                    w.create_element("bndbox").write_inner_content(|w| {
+                        for (tag, v) in ["xmin", "ymin", "xmax", "ymax"].iter().zip(o.bndbox) {
+                            text(w, tag, &v.to_string())?;
+                        }
+                        Ok(())
+                    })?;
+                    Ok(())
+                })?;
+            }
+            Ok(())
+        })
+        .map_err(|e| Error::Invalid(format!("writing the annotation of {filename}: {e}")))?;
+    let mut s = String::from_utf8(w.into_inner())
+        .map_err(|e| Error::Invalid(format!("annotation of {filename}: {e}")))?;
+    s.push('\n');
+    Ok(s)
 }
 
 /// Renders image `index` of the data set and its annotations.
@@ -207,15 +257,43 @@ pub struct DatasetSummary {
     pub split: [usize; 3],
 }
 
-/// Writes `images` images with `seed` under `dir`; `progress(done)` is called after each image.
+/// What [`write_dataset`] writes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct DatasetConfig {
+    /// Number of images (≥ 1).
+    pub images: usize,
+    /// Random seed: the same seed gives the same data set for any thread count.
+    pub seed: u64,
+    /// Image file format; JPEG by default.
+    pub format: ImageFormat,
+}
+
+impl Default for DatasetConfig {
+    fn default() -> Self {
+        Self {
+            images: 500,
+            seed: 0,
+            format: ImageFormat::Jpeg,
+        }
+    }
+}
+
+/// Writes the data set of `cfg` under `dir`; `progress(done)` is called after each image.
+///
+/// # Errors
+/// [`Error::Invalid`] for zero images; render and write errors naming the file.
 pub fn write_dataset(
     dir: &Path,
-    images: usize,
-    seed: u64,
+    cfg: &DatasetConfig,
     progress: &(dyn Fn(usize) + Sync),
 ) -> Result<DatasetSummary> {
+    let DatasetConfig {
+        images,
+        seed,
+        format,
+    } = *cfg;
     if images == 0 {
-        return Err(crate::Error::Invalid(
+        return Err(Error::Invalid(
             "the data set needs at least one image".into(),
         ));
     }
@@ -225,10 +303,15 @@ pub fn write_dataset(
         .map(|i| {
             let (frame, ann) = render_sample(seed, i as u64)?;
             let id = format!("{i:06}");
-            write_rgb_png(&dir.join("JPEGImages").join(format!("{id}.png")), &frame)?;
-            vservo_robot::io::write_atomic(
+            let filename = format!("{id}.{}", format.extension());
+            let image = dir.join("JPEGImages").join(&filename);
+            match format {
+                ImageFormat::Jpeg => write_rgb_jpeg(&image, &frame, JPEG_QUALITY)?,
+                ImageFormat::Png => write_rgb_png(&image, &frame)?,
+            }
+            vservo_io::write_atomic(
                 &dir.join("Annotations").join(format!("{id}.xml")),
-                annotation_xml(&id, frame.width, frame.height, &ann).as_bytes(),
+                annotation_xml(&filename, frame.width, frame.height, &ann)?.as_bytes(),
             )?;
             progress(done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1);
             Ok(ann)
@@ -262,7 +345,7 @@ pub fn write_dataset(
         let mut ids = ids.to_vec();
         ids.sort_unstable();
         let text: String = ids.iter().map(|i| format!("{i:06}\n")).collect();
-        vservo_robot::io::write_atomic(
+        vservo_io::write_atomic(
             &dir.join("ImageSets")
                 .join("Main")
                 .join(format!("{name}.txt")),

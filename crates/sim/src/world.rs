@@ -126,7 +126,16 @@ pub struct World {
     arm_albedo: Albedo,
     renderer: Renderer,
     scratch: Frame,
-    frame_index: u64,
+}
+
+/// What `render` and `truth` both need of a camera at the current state.
+struct CameraSetup {
+    intr: Intrinsics,
+    clip: Clip,
+    /// The camera's pose in the world.
+    w_m_c: Pose,
+    /// Frame rate (Hz), for motion blur.
+    rate_hz: f64,
 }
 
 /// A displacement provider for `trajectory353` motion: `(seed) → (period, displacements)`,
@@ -288,7 +297,6 @@ impl World {
             arm_joint: Arc::new(Mesh::sphere(r * 1.15, 10, 16)),
             renderer: Renderer::new(),
             scratch: Frame::new(&hand),
-            frame_index: 0,
         })
     }
 
@@ -410,6 +418,20 @@ impl World {
         }
     }
 
+    /// Intrinsics, clip range, pose and rate of `cam` now: one set-up for `render` and `truth`.
+    fn camera_setup(&self, cam: CameraId) -> Result<CameraSetup> {
+        let cc = self.camera_config(cam);
+        Ok(CameraSetup {
+            intr: intrinsics(cc)?,
+            clip: Clip {
+                near: cc.near,
+                far: cc.far,
+            },
+            w_m_c: self.camera_pose(cam)?,
+            rate_hz: cc.rate_hz,
+        })
+    }
+
     fn instances(&self, only: Option<usize>) -> Vec<Instance<'_>> {
         let mut out = Vec::new();
         if only.is_none() {
@@ -470,14 +492,16 @@ impl World {
     }
 
     /// Renders camera `cam` at the current time into `frame`, with the scene's sensor effects.
+    ///
+    /// The sensor noise is drawn from the scene's noise seed, the camera and the current time,
+    /// so a frame is the same whatever was rendered before it (or how often).
     pub fn render(&mut self, cam: CameraId, frame: &mut Frame) -> Result<()> {
-        let intr = self.intrinsics(cam)?;
-        let cc = self.camera_config(cam).clone();
-        let clip = Clip {
-            near: cc.near,
-            far: cc.far,
-        };
-        let w_m_c = self.camera_pose(cam)?;
+        let CameraSetup {
+            intr,
+            clip,
+            w_m_c,
+            rate_hz,
+        } = self.camera_setup(cam)?;
         let lighting = self.config.lighting.clone();
         let blur = self.config.sensor.blur_samples.max(1);
         if blur == 1 {
@@ -492,7 +516,7 @@ impl World {
             let mut acc = vec![0.0f32; intr.width_px as usize * intr.height_px as usize * 3];
             let mut r = std::mem::take(&mut self.renderer);
             for k in 0..blur {
-                self.time = t0 - (blur - 1 - k) as f64 / (blur as f64 * cc.rate_hz);
+                self.time = t0 - (blur - 1 - k) as f64 / (blur as f64 * rate_hz);
                 let inst = self.instances(None);
                 r.render(&intr, &w_m_c, clip, &inst, &lighting, frame);
                 for (a, v) in acc.iter_mut().zip(&frame.rgb) {
@@ -505,18 +529,25 @@ impl World {
                 *o = (a / blur as f32).round().clamp(0.0, 255.0) as u8;
             }
         }
-        self.apply_noise(frame);
-        self.frame_index += 1;
+        self.apply_noise(cam, frame);
         Ok(())
     }
 
-    fn apply_noise(&self, frame: &mut Frame) {
+    /// Adds the sensor noise of `cam` at the current time: ChaCha8 keyed by (noise seed,
+    /// camera), stream = the bits of the time (s).
+    fn apply_noise(&self, cam: CameraId, frame: &mut Frame) {
         let s = &self.config.sensor;
         if s.pixel_noise <= 0.0 && s.depth_noise <= 0.0 {
             return;
         }
-        let mut rng = ChaCha8Rng::seed_from_u64(s.seed);
-        rng.set_stream(self.frame_index);
+        let mut key = [0u8; 32];
+        key[..8].copy_from_slice(&s.seed.to_le_bytes());
+        key[8] = match cam {
+            CameraId::Hand => 1,
+            CameraId::Side => 2,
+        };
+        let mut rng = ChaCha8Rng::from_seed(key);
+        rng.set_stream(self.time.to_bits());
         if s.pixel_noise > 0.0 {
             for v in &mut frame.rgb {
                 *v = (f64::from(*v) + s.pixel_noise * gaussian(&mut rng))
@@ -535,13 +566,9 @@ impl World {
 
     /// Ground truth of every object for a frame rendered by [`World::render`] from `cam`.
     pub fn truth(&mut self, cam: CameraId, frame: &Frame) -> Result<Vec<ObjectTruth>> {
-        let intr = self.intrinsics(cam)?;
-        let cc = self.camera_config(cam).clone();
-        let clip = Clip {
-            near: cc.near,
-            far: cc.far,
-        };
-        let w_m_c = self.camera_pose(cam)?;
+        let CameraSetup {
+            intr, clip, w_m_c, ..
+        } = self.camera_setup(cam)?;
         let c_m_w = w_m_c.inverse();
         let n = self.objects.len();
         let mut count = vec![0usize; n];
@@ -585,7 +612,7 @@ impl World {
                     for v in &p.mesh.positions {
                         let c = (c_m_o * p.o_m_p)
                             .transform_point(&nalgebra::Point3::from(Vec3::from(*v)));
-                        if c.z > cc.near {
+                        if c.z > clip.near {
                             let (u, vv) = (
                                 intr.cx_px + intr.fx_px * c.x / c.z,
                                 intr.cy_px + intr.fy_px * c.y / c.z,

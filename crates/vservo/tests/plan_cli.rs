@@ -50,6 +50,84 @@ fn trajectory_writes_the_figures_and_meets_the_optimum() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// The header names and the numeric rows of a dataset CSV (`#` comment lines skipped).
+fn read_csv(text: &str) -> (Vec<String>, Vec<Vec<f64>>) {
+    let mut lines = text.lines().filter(|l| !l.starts_with('#'));
+    let names: Vec<String> = lines
+        .next()
+        .unwrap()
+        .split(',')
+        .map(str::to_owned)
+        .collect();
+    let rows: Vec<Vec<f64>> = lines
+        .map(|l| {
+            let r: Vec<f64> = l.split(',').map(|v| v.parse().unwrap()).collect();
+            assert_eq!(r.len(), names.len(), "{l}");
+            r
+        })
+        .collect();
+    (names, rows)
+}
+
+/// The row count in `wrote N rows of …`.
+fn reported_rows(o: &Output) -> usize {
+    let out = String::from_utf8_lossy(&o.stdout);
+    let after = out.split("wrote ").nth(1).unwrap();
+    after.split_whitespace().next().unwrap().parse().unwrap()
+}
+
+#[test]
+fn dataset_parquet_reads_back_with_the_csv_rows_and_columns() {
+    use parquet::file::reader::{FileReader, SerializedFileReader};
+    use parquet::record::Field;
+    let dir = std::env::temp_dir().join(format!("vservo-planpq-{}", std::process::id()));
+    let (csv, pq) = (dir.join("d.csv"), dir.join("d.parquet"));
+    for f in [&csv, &pq] {
+        let o = vservo(&[
+            "plan",
+            "dataset",
+            "--trajectories",
+            "3",
+            "--seed",
+            "4",
+            "--out",
+            f.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    }
+    let (names, rows) = read_csv(&std::fs::read_to_string(&csv).unwrap());
+    let reader = SerializedFileReader::new(std::fs::File::open(&pq).unwrap()).unwrap();
+    let meta = reader.metadata().file_metadata();
+    assert_eq!(meta.num_rows() as usize, rows.len(), "same rows as the CSV");
+    let pq_names: Vec<String> = meta
+        .schema_descr()
+        .columns()
+        .iter()
+        .map(|c| c.name().to_owned())
+        .collect();
+    assert_eq!(pq_names, names, "same columns, same order");
+    // Every value equals the CSV's (the CSV prints shortest round-trip decimals).
+    let mut n = 0;
+    for (row, want) in reader.get_row_iter(None).unwrap().zip(&rows) {
+        let row = row.unwrap();
+        for ((_, field), w) in row.get_column_iter().zip(want) {
+            let v = match field {
+                Field::Long(v) => *v as f64,
+                Field::Int(v) => f64::from(*v),
+                Field::ULong(v) => *v as f64,
+                Field::UInt(v) => f64::from(*v),
+                Field::Double(v) => *v,
+                Field::Float(v) => f64::from(*v),
+                other => panic!("unexpected column type {other:?}"),
+            };
+            assert!((v - w).abs() <= 1e-12 * w.abs().max(1.0), "{v} vs {w}");
+        }
+        n += 1;
+    }
+    assert_eq!(n, rows.len());
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 #[test]
 fn small_dataset_csv_has_the_columns_and_metadata() {
     let dir = std::env::temp_dir().join(format!("vservo-plands-{}", std::process::id()));
@@ -73,24 +151,30 @@ fn small_dataset_csv_has_the_columns_and_metadata() {
         header.starts_with("traj_id,step,t,x,y,z") && header.contains("q1"),
         "{header}"
     );
-    let rows = text.lines().filter(|l| !l.starts_with('#')).count() - 1;
-    // ≈ 280 rows per trajectory at the default speed scale (±15% over 1000 trajectories; a few
-    // trajectories vary more).
-    assert!(rows > 6 * 150 && rows < 6 * 450, "{rows} rows");
-    let pq = dir.join("d.parquet");
-    assert!(
-        vservo(&[
-            "plan",
-            "dataset",
-            "--trajectories",
-            "2",
-            "--out",
-            pq.to_str().unwrap()
-        ])
-        .status
-        .success()
+    let (names, rows) = read_csv(&text);
+    assert_eq!(
+        rows.len(),
+        reported_rows(&o),
+        "the CSV holds the rows the CLI reports"
     );
-    assert_eq!(&std::fs::read(&pq).unwrap()[..4], b"PAR1");
+    // Each trajectory is one run of steps 0, 1, 2, … with t = step · dt, trajectories in order.
+    let col = |n: &str| names.iter().position(|c| c == n).unwrap();
+    let (id, step, t) = (col("traj_id"), col("step"), col("t"));
+    let mut expect = (0.0, 0.0);
+    for r in &rows {
+        if r[step] == 0.0 && r[id] != expect.0 {
+            assert_eq!(r[id], expect.0 + 1.0, "trajectories follow each other");
+            expect = (r[id], 0.0);
+        }
+        assert_eq!((r[id], r[step]), expect, "contiguous steps");
+        expect.1 += 1.0;
+    }
+    assert_eq!(expect.0, 5.0, "6 trajectories");
+    let dt = rows[1][t] - rows[0][t];
+    assert!(dt > 0.0);
+    for r in &rows {
+        assert!((r[t] - r[step] * dt).abs() < 1e-9, "t = step · dt");
+    }
     let bad = vservo(&[
         "plan",
         "dataset",

@@ -95,3 +95,43 @@ fn bad_scene_is_one_line_with_file_and_line() {
     );
     std::fs::remove_dir_all(&d).unwrap();
 }
+
+#[test]
+fn dataset_writes_jpeg_by_default_and_png_on_request() {
+    let d = tmp("dataset");
+    for (flag, ext, format) in [
+        (None, "jpg", image::ImageFormat::Jpeg),
+        (Some("--png"), "png", image::ImageFormat::Png),
+    ] {
+        let out = d.join(ext);
+        let mut args = vec![
+            "sim",
+            "dataset",
+            "--images",
+            "2",
+            "--seed",
+            "3",
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        args.extend(flag);
+        let o = vservo(&args);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        for id in ["000000", "000001"] {
+            let file = out.join("JPEGImages").join(format!("{id}.{ext}"));
+            let bytes = std::fs::read(&file).unwrap();
+            assert_eq!(
+                image::guess_format(&bytes).unwrap(),
+                format,
+                "{}",
+                file.display()
+            );
+            let xml = std::fs::read_to_string(out.join(format!("Annotations/{id}.xml"))).unwrap();
+            assert!(
+                xml.contains(&format!("<filename>{id}.{ext}</filename>")),
+                "{xml}"
+            );
+        }
+    }
+    std::fs::remove_dir_all(&d).unwrap();
+}

@@ -117,7 +117,7 @@ pub fn run(cmd: PlanCommand) -> anyhow::Result<()> {
             };
             let (plan, rejections) =
                 plan_random(&chain, &limits, &WaypointConfig::default(), &cfg, seed)?;
-            vservo_robot::io::write_atomic(
+            vservo_io::write_atomic(
                 &dir.join("trajectory.json"),
                 serde_json::to_string_pretty(&plan)?.as_bytes(),
             )?;
@@ -305,27 +305,14 @@ fn draw_trajectory(dir: &Path, plan: &PlannedTrajectory) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// The planner's trajectories as target motions for the simulator: seed → (period, flange
-/// displacement from its start), planned with the dataset's defaults.
+/// The planner's trajectories as target motions for the simulator
+/// ([`vservo_plan::motion::random_flange_motion`]).
 pub fn source() -> impl Fn(u64) -> vservo_sim::Result<(f64, Vec<Vec3>)> {
     |seed| {
-        let err = |e: String| {
-            vservo_sim::Error::Invalid(format!("trajectory353 motion, seed {seed}: {e}"))
-        };
-        let chain = Chain::er20_1780(0.104).map_err(|e| err(e.to_string()))?;
-        let d = DatasetConfig::default();
-        let limits = vservo_plan::cost::scale_limits(&chain.limits(), d.speed_scale);
-        let cfg = PlanConfig {
-            compare_exact: false,
-            compare_reference: false,
-            ..PlanConfig::default()
-        };
-        let (plan, _) = plan_random(&chain, &limits, &d.waypoints, &cfg, seed)
-            .map_err(|e| err(e.to_string()))?;
-        let start = plan.route.first().copied().unwrap_or_else(Vec3::zeros);
-        Ok((
-            cfg.sample_period,
-            plan.route.iter().map(|p| p - start).collect(),
-        ))
+        vservo_plan::motion::random_flange_motion(seed)
+            .map(|m| (m.period, m.displacements))
+            .map_err(|e| {
+                vservo_sim::Error::Invalid(format!("trajectory353 motion, seed {seed}: {e}"))
+            })
     }
 }

@@ -359,8 +359,8 @@ pub fn run(cmd: RobotCommand) -> anyhow::Result<()> {
             let chain = robot.chain()?;
             let frame = Frame::from(frame);
             let cloud = workspace::sample(&chain, samples, seed, frame)?;
-            vservo_robot::io::write_atomic(&dir.join("workspace.csv"), cloud.to_csv().as_bytes())?;
-            vservo_robot::io::write_atomic(&dir.join("workspace.ply"), &cloud.to_ply())?;
+            vservo_io::write_atomic(&dir.join("workspace.csv"), cloud.to_csv().as_bytes())?;
+            vservo_io::write_atomic(&dir.join("workspace.ply"), &cloud.to_ply())?;
             // The PNG shows at most 50 000 points: enough to see the shape, fast to draw.
             let step = (cloud.points.len() / 50_000).max(1);
             let pts: Vec<[f64; 3]> = cloud
@@ -409,7 +409,7 @@ pub fn run(cmd: RobotCommand) -> anyhow::Result<()> {
                 ]
                 .map(|f| dir.join(f).display().to_string()),
             };
-            vservo_robot::io::write_atomic(
+            vservo_io::write_atomic(
                 &dir.join("workspace.json"),
                 serde_json::to_string_pretty(&s)?.as_bytes(),
             )?;
@@ -435,7 +435,7 @@ pub fn run(cmd: RobotCommand) -> anyhow::Result<()> {
         RobotCommand::Info { json, robot } => info(&robot, json),
         RobotCommand::Urdf { out: path, robot } => {
             let chain = robot.chain()?;
-            vservo_robot::io::write_atomic(&path, chain.to_urdf()?.as_bytes())?;
+            vservo_io::write_atomic(&path, chain.to_urdf()?.as_bytes())?;
             out::text(&format!("wrote {}\n", path.display()))
         }
     }

@@ -83,6 +83,10 @@ pub enum SimCommand {
         /// Output folder (JPEGImages/, Annotations/, ImageSets/Main/).
         #[arg(long)]
         out: PathBuf,
+        /// Lossless PNG images (`<id>.png`) instead of JPEG of quality 95 (`<id>.jpg`, what
+        /// torchvision's and detectron2's VOC loaders open).
+        #[arg(long)]
+        png: bool,
     },
     /// Writes the built-in scene as TOML, a starting point for your own.
     Scene {
@@ -180,48 +184,29 @@ pub fn run(cmd: SimCommand) -> anyhow::Result<()> {
                 bail!("--seconds must be positive, got {seconds}");
             }
             let mut world = load(scene.as_deref())?;
-            let rate = world.config().hand_camera.rate_hz;
-            let n = (seconds * rate).round().max(1.0) as usize;
-            let bar = ProgressBar::new(n as u64).with_style(
+            let bar = ProgressBar::new(0).with_style(
                 ProgressStyle::with_template(
                     "{spinner} rendering {pos}/{len} frames [{elapsed_precise}] {wide_bar}",
                 )
                 .unwrap_or_else(|_| ProgressStyle::default_bar()),
             );
-            let mut hand = Frame::new(&world.intrinsics(CameraId::Hand)?);
-            let mut side = Frame::new(&world.intrinsics(CameraId::Side)?);
-            let mut anim = Vec::with_capacity(n);
-            let mut size = (0, 0);
-            for k in 0..n {
-                world.set_time(k as f64 / rate)?;
-                world.render(CameraId::Hand, &mut hand)?;
-                world.render(CameraId::Side, &mut side)?;
-                output::write_rgb_png(&dir.join("hand").join(format!("{k:05}.png")), &hand)?;
-                output::write_rgb_png(&dir.join("side").join(format!("{k:05}.png")), &side)?;
-                let (w, h, both) = output::side_by_side(&hand, &side);
-                let (hw, hh, small) = output::half(w, h, &both);
-                size = (hw, hh);
-                anim.push(small);
-                bar.inc(1);
-            }
+            let summary = vservo_sim::play::play(&mut world, seconds, &dir, &|done, total| {
+                bar.set_length(total as u64);
+                bar.set_position(done as u64);
+            })?;
             bar.finish_and_clear();
-            output::write_apng(
-                &dir.join("play.png"),
-                size.0,
-                size.1,
-                &anim,
-                rate.round() as u16,
-            )?;
+            let n = summary.frames;
             out::text(&format!(
                 "wrote {n} frames of each camera under {} and the animation {}\n",
                 dir.display(),
-                dir.join("play.png").display()
+                summary.animation.display()
             ))
         }
         SimCommand::Dataset {
             images,
             seed,
             out: dir,
+            png,
         } => {
             if images == 0 {
                 bail!("--images must be at least 1");
@@ -229,9 +214,18 @@ pub fn run(cmd: SimCommand) -> anyhow::Result<()> {
             let bar = ProgressBar::new(images as u64).with_style(
                 ProgressStyle::with_template("{spinner} rendering {pos}/{len} images [{elapsed_precise}, eta {eta}] {wide_bar}").unwrap_or_else(|_| ProgressStyle::default_bar()),
             );
-            let summary = voc::write_dataset(&dir, images, seed, &|_| bar.inc(1))?;
+            let cfg = voc::DatasetConfig {
+                images,
+                seed,
+                format: if png {
+                    voc::ImageFormat::Png
+                } else {
+                    voc::ImageFormat::Jpeg
+                },
+            };
+            let summary = voc::write_dataset(&dir, &cfg, &|_| bar.inc(1))?;
             bar.finish_and_clear();
-            vservo_robot::io::write_atomic(
+            vservo_io::write_atomic(
                 &dir.join("summary.json"),
                 serde_json::to_string_pretty(&summary)?.as_bytes(),
             )?;
@@ -252,7 +246,7 @@ pub fn run(cmd: SimCommand) -> anyhow::Result<()> {
             ))
         }
         SimCommand::Scene { out: path } => {
-            vservo_robot::io::write_atomic(&path, SceneConfig::default().to_toml()?.as_bytes())?;
+            vservo_io::write_atomic(&path, SceneConfig::default().to_toml()?.as_bytes())?;
             out::text(&format!("wrote {}\n", path.display()))
         }
     }
