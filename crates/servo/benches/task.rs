@@ -65,5 +65,55 @@ fn bench_task(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, bench_task);
+/// The hand one-sided Jacobi SVD of [`vservo_servo::linalg`] against nalgebra's SVD
+/// (Householder bidiagonalisation + implicit QR) on the benchmark's 8×6 interaction matrix L(s),
+/// alone and as the pseudo-inverse the task law needs. Both sides start from a copy of L, the
+/// hand one into a reused buffer (its real use), nalgebra's dynamic one into a fresh matrix.
+fn bench_svd(c: &mut Criterion) {
+    use nalgebra::{DMatrix, SMatrix};
+    use vservo_servo::linalg::{Regularization, jacobi_svd, pseudo_inverse};
+    let current = features(&pose_from_tu(
+        Vec3::new(0.15, -0.1, 1.0),
+        Vec3::new(10f64.to_radians(), -10f64.to_radians(), 50f64.to_radians()),
+    ));
+    let mut l = DMatrix::<f64>::zeros(8, 6);
+    for (k, f) in current.iter().enumerate() {
+        let Feature::Point(p) = f else {
+            unreachable!("point features")
+        };
+        l.view_mut((2 * k, 0), (2, 6)).copy_from(&p.interaction());
+    }
+    let l_static = SMatrix::<f64, 8, 6>::from_iterator(l.iter().copied());
+    let mut w = l.clone();
+    let mut pinv = DMatrix::<f64>::zeros(6, 8);
+    c.bench_function("svd/8x6/hand_jacobi", |b| {
+        b.iter(|| {
+            w.copy_from(black_box(&l));
+            jacobi_svd(&mut w).singular_values
+        })
+    });
+    c.bench_function("svd/8x6/nalgebra_dynamic", |b| {
+        b.iter(|| black_box(&l).clone().svd(true, true).singular_values)
+    });
+    c.bench_function("svd/8x6/nalgebra_static", |b| {
+        b.iter(|| black_box(l_static).svd(true, true).singular_values)
+    });
+    let threshold = Regularization::Truncated { threshold: 1e-6 };
+    c.bench_function("pinv/8x6/hand_jacobi", |b| {
+        b.iter(|| {
+            w.copy_from(black_box(&l));
+            let svd = jacobi_svd(&mut w);
+            pseudo_inverse(&w, &svd, threshold, &mut pinv);
+            pinv[(0, 0)]
+        })
+    });
+    c.bench_function("pinv/8x6/nalgebra_dynamic", |b| {
+        b.iter(|| black_box(&l).clone().pseudo_inverse(1e-6).unwrap()[(0, 0)])
+    });
+    c.bench_function("pinv/8x6/nalgebra_static", |b| {
+        b.iter(|| black_box(l_static).pseudo_inverse(1e-6).unwrap()[(0, 0)])
+    });
+}
+
+criterion_group!(benches, bench_task, bench_svd);
 criterion_main!(benches);
