@@ -81,6 +81,64 @@ pub enum Error {
         /// Actual length or shape, formatted.
         got: String,
     },
+    /// A tensor the model needs is absent from a weights file.
+    #[error("{path}: missing tensor {name} (shape {shape:?})")]
+    MissingTensor {
+        /// The weights file.
+        path: PathBuf,
+        /// The tensor name, in the hub layout.
+        name: String,
+        /// The shape the model expects.
+        shape: Vec<usize>,
+    },
+    /// A weights file has tensors the model does not use.
+    #[error("{path}: unexpected tensor {name}{more}")]
+    UnexpectedTensor {
+        /// The weights file.
+        path: PathBuf,
+        /// The first unexpected tensor name, as stored.
+        name: String,
+        /// ", and N more" when there are several.
+        more: String,
+    },
+    /// A stored tensor has the wrong shape or dtype.
+    #[error("{path}: tensor {name} has shape {found:?} ({dtype}), the model needs {expected:?} (F32, F16 or BF16)")]
+    TensorShape {
+        /// The weights file.
+        path: PathBuf,
+        /// The tensor name, as stored.
+        name: String,
+        /// The stored shape.
+        found: Vec<usize>,
+        /// The stored dtype.
+        dtype: String,
+        /// The shape the model expects.
+        expected: Vec<usize>,
+    },
+    /// A safetensors file is malformed.
+    #[error("{path}: not a readable safetensors file: {msg}")]
+    Safetensors {
+        /// The file.
+        path: PathBuf,
+        /// The parser's message.
+        msg: String,
+    },
+    /// An image could not be decoded or has an unusable size.
+    #[error("{what}: {msg}")]
+    Image {
+        /// The file or buffer.
+        what: String,
+        /// What is wrong.
+        msg: String,
+    },
+    /// A training checkpoint cannot be used.
+    #[error("checkpoint {path}: {msg}")]
+    Checkpoint {
+        /// The checkpoint file.
+        path: PathBuf,
+        /// What is wrong.
+        msg: String,
+    },
 }
 
 /// The crate's result type.

@@ -11,12 +11,183 @@
 //! VOC files (annotations and devkit results) hold 1-based inclusive pixel indices; they are
 //! converted at the file edge ([`voc::from_devkit`], [`voc::to_devkit`]), except by [`eval`],
 //! which is the devkit metric and works on the files' own numbers.
+//!
+//! DETR (Carion et al., ECCV 2020) on burn 0.22: the model ([`model`]), Hugging Face
+//! `DetrForObjectDetection` folders loaded and saved with tensor-for-tensor parity ([`hf`]),
+//! `DetrImageProcessor`'s pipeline ([`preprocess`], [`postprocess`]), and the one-call
+//! detector the closed loop uses, [`Detr`] (RGB8 row-major in, boxes in pixels out):
+//! ```no_run
+//! # fn main() -> vservo_detect::Result<()> {
+//! let detr = vservo_detect::Detr::load("models/small-detr")?;
+//! let (w, h) = (320, 240);
+//! let rgb = vec![0u8; w * h * 3]; // RGB8, row-major
+//! for d in detr.detect(&rgb, w, h, 0.5)? {
+//!     println!("{} {:.2} {:?}", d.class_name, d.score, d.box_xyxy);
+//! }
+//! # Ok(()) }
+//! ```
+//!
+//! Data and evaluation: PASCAL VOC folders and devkit results files ([`voc`]), the VOC devkit
+//! metric with PR curves and F1 ([`eval`]), box algebra ([`boxes`]), scipy's exact assignment
+//! solver ([`lsap`]) and DETR's Hungarian matcher ([`matcher`]).
+//!
+#![warn(missing_docs)]
 
-pub mod boxes;
 pub mod error;
-pub mod eval;
-pub mod lsap;
-pub mod matcher;
-pub mod voc;
+pub mod hf;
+pub mod model;
+pub mod postprocess;
+pub mod preprocess;
+
+use std::path::{Path, PathBuf};
+
+use burn::tensor::{Device, Tensor, TensorData};
 
 pub use error::{Error, Result};
+pub use model::{DetrConfig, DetrModel};
+pub use postprocess::Detection;
+pub use preprocess::ProcessorConfig;
+
+/// The device of the enabled backend (burn-flex on the CPU by default).
+#[must_use]
+pub fn default_device() -> Device {
+    Device::default()
+}
+
+/// Resolve `--weights`: an existing folder, or the name of a model committed under
+/// `models/` of this repository (`small-detr`).
+#[must_use]
+pub fn resolve_weights(name: &str) -> PathBuf {
+    let p = PathBuf::from(name);
+    if p.exists() || name.contains('/') {
+        return p;
+    }
+    let repo = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../models")
+        .join(name);
+    if repo.exists() { repo } else { p }
+}
+
+/// Raw model output for one image.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RawOutput {
+    /// `[Q, num_labels + 1]` row-major.
+    pub logits: Vec<f32>,
+    /// `[Q, 4]` `(cx, cy, w, h)` in `[0, 1]`.
+    pub boxes: Vec<f32>,
+    /// `num_labels + 1`.
+    pub classes_plus_one: usize,
+}
+
+/// A loaded DETR with its image processor: the detector of the closed loop.
+#[derive(Debug, Clone)]
+pub struct Detr {
+    /// Shape and class names.
+    pub config: DetrConfig,
+    /// Weights.
+    pub model: DetrModel,
+    /// Pre-processing settings.
+    pub processor: ProcessorConfig,
+    device: Device,
+}
+
+impl Detr {
+    /// Load a Hugging Face DETR folder (see [`hf`]) on the default device.
+    pub fn load(dir: impl AsRef<Path>) -> Result<Self> {
+        Self::load_on(dir, &default_device())
+    }
+
+    /// Load on `device`.
+    pub fn load_on(dir: impl AsRef<Path>, device: &Device) -> Result<Self> {
+        let l = hf::load_folder(dir.as_ref(), device)?;
+        Ok(Self {
+            config: l.config,
+            model: l.model,
+            processor: l.processor,
+            device: device.clone(),
+        })
+    }
+
+    /// Wrap a model in memory.
+    #[must_use]
+    pub fn from_parts(
+        config: DetrConfig,
+        model: DetrModel,
+        processor: ProcessorConfig,
+        device: &Device,
+    ) -> Self {
+        Self {
+            config,
+            model,
+            processor,
+            device: device.clone(),
+        }
+    }
+
+    /// Save as a Hugging Face folder that transformers loads back.
+    pub fn save(&self, dir: impl AsRef<Path>) -> Result<()> {
+        hf::save_folder(dir.as_ref(), &self.config, &self.model, &self.processor)
+    }
+
+    /// The model's output on already pre-processed `pixel_values` `[3, height, width]`.
+    pub fn forward_pixels(
+        &self,
+        pixel_values: &[f32],
+        width: usize,
+        height: usize,
+    ) -> Result<RawOutput> {
+        if pixel_values.len() != 3 * width * height {
+            return Err(Error::Image {
+                what: "pixel_values".into(),
+                msg: format!("{} values for 3×{height}×{width}", pixel_values.len()),
+            });
+        }
+        let x: Tensor<4> = Tensor::from_data(
+            TensorData::new(pixel_values.to_vec(), [1, 3, height, width]),
+            &self.device,
+        );
+        let out = self.model.forward(x, None, false)?;
+        let [_, _, c1] = out.last.logits.dims();
+        let host = |t: Tensor<3>| -> Result<Vec<f32>> {
+            t.into_data()
+                .convert::<f32>()
+                .try_into_vec::<f32>()
+                .map_err(|e| Error::Image {
+                    what: "model output".into(),
+                    msg: format!("{e:?}"),
+                })
+        };
+        Ok(RawOutput {
+            logits: host(out.last.logits)?,
+            boxes: host(out.last.boxes)?,
+            classes_plus_one: c1,
+        })
+    }
+
+    /// Pre-process and run one RGB8 image (row-major, `height × width × 3`).
+    pub fn forward_rgb(&self, rgb: &[u8], width: usize, height: usize) -> Result<RawOutput> {
+        let p = preprocess::preprocess(rgb, width, height, &self.processor)?;
+        self.forward_pixels(&p.pixel_values, p.width, p.height)
+    }
+
+    /// Detect objects in one RGB8 image: detections with `score > threshold`, in query
+    /// order, boxes in pixels of this image.
+    pub fn detect(
+        &self,
+        rgb: &[u8],
+        width: usize,
+        height: usize,
+        threshold: f32,
+    ) -> Result<Vec<Detection>> {
+        let raw = self.forward_rgb(rgb, width, height)?;
+        Ok(postprocess::post_process(
+            &raw.logits,
+            &raw.boxes,
+            raw.classes_plus_one,
+            width,
+            height,
+            threshold,
+            &self.config.id2label,
+        ))
+    }
+}

@@ -1,0 +1,294 @@
+//! ResNet backbones of DETR (He et al., CVPR 2016), as Hugging Face's `ResNetBackbone` and
+//! timm's `resnet18/34/50/101` build them, with frozen batch-norm.
+//!
+//! Stem: 7×7 conv, stride 2, padding 3 → FBN → ReLU → 3×3 max-pool, stride 2, padding 1.
+//! Stages `s = 0…3` of `depths[s]` blocks with `hidden_sizes[s]` output channels; the first
+//! block of stage `s > 0` has stride 2 (stage 0 too when `downsample_in_first_stage`).
+//! Basic block: `relu(FBN(conv3×3(relu(FBN(conv3×3_stride(x))))) + shortcut(x))`; bottleneck:
+//! 1×1 (to `out/4`) → 3×3 (stride here unless `downsample_in_bottleneck`) → 1×1 (to `out`).
+//! The shortcut is `FBN(conv1×1_stride(x))` when the stride or channel count changes, else `x`.
+//! Output: the last stage's map, `[batch, hidden_sizes[3], ⌈H/32⌉, ⌈W/32⌉]` (roughly).
+//!
+//! Frozen batch-norm (DETR's `FrozenBatchNorm2d`): `y = (x − mean)·w·rsqrt(var + 1e-5) + b`,
+//! computed as `x·scale + (b − mean·scale)`. Mean and variance are never trained; `w` and `b`
+//! are trainable here only when [`FrozenBatchNorm::affine_trainable`] is set (training from
+//! scratch, where no pretrained statistics exist).
+
+use burn::module::{Module, Param};
+use burn::nn::PaddingConfig2d;
+use burn::nn::conv::{Conv2d, Conv2dConfig};
+use burn::tensor::activation::relu;
+use burn::tensor::module::max_pool2d;
+use burn::tensor::ops::MaxPoolOptions;
+use burn::tensor::{Device, Tensor};
+use serde::{Deserialize, Serialize};
+
+/// Which residual block a ResNet stacks.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum BlockKind {
+    /// Two 3×3 convolutions (ResNet-18/34).
+    Basic,
+    /// 1×1 → 3×3 → 1×1 with a 4× channel reduction (ResNet-50/101).
+    Bottleneck,
+}
+
+/// How the backbone's tensors are named in a Hugging Face folder.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum BackboneLayout {
+    /// transformers' own `ResNetBackbone` (`use_timm_backbone=False`):
+    /// `embedder.embedder.convolution`, `encoder.stages.S.layers.L.layer.K`.
+    Hf,
+    /// timm's ResNet (`facebook/detr-resnet-50`): `conv1`, `bn1`, `layerS.L.convK`, `downsample`.
+    Timm,
+}
+
+/// A ResNet backbone's shape.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BackboneConfig {
+    /// Block type.
+    pub block: BlockKind,
+    /// Channels of the stem convolution (64 in the standard ResNets).
+    pub embedding_size: usize,
+    /// Output channels per stage (standard: 64,128,256,512 basic; 256,512,1024,2048 bottleneck).
+    pub hidden_sizes: Vec<usize>,
+    /// Blocks per stage (ResNet-18: 2,2,2,2; 34 and 50: 3,4,6,3).
+    pub depths: Vec<usize>,
+    /// Stride 2 in the first stage too (HF `downsample_in_first_stage`, false in ResNets).
+    pub downsample_in_first_stage: bool,
+    /// In bottlenecks, stride on the first 1×1 instead of the 3×3 (false in DETR's ResNets).
+    pub downsample_in_bottleneck: bool,
+    /// Tensor naming in Hugging Face folders.
+    pub layout: BackboneLayout,
+}
+
+impl BackboneConfig {
+    /// The standard ResNet-`depth` (18, 34, 50 or 101) in the given layout; `None` otherwise.
+    #[must_use]
+    pub fn resnet(depth: usize, layout: BackboneLayout) -> Option<Self> {
+        let (block, depths) = match depth {
+            18 => (BlockKind::Basic, vec![2, 2, 2, 2]),
+            34 => (BlockKind::Basic, vec![3, 4, 6, 3]),
+            50 => (BlockKind::Bottleneck, vec![3, 4, 6, 3]),
+            101 => (BlockKind::Bottleneck, vec![3, 4, 23, 3]),
+            _ => return None,
+        };
+        let m = if block == BlockKind::Basic { 1 } else { 4 };
+        Some(Self {
+            block,
+            embedding_size: 64,
+            hidden_sizes: vec![64 * m, 128 * m, 256 * m, 512 * m],
+            depths,
+            downsample_in_first_stage: false,
+            downsample_in_bottleneck: false,
+            layout,
+        })
+    }
+
+    /// Channels of the output feature map.
+    #[must_use]
+    pub fn out_channels(&self) -> usize {
+        self.hidden_sizes
+            .last()
+            .copied()
+            .unwrap_or(self.embedding_size)
+    }
+
+    /// Build the backbone with Kaiming-normal convolutions, identity batch-norm statistics and,
+    /// when `zero_init_residual`, the last batch-norm weight of each block at 0 (so every block
+    /// starts as the identity, which lets a BN-free ResNet train from scratch).
+    #[must_use]
+    pub fn init(&self, zero_init_residual: bool, device: &Device) -> ResNet {
+        let conv = |cin: usize, cout: usize, k: usize, stride: usize| {
+            Conv2dConfig::new([cin, cout], [k, k])
+                .with_stride([stride, stride])
+                .with_padding(PaddingConfig2d::Explicit(k / 2, k / 2, k / 2, k / 2))
+                .with_bias(false)
+                .with_initializer(burn::nn::Initializer::KaimingNormal {
+                    gain: std::f64::consts::SQRT_2,
+                    fan_out_only: true,
+                })
+                .init(device)
+        };
+        let stem = ConvBn {
+            conv: conv(3, self.embedding_size, 7, 2),
+            bn: FrozenBatchNorm::new(self.embedding_size, 1.0, device),
+        };
+        let mut stages = Vec::new();
+        let mut cin = self.embedding_size;
+        for (s, (&cout, &depth)) in self.hidden_sizes.iter().zip(&self.depths).enumerate() {
+            let mut blocks = Vec::new();
+            for l in 0..depth {
+                let stride = if l == 0 && (s > 0 || self.downsample_in_first_stage) {
+                    2
+                } else {
+                    1
+                };
+                let last_w = if zero_init_residual { 0.0 } else { 1.0 };
+                let shortcut = (stride != 1 || cin != cout).then(|| ConvBn {
+                    conv: conv(cin, cout, 1, stride),
+                    bn: FrozenBatchNorm::new(cout, 1.0, device),
+                });
+                let layers = match self.block {
+                    BlockKind::Basic => vec![
+                        ConvBn {
+                            conv: conv(cin, cout, 3, stride),
+                            bn: FrozenBatchNorm::new(cout, 1.0, device),
+                        },
+                        ConvBn {
+                            conv: conv(cout, cout, 3, 1),
+                            bn: FrozenBatchNorm::new(cout, last_w, device),
+                        },
+                    ],
+                    BlockKind::Bottleneck => {
+                        let red = cout / 4;
+                        let (s1, s3) = if self.downsample_in_bottleneck {
+                            (stride, 1)
+                        } else {
+                            (1, stride)
+                        };
+                        vec![
+                            ConvBn {
+                                conv: conv(cin, red, 1, s1),
+                                bn: FrozenBatchNorm::new(red, 1.0, device),
+                            },
+                            ConvBn {
+                                conv: conv(red, red, 3, s3),
+                                bn: FrozenBatchNorm::new(red, 1.0, device),
+                            },
+                            ConvBn {
+                                conv: conv(red, cout, 1, 1),
+                                bn: FrozenBatchNorm::new(cout, last_w, device),
+                            },
+                        ]
+                    }
+                };
+                blocks.push(Block { layers, shortcut });
+                cin = cout;
+            }
+            stages.push(blocks);
+        }
+        ResNet { stem, stages }
+    }
+}
+
+/// Frozen batch-norm over channels (`[B, C, H, W]`), see the module doc.
+#[derive(Module, Debug)]
+pub struct FrozenBatchNorm {
+    /// Scale `w` `[C]`.
+    pub weight: Param<Tensor<1>>,
+    /// Shift `b` `[C]`.
+    pub bias: Param<Tensor<1>>,
+    /// Running mean `[C]` (never trained).
+    pub running_mean: Param<Tensor<1>>,
+    /// Running variance `[C]` (never trained).
+    pub running_var: Param<Tensor<1>>,
+}
+
+impl FrozenBatchNorm {
+    /// Identity statistics, weight `w0`, bias 0; weight and bias trainable, statistics not.
+    #[must_use]
+    pub fn new(channels: usize, w0: f32, device: &Device) -> Self {
+        Self {
+            weight: Param::from_tensor(Tensor::full([channels], w0, device)),
+            bias: Param::from_tensor(Tensor::zeros([channels], device)),
+            running_mean: Param::from_tensor(Tensor::zeros([channels], device))
+                .set_require_grad(false),
+            running_var: Param::from_tensor(Tensor::ones([channels], device))
+                .set_require_grad(false),
+        }
+    }
+
+    /// Freeze the affine weight and bias too (DETR's behaviour for pretrained backbones).
+    #[must_use]
+    pub fn affine_trainable(mut self, trainable: bool) -> Self {
+        self.weight = self.weight.set_require_grad(trainable);
+        self.bias = self.bias.set_require_grad(trainable);
+        self
+    }
+
+    /// `[B, C, H, W] → [B, C, H, W]`.
+    #[must_use]
+    pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+        let [c] = self.weight.dims();
+        let scale = self.weight.val() * (self.running_var.val() + 1e-5).sqrt().recip();
+        let shift = self.bias.val() - self.running_mean.val() * scale.clone();
+        x * scale.reshape([1, c, 1, 1]) + shift.reshape([1, c, 1, 1])
+    }
+}
+
+/// Convolution (no bias) followed by frozen batch-norm.
+#[derive(Module, Debug)]
+pub struct ConvBn {
+    /// The convolution.
+    pub conv: Conv2d,
+    /// Its batch-norm.
+    pub bn: FrozenBatchNorm,
+}
+
+impl ConvBn {
+    /// `[B, Cin, H, W] → [B, Cout, H', W']`, no activation.
+    #[must_use]
+    pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+        self.bn.forward(self.conv.forward(x))
+    }
+}
+
+/// One residual block (basic: 2 layers, bottleneck: 3).
+#[derive(Module, Debug)]
+pub struct Block {
+    /// The main path, ReLU between layers.
+    pub layers: Vec<ConvBn>,
+    /// The projection shortcut, when the shape changes.
+    pub shortcut: Option<ConvBn>,
+}
+
+impl Block {
+    /// `[B, Cin, H, W] → [B, Cout, H/stride, W/stride]`.
+    #[must_use]
+    pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+        let residual = match &self.shortcut {
+            Some(s) => s.forward(x.clone()),
+            None => x.clone(),
+        };
+        let n = self.layers.len();
+        let mut h = x;
+        for (i, l) in self.layers.iter().enumerate() {
+            h = l.forward(h);
+            if i + 1 < n {
+                h = relu(h);
+            }
+        }
+        relu(h + residual)
+    }
+}
+
+/// A ResNet trunk without its classifier.
+#[derive(Module, Debug)]
+pub struct ResNet {
+    /// 7×7 stride-2 stem (followed by ReLU and max-pool).
+    pub stem: ConvBn,
+    /// Four stages of blocks.
+    pub stages: Vec<Vec<Block>>,
+}
+
+impl ResNet {
+    /// `[B, 3, H, W] → [B, C_last, h, w]` (stride 32).
+    #[must_use]
+    pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+        let x = relu(self.stem.forward(x));
+        let mut x = max_pool2d(
+            x,
+            MaxPoolOptions::new([3, 3])
+                .with_stride([2, 2])
+                .with_padding([1, 1]),
+        );
+        for stage in &self.stages {
+            for b in stage {
+                x = b.forward(x);
+            }
+        }
+        x
+    }
+}

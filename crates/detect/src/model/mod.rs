@@ -1,0 +1,366 @@
+//! DETR, DEtection TRansformer (Carion et al., *End-to-End Object Detection with
+//! Transformers*, ECCV 2020), the detector of the paper's §3.2, laid out as Hugging Face's
+//! `DetrForObjectDetection` so its weights load tensor for tensor ([`crate::hf`]).
+//!
+//! `pixel_values` `[B, 3, H, W]` (ImageNet-normalised, see [`crate::preprocess`]) and a pixel
+//! mask (1 = real pixel, 0 = padding) →
+//! backbone ([`backbone`], stride 32) `[B, C, h, w]` → 1×1 `input_projection` to `d_model` →
+//! flatten to `[B, h·w, d]` with sine positions ([`position`]) → encoder → decoder on
+//! `num_queries` learned query positions (input zeros) → final decoder LayerNorm →
+//! class head `[B, Q, num_labels + 1]` (the last class is "no object") and a 3-layer box MLP
+//! with ReLU and a sigmoid: `[B, Q, 4]` as `(cx, cy, w, h)` relative to the unpadded image.
+//! With `aux`, the same heads on the LayerNorm'd output of every decoder layer (DETR's
+//! auxiliary decoding losses).
+
+pub mod backbone;
+pub mod position;
+pub mod transformer;
+
+use burn::module::{Module, Param};
+use burn::nn::conv::{Conv2d, Conv2dConfig};
+use burn::nn::{LayerNorm, LayerNormConfig, Linear, LinearConfig};
+use burn::tensor::activation::{relu, sigmoid};
+use burn::tensor::{Bool, Device, Distribution, Tensor, TensorData};
+use serde::{Deserialize, Serialize};
+
+pub use backbone::{BackboneConfig, BackboneLayout, BlockKind, ResNet};
+use transformer::{DecoderLayer, EncoderLayer};
+
+use crate::error::{Error, Result};
+
+/// Shape of a DETR; the subset of HF's `DetrConfig` that the forward pass depends on.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DetrConfig {
+    /// The ResNet backbone.
+    pub backbone: BackboneConfig,
+    /// Transformer width (HF `d_model`, 256 in DETR-R50).
+    pub d_model: usize,
+    /// Encoder layers (6).
+    pub encoder_layers: usize,
+    /// Decoder layers (6).
+    pub decoder_layers: usize,
+    /// Encoder attention heads (8).
+    pub encoder_attention_heads: usize,
+    /// Decoder attention heads (8).
+    pub decoder_attention_heads: usize,
+    /// Encoder FFN width (2048).
+    pub encoder_ffn_dim: usize,
+    /// Decoder FFN width (2048).
+    pub decoder_ffn_dim: usize,
+    /// Object queries (100).
+    pub num_queries: usize,
+    /// Real classes; the class head has one more, "no object" (91 for COCO's DETR).
+    pub num_labels: usize,
+    /// Transformer dropout during training (0.1).
+    pub dropout: f64,
+    /// Class names by label id (`id2label`), `num_labels` long.
+    pub id2label: Vec<String>,
+    /// HF's `auxiliary_loss`: when true, HF feeds each decoder layer the *LayerNorm'd* output
+    /// of the previous one (and normalises the last twice); the original DETR does not. Kept
+    /// so that such HF models give HF's numbers; our own models save `false`.
+    #[serde(default)]
+    pub auxiliary_loss: bool,
+}
+
+impl DetrConfig {
+    /// DETR-R50 as `facebook/detr-resnet-50` (timm backbone, 91 labels).
+    #[must_use]
+    pub fn detr_resnet50() -> Self {
+        Self {
+            backbone: BackboneConfig {
+                layout: BackboneLayout::Timm,
+                ..resnet_or_default(50)
+            },
+            d_model: 256,
+            encoder_layers: 6,
+            decoder_layers: 6,
+            encoder_attention_heads: 8,
+            decoder_attention_heads: 8,
+            encoder_ffn_dim: 2048,
+            decoder_ffn_dim: 2048,
+            num_queries: 100,
+            num_labels: 91,
+            dropout: 0.1,
+            id2label: (0..91).map(|i| format!("LABEL_{i}")).collect(),
+            auxiliary_loss: false,
+        }
+    }
+
+    /// Check that the shape is buildable.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |field: &str, value: String, expected: &str| {
+            Err(Error::Invalid {
+                what: field.into(),
+                value,
+                expected: expected.into(),
+            })
+        };
+        let b = &self.backbone;
+        if b.hidden_sizes.len() != 4 || b.depths.len() != 4 {
+            return bad(
+                "backbone.hidden_sizes/depths",
+                format!("{:?}/{:?}", b.hidden_sizes, b.depths),
+                "four stages",
+            );
+        }
+        if b.depths.contains(&0) || b.hidden_sizes.contains(&0) || b.embedding_size == 0 {
+            return bad(
+                "backbone.depths",
+                format!("{:?}", b.depths),
+                "positive sizes",
+            );
+        }
+        if b.block == BlockKind::Bottleneck && b.hidden_sizes.iter().any(|h| !h.is_multiple_of(4)) {
+            return bad(
+                "backbone.hidden_sizes",
+                format!("{:?}", b.hidden_sizes),
+                "multiples of 4 for bottleneck blocks",
+            );
+        }
+        if self.d_model == 0 || !self.d_model.is_multiple_of(2) {
+            return bad(
+                "d_model",
+                self.d_model.to_string(),
+                "a positive even number",
+            );
+        }
+        for (f, h) in [
+            ("encoder_attention_heads", self.encoder_attention_heads),
+            ("decoder_attention_heads", self.decoder_attention_heads),
+        ] {
+            if h == 0 || !self.d_model.is_multiple_of(h) {
+                return bad(f, h.to_string(), "a divisor of d_model");
+            }
+        }
+        if self.num_queries == 0 || self.num_labels == 0 || self.decoder_layers == 0 {
+            return bad(
+                "num_queries/num_labels/decoder_layers",
+                format!(
+                    "{}/{}/{}",
+                    self.num_queries, self.num_labels, self.decoder_layers
+                ),
+                "positive",
+            );
+        }
+        if self.id2label.len() != self.num_labels {
+            return bad(
+                "id2label",
+                format!("{} names", self.id2label.len()),
+                &format!("{} names (num_labels)", self.num_labels),
+            );
+        }
+        if !(0.0..1.0).contains(&self.dropout) {
+            return bad("dropout", self.dropout.to_string(), "in [0, 1)");
+        }
+        Ok(())
+    }
+
+    /// A freshly initialised model (DETR's init: Xavier attention, default linear, query
+    /// embeddings N(0, 1), backbone Kaiming with zero-initialised residual branches).
+    pub fn init(&self, device: &Device) -> Result<DetrModel> {
+        self.validate()?;
+        let d = self.d_model;
+        let c = self.backbone.out_channels();
+        Ok(DetrModel {
+            backbone: self.backbone.init(true, device),
+            input_projection: Conv2dConfig::new([c, d], [1, 1]).init(device),
+            query_position_embeddings: Param::from_tensor(Tensor::random(
+                [self.num_queries, d],
+                Distribution::Normal(0.0, 1.0),
+                device,
+            )),
+            encoder: (0..self.encoder_layers)
+                .map(|_| {
+                    EncoderLayer::new(
+                        d,
+                        self.encoder_attention_heads,
+                        self.encoder_ffn_dim,
+                        self.dropout,
+                        device,
+                    )
+                })
+                .collect(),
+            decoder: (0..self.decoder_layers)
+                .map(|_| {
+                    DecoderLayer::new(
+                        d,
+                        self.decoder_attention_heads,
+                        self.decoder_ffn_dim,
+                        self.dropout,
+                        device,
+                    )
+                })
+                .collect(),
+            decoder_layernorm: LayerNormConfig::new(d).init(device),
+            class_labels_classifier: LinearConfig::new(d, self.num_labels + 1).init(device),
+            bbox_predictor: vec![
+                LinearConfig::new(d, d).init(device),
+                LinearConfig::new(d, d).init(device),
+                LinearConfig::new(d, 4).init(device),
+            ],
+            d_model: d,
+            hf_aux_chain: self.auxiliary_loss,
+        })
+    }
+}
+
+fn resnet_or_default(depth: usize) -> BackboneConfig {
+    BackboneConfig::resnet(depth, BackboneLayout::Hf).unwrap_or(BackboneConfig {
+        block: BlockKind::Basic,
+        embedding_size: 64,
+        hidden_sizes: vec![64, 128, 256, 512],
+        depths: vec![2, 2, 2, 2],
+        downsample_in_first_stage: false,
+        downsample_in_bottleneck: false,
+        layout: BackboneLayout::Hf,
+    })
+}
+
+/// The pixel mask of a batch: `[B, H, W]` row-major, true = real pixel.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PixelMask {
+    /// Batch size.
+    pub batch: usize,
+    /// Height in pixels.
+    pub height: usize,
+    /// Width in pixels.
+    pub width: usize,
+    /// `batch·height·width` flags.
+    pub data: Vec<bool>,
+}
+
+/// Class logits and boxes of one set of predictions.
+#[derive(Debug, Clone)]
+pub struct Predictions {
+    /// `[B, Q, num_labels + 1]`, the last class is "no object".
+    pub logits: Tensor<3>,
+    /// `[B, Q, 4]`, `(cx, cy, w, h)` in `[0, 1]` of the unpadded image.
+    pub boxes: Tensor<3>,
+}
+
+/// The output of [`DetrModel::forward`].
+#[derive(Debug, Clone)]
+pub struct DetrOutput {
+    /// The final decoder layer's predictions.
+    pub last: Predictions,
+    /// Predictions of decoder layers `0 … L−2` (empty unless asked for).
+    pub aux: Vec<Predictions>,
+}
+
+/// A DETR (module tree mirrors HF's `DetrForObjectDetection`).
+#[derive(Module, Debug)]
+pub struct DetrModel {
+    /// The CNN.
+    pub backbone: ResNet,
+    /// 1×1 conv from the backbone's channels to `d_model`.
+    pub input_projection: Conv2d,
+    /// Learned query positions `[Q, d]`.
+    pub query_position_embeddings: Param<Tensor<2>>,
+    /// Encoder layers.
+    pub encoder: Vec<EncoderLayer>,
+    /// Decoder layers.
+    pub decoder: Vec<DecoderLayer>,
+    /// LayerNorm on the decoder output (and on each layer's, for auxiliary losses).
+    pub decoder_layernorm: LayerNorm,
+    /// `d → num_labels + 1`.
+    pub class_labels_classifier: Linear,
+    /// Box MLP `d → d → d → 4`.
+    pub bbox_predictor: Vec<Linear>,
+    /// Transformer width.
+    pub d_model: usize,
+    /// HF's chained decoder LayerNorm (see [`DetrConfig::auxiliary_loss`]).
+    pub hf_aux_chain: bool,
+}
+
+impl DetrModel {
+    /// Run the heads on decoder states `[B, Q, d]`.
+    fn heads(&self, h: Tensor<3>) -> Predictions {
+        let logits = self.class_labels_classifier.forward(h.clone());
+        let n = self.bbox_predictor.len();
+        let mut b = h;
+        for (i, l) in self.bbox_predictor.iter().enumerate() {
+            b = l.forward(b);
+            if i + 1 < n {
+                b = relu(b);
+            }
+        }
+        Predictions {
+            logits,
+            boxes: sigmoid(b),
+        }
+    }
+
+    /// Forward pass. `pixel_values` `[B, 3, H, W]`; `mask` `None` means every pixel is real.
+    /// With `aux`, also the predictions of every decoder layer but the last.
+    pub fn forward(
+        &self,
+        pixel_values: Tensor<4>,
+        mask: Option<&PixelMask>,
+        aux: bool,
+    ) -> Result<DetrOutput> {
+        let device = pixel_values.device();
+        let [b, _, hh, ww] = pixel_values.dims();
+        if let Some(m) = mask
+            && (m.batch != b || m.height != hh || m.width != ww || m.data.len() != b * hh * ww)
+        {
+            return Err(Error::Invalid {
+                what: "pixel_mask".into(),
+                value: format!("[{}, {}, {}]", m.batch, m.height, m.width),
+                expected: format!("[{b}, {hh}, {ww}] like pixel_values"),
+            });
+        }
+        let feat = self.backbone.forward(pixel_values);
+        let src = self.input_projection.forward(feat);
+        let [_, d, h, w] = src.dims();
+        let s = h * w;
+        let src = src.reshape([b, d, s]).swap_dims(1, 2);
+        // Feature-level mask and positions, on the host.
+        let mut pos = Vec::with_capacity(b * s * d);
+        let mut pad = Vec::with_capacity(b * s);
+        let mut any_pad = false;
+        let full = vec![true; s];
+        let mut cached_full: Option<Vec<f32>> = None;
+        for i in 0..b {
+            let fm = match mask {
+                Some(m) => {
+                    position::downsample_mask(&m.data[i * hh * ww..(i + 1) * hh * ww], hh, ww, h, w)
+                }
+                None => full.clone(),
+            };
+            if fm.iter().all(|&x| x) {
+                let e = cached_full.get_or_insert_with(|| position::sine_embedding(&full, h, w, d));
+                pos.extend_from_slice(e);
+            } else {
+                pos.extend(position::sine_embedding(&fm, h, w, d));
+            }
+            any_pad |= fm.iter().any(|&x| !x);
+            pad.extend(fm.iter().map(|&x| !x));
+        }
+        let pos: Tensor<3> = Tensor::from_data(TensorData::new(pos, [b, s, d]), &device);
+        let pad: Option<Tensor<2, Bool>> =
+            any_pad.then(|| Tensor::from_data(TensorData::new(pad, [b, s]), &device));
+        let mut x = src;
+        for l in &self.encoder {
+            x = l.forward(x, &pos, pad.as_ref());
+        }
+        let q = self.query_position_embeddings.val();
+        let [nq, _] = q.dims();
+        let query_pos: Tensor<3> = q.unsqueeze::<3>().repeat_dim(0, b);
+        let mut t: Tensor<3> = Tensor::zeros([b, nq, d], &device);
+        let mut aux_out = Vec::new();
+        let nl = self.decoder.len();
+        for (i, l) in self.decoder.iter().enumerate() {
+            t = l.forward(t, &query_pos, &x, &pos, pad.as_ref());
+            if self.hf_aux_chain {
+                t = self.decoder_layernorm.forward(t);
+                if aux && i + 1 < nl {
+                    aux_out.push(self.heads(t.clone()));
+                }
+            } else if aux && i + 1 < nl {
+                aux_out.push(self.heads(self.decoder_layernorm.forward(t.clone())));
+            }
+        }
+        let last = self.heads(self.decoder_layernorm.forward(t));
+        Ok(DetrOutput { last, aux: aux_out })
+    }
+}

@@ -1,0 +1,12 @@
+#!/usr/bin/env bash
+# Build the reference venv (PyPI torch + transformers 5 + torchvision, ~5 GB once) and write
+# the DETR parity fixtures into crates/detect/tests/fixtures/.
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+VENV=tools/.venv-detect
+if [ ! -x "$VENV/bin/python" ]; then
+  python3 -m venv "$VENV"
+  "$VENV/bin/pip" install -q torch torchvision transformers safetensors pillow
+fi
+"$VENV/bin/python" tools/detect/make_fixtures.py crates/detect/tests/fixtures
+du -sh crates/detect/tests/fixtures
