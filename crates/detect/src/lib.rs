@@ -33,11 +33,16 @@
 //!
 #![warn(missing_docs)]
 
+pub mod boxes;
 pub mod error;
+pub mod eval;
 pub mod hf;
+pub mod lsap;
+pub mod matcher;
 pub mod model;
 pub mod postprocess;
 pub mod preprocess;
+pub mod voc;
 
 use std::path::{Path, PathBuf};
 
