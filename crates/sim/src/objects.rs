@@ -3,7 +3,7 @@
 //! of a workbench: a 26 cm bottle, a 40 cm monitor, a 30 cm potted plant, a full-size chair.
 
 use crate::error::{Error, Result};
-use crate::scene::ObjectConfig;
+use crate::scene::{ObjectClass, ObjectConfig};
 use std::path::Path;
 use std::sync::Arc;
 use vservo_robot::math::Pose;
@@ -58,8 +58,11 @@ pub fn build(cfg: &ObjectConfig, scene_path: &Path) -> Result<Vec<Part>> {
     };
     let col = |c: [f32; 3]| Albedo::Color(c);
     let size = cfg.size;
-    let parts = match cfg.class.as_str() {
-        "bottle" => vec![
+    let class = cfg
+        .object_class()
+        .ok_or_else(|| Error::Invalid(format!("unknown object class `{}`", cfg.class)))?;
+    let parts = match class {
+        ObjectClass::Bottle => vec![
             part(
                 Mesh::cylinder(0.035 * s, 0.18 * s, 32),
                 0.0,
@@ -89,7 +92,7 @@ pub fn build(cfg: &ObjectConfig, scene_path: &Path) -> Result<Vec<Part>> {
                 col([0.9, 0.9, 0.9]),
             ),
         ],
-        "tvmonitor" => vec![
+        ObjectClass::TvMonitor => vec![
             part(
                 Mesh::cuboid(0.18 * s, 0.12 * s, 0.015 * s),
                 0.0,
@@ -119,7 +122,7 @@ pub fn build(cfg: &ObjectConfig, scene_path: &Path) -> Result<Vec<Part>> {
                 col([0.05, 0.08, 0.2]),
             ),
         ],
-        "chair" => {
+        ObjectClass::Chair => {
             let wood = main([0.45, 0.28, 0.15]);
             let mut p = vec![
                 part(
@@ -148,7 +151,7 @@ pub fn build(cfg: &ObjectConfig, scene_path: &Path) -> Result<Vec<Part>> {
             }
             p
         }
-        "pottedplant" => vec![
+        ObjectClass::PottedPlant => vec![
             part(
                 Mesh::cylinder(0.06 * s, 0.11 * s, 28),
                 0.0,
@@ -171,7 +174,7 @@ pub fn build(cfg: &ObjectConfig, scene_path: &Path) -> Result<Vec<Part>> {
                 col([0.18, 0.55, 0.15]),
             ),
         ],
-        "box" => {
+        ObjectClass::Box => {
             let [x, y, z] = size.unwrap_or([0.12, 0.12, 0.12]).map(|v| v * s);
             vec![part(
                 Mesh::cuboid(x, y, z),
@@ -181,7 +184,7 @@ pub fn build(cfg: &ObjectConfig, scene_path: &Path) -> Result<Vec<Part>> {
                 main([0.8, 0.3, 0.2]),
             )]
         }
-        "cylinder" => {
+        ObjectClass::Cylinder => {
             let [r, _, h] = size.unwrap_or([0.05, 0.05, 0.15]).map(|v| v * s);
             vec![part(
                 Mesh::cylinder(r, h, 32),
@@ -191,7 +194,7 @@ pub fn build(cfg: &ObjectConfig, scene_path: &Path) -> Result<Vec<Part>> {
                 main([0.2, 0.6, 0.8]),
             )]
         }
-        "sphere" => {
+        ObjectClass::Sphere => {
             let r = size.map_or(0.06, |v| v[0]) * s;
             vec![part(
                 Mesh::sphere(r, 16, 24),
@@ -201,7 +204,7 @@ pub fn build(cfg: &ObjectConfig, scene_path: &Path) -> Result<Vec<Part>> {
                 main([0.85, 0.75, 0.2]),
             )]
         }
-        "mesh" => {
+        ObjectClass::Mesh => {
             let file = cfg
                 .mesh
                 .as_deref()
@@ -221,7 +224,6 @@ pub fn build(cfg: &ObjectConfig, scene_path: &Path) -> Result<Vec<Part>> {
                 albedo: main([0.7, 0.7, 0.7]),
             }]
         }
-        other => return Err(Error::Invalid(format!("unknown object class `{other}`"))),
     };
     Ok(parts)
 }

@@ -158,8 +158,73 @@ impl Default for TableConfig {
     }
 }
 
-/// The object classes the simulator can build (the VOC classes of a workbench and plain shapes).
-pub const CLASSES: &[&str] = &[
+/// An object class the simulator can build: the PASCAL VOC classes of a workbench, plain
+/// shapes, and OBJ meshes. Its [`name`](Self::name) is the scene file's `class` and the VOC label;
+/// every use of a class goes through this type (scene validation, object building, the random
+/// VOC scenes), so a name is matched in one place.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum ObjectClass {
+    /// A bottle (VOC `bottle`).
+    Bottle,
+    /// A monitor on a stand (VOC `tvmonitor`).
+    TvMonitor,
+    /// A chair on the floor (VOC `chair`).
+    Chair,
+    /// A plant in a pot (VOC `pottedplant`).
+    PottedPlant,
+    /// A box, `size` or 0.1 m.
+    Box,
+    /// An upright cylinder.
+    Cylinder,
+    /// A sphere.
+    Sphere,
+    /// An OBJ mesh (`mesh = "file.obj"`).
+    Mesh,
+}
+
+impl ObjectClass {
+    /// Every class, in the order of [`CLASSES`].
+    pub const ALL: [Self; 8] = [
+        Self::Bottle,
+        Self::TvMonitor,
+        Self::Chair,
+        Self::PottedPlant,
+        Self::Box,
+        Self::Cylinder,
+        Self::Sphere,
+        Self::Mesh,
+    ];
+
+    /// The class name of scene files and VOC annotations (`"tvmonitor"`).
+    #[must_use]
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Bottle => "bottle",
+            Self::TvMonitor => "tvmonitor",
+            Self::Chair => "chair",
+            Self::PottedPlant => "pottedplant",
+            Self::Box => "box",
+            Self::Cylinder => "cylinder",
+            Self::Sphere => "sphere",
+            Self::Mesh => "mesh",
+        }
+    }
+
+    /// The class of a name, if it is one of [`CLASSES`].
+    #[must_use]
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|c| c.name() == name)
+    }
+}
+
+impl std::fmt::Display for ObjectClass {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// The names of every [`ObjectClass`].
+pub const CLASSES: [&str; 8] = [
     "bottle",
     "tvmonitor",
     "chair",
@@ -176,7 +241,8 @@ pub const CLASSES: &[&str] = &[
 pub struct ObjectConfig {
     /// Instance name.
     pub name: String,
-    /// Class, one of [`CLASSES`]; also the VOC label.
+    /// Class, one of [`CLASSES`] (parsed into an [`ObjectClass`] by
+    /// [`ObjectConfig::object_class`]); also the VOC label.
     pub class: String,
     /// Centre of the bottom face in the world (m).
     pub position: [f64; 3],
@@ -195,6 +261,14 @@ pub struct ObjectConfig {
     pub mesh: Option<String>,
     /// How it moves.
     pub motion: MotionConfig,
+}
+
+impl ObjectConfig {
+    /// The object's class, or `None` when `class` names none of [`CLASSES`].
+    #[must_use]
+    pub fn object_class(&self) -> Option<ObjectClass> {
+        ObjectClass::from_name(&self.class)
+    }
 }
 
 impl Default for ObjectConfig {
@@ -281,7 +355,7 @@ impl Default for SensorConfig {
 
 fn object(
     name: &str,
-    class: &str,
+    class: ObjectClass,
     position: [f64; 3],
     yaw: f64,
     colour: Option<[f32; 3]>,
@@ -290,7 +364,7 @@ fn object(
         0..0,
         ObjectConfig {
             name: name.into(),
-            class: class.into(),
+            class: class.name().into(),
             position,
             yaw,
             colour,
@@ -313,17 +387,29 @@ impl Default for SceneConfig {
             floor: FloorConfig::default(),
             table: TableConfig::default(),
             objects: vec![
-                object("bottle", "bottle", [1.2, 0.05, 0.75], 0.0, None),
-                object("monitor", "tvmonitor", [1.05, 0.4, 0.75], 0.37, None),
-                object("plant", "pottedplant", [1.45, 0.4, 0.75], 0.0, None),
+                object("bottle", ObjectClass::Bottle, [1.2, 0.05, 0.75], 0.0, None),
+                object(
+                    "monitor",
+                    ObjectClass::TvMonitor,
+                    [1.05, 0.4, 0.75],
+                    0.37,
+                    None,
+                ),
+                object(
+                    "plant",
+                    ObjectClass::PottedPlant,
+                    [1.45, 0.4, 0.75],
+                    0.0,
+                    None,
+                ),
                 object(
                     "crate",
-                    "box",
+                    ObjectClass::Box,
                     [1.45, -0.3, 0.75],
                     0.4,
                     Some([0.2, 0.35, 0.8]),
                 ),
-                object("chair", "chair", [1.3, 0.95, 0.0], -1.2, None),
+                object("chair", ObjectClass::Chair, [1.3, 0.95, 0.0], -1.2, None),
             ],
             sensor: SensorConfig::default(),
         }
@@ -439,7 +525,7 @@ impl SceneConfig {
             // Objects built in code have no place in a file (an empty span).
             let line = (o.span().end > 0).then(|| line_of(text, o.span().start));
             let c = o.get_ref();
-            if !CLASSES.contains(&c.class.as_str()) {
+            let Some(class) = c.object_class() else {
                 return Err(err(
                     line,
                     format!(
@@ -449,7 +535,7 @@ impl SceneConfig {
                         CLASSES.join(", ")
                     ),
                 ));
-            }
+            };
             if !(c.scale > 0.0
                 && c.scale.is_finite()
                 && c.position.iter().chain([&c.yaw]).all(|v| v.is_finite()))
@@ -472,7 +558,7 @@ impl SceneConfig {
                     ));
                 }
             }
-            if c.class == "mesh" {
+            if class == ObjectClass::Mesh {
                 let Some(m) = &c.mesh else {
                     return Err(err(
                         line,
@@ -591,6 +677,16 @@ mod tests {
         );
         let e = SceneConfig::from_toml("bogus = 1\n", Path::new("s.toml")).unwrap_err();
         assert!(e.to_string().contains("s.toml:1:"), "{e}");
+    }
+
+    #[test]
+    fn class_names_round_trip() {
+        let names: Vec<&str> = ObjectClass::ALL.iter().map(|c| c.name()).collect();
+        assert_eq!(names, CLASSES);
+        for c in ObjectClass::ALL {
+            assert_eq!(ObjectClass::from_name(c.name()), Some(c));
+        }
+        assert_eq!(ObjectClass::from_name("teapot"), None);
     }
 
     #[test]

@@ -17,7 +17,7 @@
 
 use crate::error::{Error, Result};
 use crate::output::{JPEG_QUALITY, write_rgb_jpeg, write_rgb_png};
-use crate::scene::{CameraConfig, ObjectConfig, SceneConfig};
+use crate::scene::{CameraConfig, ObjectClass, ObjectConfig, SceneConfig};
 use crate::world::{CameraId, World};
 use quick_xml::Writer;
 use quick_xml::events::BytesText;
@@ -33,13 +33,13 @@ use vservo_vision::render::{DirectionalLight, Frame};
 pub const MIN_PIXELS: usize = 20;
 
 /// The classes placed on the table.
-pub const TABLE_CLASSES: &[&str] = &[
-    "bottle",
-    "tvmonitor",
-    "pottedplant",
-    "box",
-    "cylinder",
-    "sphere",
+pub const TABLE_CLASSES: [ObjectClass; 6] = [
+    ObjectClass::Bottle,
+    ObjectClass::TvMonitor,
+    ObjectClass::PottedPlant,
+    ObjectClass::Box,
+    ObjectClass::Cylinder,
+    ObjectClass::Sphere,
 ];
 
 /// One annotated object.
@@ -80,7 +80,7 @@ pub fn random_scene(seed: u64, index: u64) -> SceneConfig {
             0..0,
             ObjectConfig {
                 name: format!("{class}{k}"),
-                class: class.into(),
+                class: class.name().into(),
                 position: [x, y, t.height],
                 yaw: rng.random_range(-std::f64::consts::PI..std::f64::consts::PI),
                 scale: rng.random_range(0.85..1.15),
@@ -100,7 +100,7 @@ pub fn random_scene(seed: u64, index: u64) -> SceneConfig {
             0..0,
             ObjectConfig {
                 name: "chair".into(),
-                class: "chair".into(),
+                class: ObjectClass::Chair.name().into(),
                 position: [
                     t.centre[0] + rng.random_range(-0.3..0.3),
                     side * (t.size[1] / 2.0 + rng.random_range(0.3..0.6)),
