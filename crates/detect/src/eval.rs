@@ -535,6 +535,29 @@ pub trait Detector {
     fn detect_file(&self, path: &Path) -> Result<Vec<ImageDetection>>;
 }
 
+impl Detector for crate::Detr {
+    /// Decodes the image (PNG or JPEG) and runs DETR with every query kept.
+    fn detect_file(&self, path: &Path) -> Result<Vec<ImageDetection>> {
+        let img = image::open(path)
+            .map_err(|e| Error::Image {
+                what: path.display().to_string(),
+                msg: e.to_string(),
+            })?
+            .to_rgb8();
+        let (w, h) = (img.width() as usize, img.height() as usize);
+        Ok(self
+            .detect(img.as_raw(), w, h, 0.0)?
+            .into_iter()
+            .map(|d| ImageDetection {
+                image: String::new(),
+                class: d.class_name,
+                score: f64::from(d.score),
+                bbox: d.box_xyxy.map(f64::from),
+            })
+            .collect())
+    }
+}
+
 /// Where [`evaluate_voc`] gets its detections.
 pub enum DetectionSource<'a> {
     /// A folder of devkit results files `comp4_det_<split>_<class>.txt` (only `Annotations/`

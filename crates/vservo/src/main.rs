@@ -40,6 +40,9 @@ enum Command {
     /// The embedded simulator: rendered RGB-D views, scenes, synthetic VOC detection data.
     #[command(subcommand)]
     Sim(cmd::sim::SimCommand),
+    /// Object detection: DETR and the PASCAL VOC devkit metric.
+    #[command(subcommand)]
+    Detect(cmd::detect::DetectCommand),
 }
 
 fn run(cli: Cli) -> anyhow::Result<()> {
@@ -49,6 +52,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Plan(c) => cmd::plan::run(c),
         Command::Servo(c) => cmd::servo::run(c),
         Command::Sim(c) => cmd::sim::run(c),
+        Command::Detect(c) => cmd::detect::run(c),
     }
 }
 

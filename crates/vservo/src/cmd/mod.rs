@@ -1,5 +1,6 @@
 //! One module per command group; each turns its clap structs into library calls.
 
+pub mod detect;
 pub mod learn;
 pub mod plan;
 pub mod robot;
