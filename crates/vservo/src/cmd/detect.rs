@@ -34,29 +34,6 @@ pub enum DetectCommand {
         #[arg(long)]
         json: bool,
     },
-    /// Trains a DETR on a VOC folder (from scratch, or fine-tuned `--from` a DETR folder with a
-    /// new class head when the classes differ): Hungarian set loss with auxiliary losses,
-    /// AdamW (backbone at its own rate), global-norm clipping, flip and scale augmentation.
-    /// A checkpoint is written every epoch; rerun the same command to resume.
-    ///
-    /// Example: vservo detect train --data data/voc --out models/my-detr --config detr.toml
-    Train {
-        /// VOC folder (Annotations/, ImageSets/Main/<split>.txt, JPEGImages/).
-        #[arg(long)]
-        data: PathBuf,
-        /// Output folder: the final model (HF layout), history.json, checkpoint/.
-        #[arg(long)]
-        out: PathBuf,
-        /// Start from this DETR folder (fine-tuning) instead of random weights.
-        #[arg(long)]
-        from: Option<String>,
-        /// TOML training settings (every field optional; see `vservo_detect::train::TrainConfig`).
-        #[arg(long)]
-        config: Option<PathBuf>,
-        /// Override the number of epochs.
-        #[arg(long)]
-        epochs: Option<usize>,
-    },
     /// Evaluates detections on a VOC split with the devkit metric: per-class AP (VOC2007
     /// 11-point and all-point), mAP, precision/recall/F1 at a score threshold, max-F1, PR curves.
     ///
@@ -101,66 +78,6 @@ pub enum DetectCommand {
 /// Runs one `vservo detect` subcommand.
 pub fn run(cmd: DetectCommand) -> anyhow::Result<()> {
     match cmd {
-        DetectCommand::Train {
-            data,
-            out: dir,
-            from,
-            config,
-            epochs,
-        } => {
-            let mut cfg = match &config {
-                Some(p) => vservo_detect::train::TrainConfig::from_toml_file(p)?,
-                None => vservo_detect::train::TrainConfig::default(),
-            };
-            if let Some(e) = epochs {
-                cfg.epochs = e;
-            }
-            let from = from.map(|f| vservo_detect::resolve_weights(&f));
-            let bar = ProgressBar::new(0).with_style(
-                ProgressStyle::with_template(
-                    "epoch {msg} {pos}/{len} images [{elapsed_precise}, eta {eta}] {wide_bar}",
-                )
-                .unwrap_or_else(|_| ProgressStyle::default_bar()),
-            );
-            let mut hook = |p: &vservo_detect::train::Progress| {
-                use vservo_detect::train::Progress;
-                match p {
-                    Progress::Resumed { epochs_done } => {
-                        bar.println(format!("resumed after {epochs_done} epochs"));
-                    }
-                    Progress::Batch {
-                        epoch,
-                        images,
-                        total,
-                        loss,
-                    } => {
-                        bar.set_length(*total as u64);
-                        bar.set_position(*images as u64);
-                        bar.set_message(format!("{epoch} loss {loss:.3}"));
-                    }
-                    Progress::Epoch(s) => bar.println(format!(
-                        "epoch {:>3}  loss {:.4}  ce {:.4}  l1 {:.4}  giou {:.4}  {:.0} s",
-                        s.epoch, s.loss, s.loss_ce, s.loss_bbox, s.loss_giou, s.seconds
-                    )),
-                }
-                std::ops::ControlFlow::Continue(())
-            };
-            let rep = vservo_detect::train::train(
-                &data,
-                &dir,
-                from.as_deref(),
-                &cfg,
-                &vservo_detect::default_device(),
-                &mut hook,
-            )?;
-            bar.finish_and_clear();
-            out::text(&format!(
-                "trained {} epochs in {:.0} s; model in {}\n",
-                rep.history.len(),
-                rep.seconds,
-                rep.out.display()
-            ))
-        }
         DetectCommand::Infer {
             weights,
             image,
