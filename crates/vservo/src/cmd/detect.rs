@@ -9,31 +9,6 @@ use vservo_detect::eval::{DetectionSource, EvalConfig, evaluate_voc, table};
 /// `vservo detect` subcommands.
 #[derive(Subcommand)]
 pub enum DetectCommand {
-    /// Runs a DETR on one image and prints its detections (score > threshold, query order,
-    /// boxes [x0, y0, x1, y1] in pixels of the image).
-    ///
-    /// Weights are a Hugging Face `DetrForObjectDetection` folder (config.json,
-    /// model.safetensors, preprocessor_config.json) as `save_pretrained` writes it, or the
-    /// name of a committed model (`small-detr`). `--threshold 0` keeps every query.
-    ///
-    /// Example: vservo detect infer --weights small-detr --image data/voc/JPEGImages/000001.png --out det.png
-    Infer {
-        /// DETR folder or committed model name.
-        #[arg(long)]
-        weights: String,
-        /// Image file (PNG or JPEG).
-        #[arg(long)]
-        image: PathBuf,
-        /// Keep detections whose score is above this.
-        #[arg(long, default_value_t = 0.5)]
-        threshold: f32,
-        /// Write a PNG copy with the boxes drawn.
-        #[arg(long)]
-        out: Option<PathBuf>,
-        /// One JSON object: {"width", "height", "detections": [{"query", "label", "class", "score", "box"}]}.
-        #[arg(long)]
-        json: bool,
-    },
     /// Evaluates detections on a VOC split with the devkit metric: per-class AP (VOC2007
     /// 11-point and all-point), mAP, precision/recall/F1 at a score threshold, max-F1, PR curves.
     ///
@@ -78,38 +53,6 @@ pub enum DetectCommand {
 /// Runs one `vservo detect` subcommand.
 pub fn run(cmd: DetectCommand) -> anyhow::Result<()> {
     match cmd {
-        DetectCommand::Infer {
-            weights,
-            image,
-            threshold,
-            out: annotated,
-            json,
-        } => {
-            let detr = vservo_detect::Detr::load(vservo_detect::resolve_weights(&weights))?;
-            let rep =
-                vservo_detect::infer::infer_file(&detr, &image, threshold, annotated.as_deref())?;
-            if json {
-                return out::json(&rep);
-            }
-            let mut s = format!(
-                "{}: {}×{}, {} detections above {threshold}\n",
-                image.display(),
-                rep.width,
-                rep.height,
-                rep.detections.len()
-            );
-            for d in &rep.detections {
-                let [x0, y0, x1, y1] = d.box_xyxy;
-                s += &format!(
-                    "  query {:>3}  {:<14} {:.3}  [{x0:.1}, {y0:.1}, {x1:.1}, {y1:.1}]\n",
-                    d.query, d.class_name, d.score
-                );
-            }
-            if let Some(p) = &annotated {
-                s += &format!("wrote {}\n", p.display());
-            }
-            out::text(&s)
-        }
         DetectCommand::Eval {
             data,
             weights,
