@@ -171,6 +171,55 @@ pub struct RosConfig {
 }
 
 impl RosConfig {
+    /// The `[ros]` section of a TOML file (other sections are left to their readers; a file
+    /// without one gives the defaults), validated.
+    pub fn from_file(path: &std::path::Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|source| Error::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Self::from_toml(&text).map_err(|e| match e {
+            Error::Config { field, reason } => Error::Config {
+                field: format!("{}: {field}", path.display()),
+                reason,
+            },
+            other => other,
+        })
+    }
+
+    /// The `[ros]` section of TOML text, validated.
+    pub fn from_toml(text: &str) -> Result<Self> {
+        let mut table: toml::Table = toml::from_str(text).map_err(|e| Error::Config {
+            field: "[ros]".into(),
+            reason: e.to_string(),
+        })?;
+        let config = match table.remove("ros") {
+            Some(v) => v.try_into::<RosConfig>().map_err(|e| Error::Config {
+                field: "[ros]".into(),
+                reason: e.to_string(),
+            })?,
+            None => Self::default(),
+        };
+        config.validate()?;
+        Ok(config)
+    }
+
+    /// The settings as a TOML `[ros]` section.
+    pub fn to_toml(&self) -> Result<String> {
+        let mut t = toml::Table::new();
+        t.insert(
+            "ros".into(),
+            toml::Value::try_from(self).map_err(|e| Error::Config {
+                field: "[ros]".into(),
+                reason: e.to_string(),
+            })?,
+        );
+        toml::to_string(&t).map_err(|e| Error::Config {
+            field: "[ros]".into(),
+            reason: e.to_string(),
+        })
+    }
+
     /// Checks ranges and that every topic is a valid absolute ROS name.
     pub fn validate(&self) -> Result<()> {
         let bad = |field: &str, reason: String| Error::Config {
@@ -266,6 +315,23 @@ mod tests {
         assert_eq!(dds_topic("/joint_states"), "rt/joint_states");
         let json = serde_json::to_string(&c).unwrap();
         assert_eq!(serde_json::from_str::<RosConfig>(&json).unwrap(), c);
+    }
+
+    #[test]
+    fn toml_section_round_trip_and_errors() {
+        let mut c = RosConfig {
+            domain_id: 7,
+            ..Default::default()
+        };
+        c.topics.tf = "/my/tf".into();
+        let text = c.to_toml().unwrap();
+        assert_eq!(RosConfig::from_toml(&text).unwrap(), c);
+        let partial = "[other]\nx = 1\n[ros]\ndomain_id = 3\n[ros.qos]\nimages = \"reliable\"\n";
+        let p = RosConfig::from_toml(partial).unwrap();
+        assert_eq!((p.domain_id, p.qos.images), (3, Reliability::Reliable));
+        assert_eq!(p.topics, Topics::default());
+        let e = RosConfig::from_toml("[ros]\ndomian_id = 3\n").unwrap_err();
+        assert!(e.to_string().contains("domian_id"), "{e}");
     }
 
     #[test]
