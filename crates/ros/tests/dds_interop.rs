@@ -117,13 +117,6 @@ fn cyclonedds_peer_both_ways() {
         .unwrap_or_else(|e| panic!("cannot start {python}: {e}"));
 
     let deadline = Instant::now() + Duration::from_secs(60);
-    while node.subscription_count(&t.velocity_command) == 0 {
-        assert!(
-            Instant::now() < deadline,
-            "the peer's command reader never matched"
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
     let (mut states, mut images, mut errors) = (Vec::new(), 0usize, Vec::new());
     let drain = |states: &mut Vec<JointState>, images: &mut usize, errors: &mut Vec<String>| {
         while let Some(m) = js.try_take().unwrap() {
@@ -136,6 +129,15 @@ fn cyclonedds_peer_both_ways() {
             }
         }
     };
+    // The peer publishes only once its writer and command reader have matched us, so the
+    // first joint state means discovery is done (ros2-client's subscription_count needs a
+    // running spinner, which this node does not have).
+    while states.is_empty() {
+        assert!(Instant::now() < deadline, "the peer never matched");
+        drain(&mut states, &mut images, &mut errors);
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    std::thread::sleep(Duration::from_millis(500));
     for i in 0..COUNT {
         let cmd = Float64MultiArray {
             layout: Default::default(),
