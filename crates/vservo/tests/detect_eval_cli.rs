@@ -198,7 +198,7 @@ fn bad_input_names_the_file() {
         "ImageSets/Main/val.txt",
     );
     // Neither source.
-    fails_with(&["detect", "eval", "--data", v], "--detections");
+    fails_with(&["detect", "eval", "--data", v], "required arguments");
 }
 
 /// `--weights` runs a DETR (here the small random-weight parity model of crates/detect, whose
