@@ -1,0 +1,747 @@
+//! DETR training (Carion et al. 2020, §3.1 and §4): Hungarian set loss with auxiliary
+//! decoding losses, AdamW with a backbone parameter group, global-norm gradient clipping,
+//! flip and scale augmentation, seeded, with atomic checkpoints, resume and fine-tuning.
+//!
+//! Per image, predictions are matched to the ground truth by [`crate::matcher`] (cost
+//! `1·(−p̂[c]) + 5·‖b − b̂‖₁ + 2·(−GIoU)`, exact assignment by [`crate::lsap`]). Losses, for the
+//! last decoder layer and (with `aux_loss`) every earlier one, summed:
+//! - classification: cross-entropy over all queries, unmatched ones labelled "no object",
+//!   class weights 1 and `eos_coef` (0.1) for no-object, PyTorch's weighted mean
+//!   `Σ wᵢ·(−log p̂ᵢ[yᵢ]) / Σ wᵢ`;
+//! - boxes: `Σ ‖b − b̂‖₁ / N` and `Σ (1 − GIoU(b, b̂)) / N` over matched pairs, `N` the number
+//!   of ground-truth boxes in the batch (at least 1); weighted 5 and 2.
+//!
+//! Optimiser: AdamW (lr 1e-4, backbone 1e-5, weight decay 1e-4); gradients clipped by their
+//! global L2 norm over all parameters, `g ← g·min(1, c/‖g‖)`, `c = 0.1` (burn's own clipping
+//! is per tensor). Augmentation: horizontal flip with probability ½, the short side drawn from
+//! `scales` (long side bounded by `max_size`). Boxes are normalised by the image size, so a
+//! resize leaves the targets unchanged.
+//!
+//! Checkpoints (every epoch, in `OUT/checkpoint/`): `model.safetensors` (HF layout),
+//! `optimizer.bin` (burn's optimizer record) and `state.json` (epoch, history, config
+//! fingerprint), each written atomically, `state.json` last. Rerunning the same command
+//! resumes; a checkpoint of another configuration is refused.
+
+use std::ops::ControlFlow;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use burn::module::{Module, ModuleVisitor, Param, ParamId};
+use burn::nn::LinearConfig;
+use burn::optim::{AdamWConfig, GradientsParams, ModuleOptimizer};
+use burn::tensor::activation::log_softmax;
+use burn::tensor::{Bytes, Device, Int, Tensor, TensorData};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand::seq::SliceRandom;
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result};
+use crate::infer::read_rgb;
+use crate::matcher::{MatcherConfig, Predictions as MPred, Targets, match_image, softmax_rows};
+use crate::model::{BackboneConfig, BackboneLayout, BlockKind, DetrConfig, DetrModel, PixelMask, Predictions};
+use crate::preprocess::{ProcessorConfig, SizeRule, pad_batch, preprocess};
+use crate::voc::VocSplit;
+
+/// The model to train from scratch (ignored with `--from`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ModelSpec {
+    /// `basic` or `bottleneck`.
+    pub block: BlockKind,
+    /// Stem channels.
+    pub embedding_size: usize,
+    /// Channels per stage.
+    pub hidden_sizes: Vec<usize>,
+    /// Blocks per stage.
+    pub depths: Vec<usize>,
+    /// Transformer width.
+    pub d_model: usize,
+    /// Encoder layers.
+    pub encoder_layers: usize,
+    /// Decoder layers.
+    pub decoder_layers: usize,
+    /// Attention heads.
+    pub heads: usize,
+    /// FFN width.
+    pub ffn_dim: usize,
+    /// Object queries.
+    pub num_queries: usize,
+    /// Transformer dropout.
+    pub dropout: f64,
+}
+
+impl Default for ModelSpec {
+    fn default() -> Self {
+        // The servo detector: a narrow ResNet-18, d_model 128, 3 + 3 layers, 25 queries.
+        Self {
+            block: BlockKind::Basic,
+            embedding_size: 32,
+            hidden_sizes: vec![32, 64, 128, 256],
+            depths: vec![2, 2, 2, 2],
+            d_model: 128,
+            encoder_layers: 3,
+            decoder_layers: 3,
+            heads: 8,
+            ffn_dim: 512,
+            num_queries: 25,
+            dropout: 0.1,
+        }
+    }
+}
+
+/// Training settings (`detr.toml`); every field has a working default.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrainConfig {
+    /// Epochs.
+    pub epochs: usize,
+    /// Images per batch.
+    pub batch_size: usize,
+    /// Learning rate of the transformer and heads.
+    pub lr: f64,
+    /// Learning rate of the backbone.
+    pub lr_backbone: f64,
+    /// AdamW weight decay.
+    pub weight_decay: f64,
+    /// Divide both learning rates by 10 from this epoch on (DETR's `lr_drop`); 0 = never.
+    pub lr_drop: usize,
+    /// Global gradient-norm bound.
+    pub clip_max_norm: f64,
+    /// Weight of the no-object class in the cross-entropy.
+    pub eos_coef: f64,
+    /// Loss weights: cross-entropy, L1, GIoU.
+    pub loss_ce: f64,
+    /// L1 box loss weight.
+    pub loss_bbox: f64,
+    /// GIoU loss weight.
+    pub loss_giou: f64,
+    /// Matching cost weights.
+    pub matcher: MatcherConfig,
+    /// Auxiliary losses on every decoder layer.
+    pub aux_loss: bool,
+    /// Horizontal-flip probability.
+    pub hflip: f64,
+    /// Short sides to draw from (scale augmentation), px.
+    pub scales: Vec<usize>,
+    /// Bound on the long side, px.
+    pub max_size: usize,
+    /// Short side at inference (written to `preprocessor_config.json`), px.
+    pub test_size: usize,
+    /// Seed of shuffling, augmentation, dropout and initialisation.
+    pub seed: u64,
+    /// Split to train on.
+    pub split: String,
+    /// Stop after this many images per epoch (0 = all): for quick runs.
+    pub max_images: usize,
+    /// The model (from scratch).
+    pub model: ModelSpec,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self {
+            epochs: 50,
+            batch_size: 4,
+            lr: 1e-4,
+            lr_backbone: 1e-5,
+            weight_decay: 1e-4,
+            lr_drop: 0,
+            clip_max_norm: 0.1,
+            eos_coef: 0.1,
+            loss_ce: 1.0,
+            loss_bbox: 5.0,
+            loss_giou: 2.0,
+            matcher: MatcherConfig::default(),
+            aux_loss: true,
+            hflip: 0.5,
+            scales: vec![208, 224, 240, 256, 272],
+            max_size: 427,
+            test_size: 240,
+            seed: 0,
+            split: "train".into(),
+            max_images: 0,
+            model: ModelSpec::default(),
+        }
+    }
+}
+
+impl TrainConfig {
+    /// Read a TOML file (missing fields take their defaults).
+    pub fn from_toml_file(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(Error::io(path))?;
+        let cfg: Self = toml::from_str(&text).map_err(|e| Error::Parse {
+            path: path.to_path_buf(),
+            line: 0,
+            msg: e.to_string(),
+        })?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// Check ranges.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |what: &str, value: String, expected: &str| {
+            Err(Error::Invalid {
+                what: what.into(),
+                value,
+                expected: expected.into(),
+            })
+        };
+        if self.epochs == 0 || self.batch_size == 0 {
+            return bad("epochs/batch_size", format!("{}/{}", self.epochs, self.batch_size), "positive");
+        }
+        for (n, v) in [("lr", self.lr), ("lr_backbone", self.lr_backbone), ("weight_decay", self.weight_decay), ("clip_max_norm", self.clip_max_norm)] {
+            if !(v.is_finite() && v >= 0.0) {
+                return bad(n, v.to_string(), "finite and ≥ 0");
+            }
+        }
+        if !(0.0..=1.0).contains(&self.hflip) || !(0.0..=1.0).contains(&self.eos_coef) {
+            return bad("hflip/eos_coef", format!("{}/{}", self.hflip, self.eos_coef), "in [0, 1]");
+        }
+        if self.scales.is_empty() || self.scales.contains(&0) || self.test_size == 0 {
+            return bad("scales/test_size", format!("{:?}/{}", self.scales, self.test_size), "positive sizes");
+        }
+        self.matcher.validate()
+    }
+
+    /// The inference pre-processing these settings imply.
+    #[must_use]
+    pub fn processor(&self) -> ProcessorConfig {
+        ProcessorConfig {
+            size: SizeRule::ShortestLongest {
+                shortest_edge: self.test_size,
+                longest_edge: self.max_size,
+            },
+            ..ProcessorConfig::default()
+        }
+    }
+
+    /// The DETR shape of [`Self::model`] for these classes.
+    #[must_use]
+    pub fn detr_config_for(&self, classes: &[String]) -> DetrConfig {
+        let m = &self.model;
+        DetrConfig {
+            backbone: BackboneConfig {
+                block: m.block,
+                embedding_size: m.embedding_size,
+                hidden_sizes: m.hidden_sizes.clone(),
+                depths: m.depths.clone(),
+                downsample_in_first_stage: false,
+                downsample_in_bottleneck: false,
+                layout: BackboneLayout::Hf,
+            },
+            d_model: m.d_model,
+            encoder_layers: m.encoder_layers,
+            decoder_layers: m.decoder_layers,
+            encoder_attention_heads: m.heads,
+            decoder_attention_heads: m.heads,
+            encoder_ffn_dim: m.ffn_dim,
+            decoder_ffn_dim: m.ffn_dim,
+            num_queries: m.num_queries,
+            num_labels: classes.len(),
+            dropout: m.dropout,
+            id2label: classes.to_vec(),
+            auxiliary_loss: false,
+        }
+    }
+}
+
+/// Statistics of one epoch.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EpochStats {
+    /// Epoch index (0-based).
+    pub epoch: usize,
+    /// Mean total loss.
+    pub loss: f64,
+    /// Mean cross-entropy of the last layer.
+    pub loss_ce: f64,
+    /// Mean L1 of the last layer.
+    pub loss_bbox: f64,
+    /// Mean GIoU loss of the last layer.
+    pub loss_giou: f64,
+    /// Seconds of this epoch.
+    pub seconds: f64,
+}
+
+/// What the training loop reports to its hook.
+#[derive(Debug, Clone)]
+pub enum Progress {
+    /// Resumed from a checkpoint after `epochs_done` epochs.
+    Resumed {
+        /// Completed epochs.
+        epochs_done: usize,
+    },
+    /// A batch finished.
+    Batch {
+        /// Epoch.
+        epoch: usize,
+        /// Images done in this epoch.
+        images: usize,
+        /// Images per epoch.
+        total: usize,
+        /// This batch's loss.
+        loss: f64,
+    },
+    /// An epoch finished (checkpoint written).
+    Epoch(EpochStats),
+}
+
+/// The outcome of [`train`].
+#[derive(Debug, Clone)]
+pub struct TrainReport {
+    /// Per-epoch statistics, including resumed ones.
+    pub history: Vec<EpochStats>,
+    /// The folder the final model was written to.
+    pub out: PathBuf,
+    /// Training seconds, including resumed epochs.
+    pub seconds: f64,
+}
+
+struct Sample {
+    rgb: Vec<u8>,
+    width: usize,
+    height: usize,
+    labels: Vec<usize>,
+    /// Normalised `(cx, cy, w, h)`.
+    boxes: Vec<[f32; 4]>,
+}
+
+fn load_samples(split: &VocSplit, classes: &[String], max: usize) -> Result<Vec<Sample>> {
+    let mut out = Vec::new();
+    for ann in &split.annotations {
+        if max > 0 && out.len() >= max {
+            break;
+        }
+        let path = split.image_path(ann)?;
+        let (rgb, w, h) = read_rgb(&path)?;
+        let (fw, fh) = (w as f32, h as f32);
+        let mut labels = Vec::new();
+        let mut boxes = Vec::new();
+        for o in &ann.objects {
+            let Some(c) = classes.iter().position(|n| n == &o.name) else {
+                return Err(Error::Invalid {
+                    what: format!("class of an object in {}", ann.id),
+                    value: o.name.clone(),
+                    expected: format!("one of the model's classes {classes:?}"),
+                });
+            };
+            let [x0, y0, x1, y1] = o.bbox.map(|v| v as f32);
+            let (x0, x1) = (x0.clamp(0.0, fw), x1.clamp(0.0, fw));
+            let (y0, y1) = (y0.clamp(0.0, fh), y1.clamp(0.0, fh));
+            if x1 <= x0 || y1 <= y0 {
+                continue;
+            }
+            labels.push(c);
+            boxes.push([(x0 + x1) / 2.0 / fw, (y0 + y1) / 2.0 / fh, (x1 - x0) / fw, (y1 - y0) / fh]);
+        }
+        out.push(Sample {
+            rgb,
+            width: w,
+            height: h,
+            labels,
+            boxes,
+        });
+    }
+    Ok(out)
+}
+
+fn hflip(s: &Sample) -> (Vec<u8>, Vec<[f32; 4]>) {
+    let (w, h) = (s.width, s.height);
+    let mut rgb = vec![0u8; s.rgb.len()];
+    for y in 0..h {
+        for x in 0..w {
+            let (a, b) = ((y * w + x) * 3, (y * w + (w - 1 - x)) * 3);
+            rgb[a..a + 3].copy_from_slice(&s.rgb[b..b + 3]);
+        }
+    }
+    let boxes = s.boxes.iter().map(|b| [1.0 - b[0], b[1], b[2], b[3]]).collect();
+    (rgb, boxes)
+}
+
+/// GIoU of matched box pairs `[N, 4]` cxcywh → `[N]`.
+fn giou_pairs(a: Tensor<2>, b: Tensor<2>) -> Tensor<1> {
+    let xyxy = |t: Tensor<2>| {
+        let c = t.clone().slice([0..t.dims()[0], 0..2]);
+        let wh = t.clone().slice([0..t.dims()[0], 2..4]);
+        let half = wh.mul_scalar(0.5);
+        (c.clone() - half.clone(), c + half)
+    };
+    let (a0, a1) = xyxy(a);
+    let (b0, b1) = xyxy(b);
+    let area = |p0: Tensor<2>, p1: Tensor<2>| {
+        let d = p1 - p0;
+        let n = d.dims()[0];
+        d.clone().slice([0..n, 0..1]) * d.slice([0..n, 1..2])
+    };
+    let area_a = area(a0.clone(), a1.clone());
+    let area_b = area(b0.clone(), b1.clone());
+    let lt = a0.clone().max_pair(b0.clone());
+    let rb = a1.clone().min_pair(b1.clone());
+    let inter = area(lt.clone(), lt.max_pair(rb));
+    let union = area_a + area_b - inter.clone();
+    let iou = inter / union.clone();
+    let elt = a0.min_pair(b0);
+    let erb = a1.max_pair(b1);
+    let enclosing = area(elt, erb);
+    let g = iou - (enclosing.clone() - union) / enclosing;
+    let n = g.dims()[0];
+    g.reshape([n])
+}
+
+struct LossParts {
+    total: Tensor<1>,
+    ce: f64,
+    bbox: f64,
+    giou: f64,
+}
+
+fn set_loss(
+    p: &Predictions,
+    targets: &[(Vec<usize>, Vec<[f32; 4]>)],
+    cfg: &TrainConfig,
+    num_boxes: f32,
+    device: &Device,
+) -> Result<(Tensor<1>, [f64; 3])> {
+    let [b, q, c1] = p.logits.dims();
+    let probs: Vec<f32> = p.logits.clone().detach().into_data().convert::<f32>().try_into_vec::<f32>().unwrap_or_default();
+    let boxes: Vec<f32> = p.boxes.clone().detach().into_data().convert::<f32>().try_into_vec::<f32>().unwrap_or_default();
+    let mut target_class = vec![(c1 - 1) as i64; b * q];
+    let mut weights = vec![cfg.eos_coef as f32; b * q];
+    let mut idx = Vec::new();
+    let mut tboxes = Vec::new();
+    for (i, (labels, tb)) in targets.iter().enumerate() {
+        if labels.is_empty() {
+            continue;
+        }
+        let pr = softmax_rows(&probs[i * q * c1..(i + 1) * q * c1], c1);
+        let pb: Vec<[f32; 4]> = (0..q).map(|k| {
+            let s = &boxes[(i * q + k) * 4..(i * q + k) * 4 + 4];
+            [s[0], s[1], s[2], s[3]]
+        }).collect();
+        let m = match_image(
+            &MPred { prob: &pr, boxes: &pb },
+            &Targets { labels, boxes: tb },
+            &cfg.matcher,
+        )?;
+        for (&qi, &ti) in m.queries.iter().zip(&m.targets) {
+            target_class[i * q + qi] = labels[ti] as i64;
+            weights[i * q + qi] = 1.0;
+            idx.push((i * q + qi) as i64);
+            tboxes.extend_from_slice(&tb[ti]);
+        }
+    }
+    let logp = log_softmax(p.logits.clone().reshape([b * q, c1]), 1);
+    let tc: Tensor<2, Int> = Tensor::from_data(TensorData::new(target_class, [b * q, 1]), device);
+    let nll = logp.gather(1, tc).reshape([b * q]).neg();
+    let wsum: f32 = weights.iter().sum();
+    let w: Tensor<1> = Tensor::from_data(TensorData::new(weights, [b * q]), device);
+    let ce = (nll * w).sum().div_scalar(wsum);
+    let mut total = ce.clone().mul_scalar(cfg.loss_ce as f32);
+    let mut parts = [f64::from(ce.clone().detach().into_scalar::<f32>()), 0.0, 0.0];
+    if !idx.is_empty() {
+        let n = idx.len();
+        let it: Tensor<1, Int> = Tensor::from_data(TensorData::new(idx, [n]), device);
+        let src = p.boxes.clone().reshape([b * q, 4]).select(0, it);
+        let tgt: Tensor<2> = Tensor::from_data(TensorData::new(tboxes, [n, 4]), device);
+        let l1 = (src.clone() - tgt.clone()).abs().sum().div_scalar(num_boxes);
+        let gl = giou_pairs(src, tgt).neg().add_scalar(1.0).sum().div_scalar(num_boxes);
+        parts[1] = f64::from(l1.clone().detach().into_scalar::<f32>());
+        parts[2] = f64::from(gl.clone().detach().into_scalar::<f32>());
+        total = total + l1.mul_scalar(cfg.loss_bbox as f32) + gl.mul_scalar(cfg.loss_giou as f32);
+    }
+    Ok((total, parts))
+}
+
+fn batch_loss(
+    model: &DetrModel,
+    samples: &[&Sample],
+    cfg: &TrainConfig,
+    rng: &mut ChaCha8Rng,
+    device: &Device,
+) -> Result<LossParts> {
+    let short = cfg.scales[rng.random_range(0..cfg.scales.len())];
+    let proc = ProcessorConfig {
+        size: SizeRule::ShortestLongest {
+            shortest_edge: short,
+            longest_edge: cfg.max_size,
+        },
+        ..ProcessorConfig::default()
+    };
+    let mut processed = Vec::with_capacity(samples.len());
+    let mut targets = Vec::with_capacity(samples.len());
+    for s in samples {
+        let (p, boxes) = if rng.random_bool(cfg.hflip) {
+            let (rgb, boxes) = hflip(s);
+            (preprocess(&rgb, s.width, s.height, &proc)?, boxes)
+        } else {
+            (preprocess(&s.rgb, s.width, s.height, &proc)?, s.boxes.clone())
+        };
+        processed.push(p);
+        targets.push((s.labels.clone(), boxes));
+    }
+    let batch = pad_batch(&processed);
+    let x: Tensor<4> = Tensor::from_data(
+        TensorData::new(batch.pixel_values, [batch.batch, 3, batch.height, batch.width]),
+        device,
+    );
+    let mask = PixelMask {
+        batch: batch.batch,
+        height: batch.height,
+        width: batch.width,
+        data: batch.pixel_mask,
+    };
+    let any_pad = mask.data.iter().any(|&m| !m);
+    let out = model.forward(x, any_pad.then_some(&mask), cfg.aux_loss)?;
+    let num_boxes = (targets.iter().map(|t| t.0.len()).sum::<usize>()).max(1) as f32;
+    let (mut total, parts) = set_loss(&out.last, &targets, cfg, num_boxes, device)?;
+    for a in &out.aux {
+        let (t, _) = set_loss(a, &targets, cfg, num_boxes, device)?;
+        total = total + t;
+    }
+    Ok(LossParts {
+        total,
+        ce: parts[0],
+        bbox: parts[1],
+        giou: parts[2],
+    })
+}
+
+struct ParamIds(Vec<ParamId>);
+impl ModuleVisitor for ParamIds {
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+        self.0.push(param.id);
+    }
+}
+
+struct SqNorm<'a> {
+    grads: &'a GradientsParams,
+    sum: f64,
+}
+impl ModuleVisitor for SqNorm<'_> {
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+        if let Some(g) = self.grads.get::<D>(param.id) {
+            self.sum += f64::from(g.powi_scalar(2).sum().into_scalar::<f32>());
+        }
+    }
+}
+
+struct Scale<'a> {
+    grads: &'a mut GradientsParams,
+    factor: f32,
+}
+impl ModuleVisitor for Scale<'_> {
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+        if let Some(g) = self.grads.remove::<D>(param.id) {
+            self.grads.register(param.id, g.mul_scalar(self.factor));
+        }
+    }
+}
+
+/// Clip both gradient groups by their joint global L2 norm; returns the norm before clipping.
+fn clip_global<M: Module>(model: &M, groups: &mut [&mut GradientsParams], max_norm: f64) -> f64 {
+    let mut sum = 0.0;
+    for g in groups.iter() {
+        let mut v = SqNorm { grads: g, sum: 0.0 };
+        model.visit(&mut v);
+        sum += v.sum;
+    }
+    let norm = sum.sqrt();
+    if max_norm > 0.0 && norm > max_norm {
+        let factor = (max_norm / (norm + 1e-6)) as f32;
+        for g in groups.iter_mut() {
+            model.visit(&mut Scale { grads: g, factor });
+        }
+    }
+    norm
+}
+
+#[derive(Serialize, Deserialize)]
+struct State {
+    epoch: usize,
+    history: Vec<EpochStats>,
+    seconds: f64,
+    fingerprint: serde_json::Value,
+    classes: Vec<String>,
+}
+
+fn fingerprint(cfg: &TrainConfig, data: &Path, from: Option<&Path>) -> serde_json::Value {
+    serde_json::json!({"config": cfg, "data": data, "from": from})
+}
+
+/// Train (or fine-tune, with `from`) a DETR on the VOC folder `data`; the final model goes to
+/// `out` as a Hugging Face folder. The hook sees every batch and epoch; `Break` stops after
+/// the current batch (a checkpoint of the last full epoch stays).
+pub fn train(
+    data: &Path,
+    out: &Path,
+    from: Option<&Path>,
+    cfg: &TrainConfig,
+    device: &Device,
+    hook: &mut dyn FnMut(&Progress) -> ControlFlow<()>,
+) -> Result<TrainReport> {
+    cfg.validate()?;
+    let split = VocSplit::load(data, &cfg.split)?;
+    let ad = device.clone().autodiff();
+    ad.seed(cfg.seed);
+    // Model and classes.
+    let (mut dcfg, mut model) = match from {
+        Some(dir) => {
+            let l = crate::hf::load_folder(dir, &ad)?;
+            (l.config, l.model)
+        }
+        None => {
+            let classes = split.classes();
+            let d = cfg.detr_config_for(&classes);
+            let m = d.init(&ad)?;
+            (d, m)
+        }
+    };
+    let classes = split.classes();
+    if dcfg.id2label != classes {
+        // fine-tuning on other classes: a fresh class head
+        let missing: Vec<&String> = classes.iter().filter(|c| !dcfg.id2label.contains(c)).collect();
+        if from.is_some() && !missing.is_empty() || from.is_none() {
+            dcfg.id2label = classes.clone();
+            dcfg.num_labels = classes.len();
+            model.class_labels_classifier =
+                LinearConfig::new(dcfg.d_model, classes.len() + 1).init(&ad);
+        }
+    }
+    let classes = dcfg.id2label.clone();
+    let samples = load_samples(&split, &classes, cfg.max_images)?;
+    if samples.is_empty() {
+        return Err(Error::Invalid {
+            what: format!("split {}", cfg.split),
+            value: "0 images".into(),
+            expected: "at least one training image".into(),
+        });
+    }
+    let mut optim: ModuleOptimizer = AdamWConfig::new()
+        .with_weight_decay(cfg.weight_decay as f32)
+        .init();
+    let ck = out.join("checkpoint");
+    let fp = fingerprint(cfg, data, from);
+    let mut state = State {
+        epoch: 0,
+        history: Vec::new(),
+        seconds: 0.0,
+        fingerprint: fp.clone(),
+        classes: classes.clone(),
+    };
+    let spath = ck.join("state.json");
+    if spath.exists() {
+        let text = std::fs::read_to_string(&spath).map_err(Error::io(&spath))?;
+        let st: State = serde_json::from_str(&text).map_err(|e| Error::Checkpoint {
+            path: spath.clone(),
+            msg: e.to_string(),
+        })?;
+        if st.fingerprint != fp {
+            return Err(Error::Checkpoint {
+                path: spath,
+                msg: "written for another configuration, data or --from (delete the checkpoint folder to start over)".into(),
+            });
+        }
+        crate::hf::load_weights(&mut model, dcfg.backbone.layout, &ck.join("model.safetensors"), &ad)?;
+        let opath = ck.join("optimizer.bin");
+        let bytes = std::fs::read(&opath).map_err(Error::io(&opath))?;
+        optim = optim
+            .from_bytes(Bytes::from_bytes_vec(bytes))
+            .map_err(|e| Error::Checkpoint {
+                path: opath,
+                msg: format!("optimizer state unreadable: {e}"),
+            })?;
+        state = st;
+        let _ = hook(&Progress::Resumed {
+            epochs_done: state.epoch,
+        });
+    }
+    let mut bb_ids = ParamIds(Vec::new());
+    model.backbone.visit(&mut bb_ids);
+    let n = samples.len();
+    while state.epoch < cfg.epochs {
+        let epoch = state.epoch;
+        let t0 = Instant::now();
+        let drop = if cfg.lr_drop > 0 && epoch >= cfg.lr_drop { 0.1 } else { 1.0 };
+        let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ epoch as u64);
+        let mut perm: Vec<usize> = (0..n).collect();
+        perm.shuffle(&mut rng);
+        let (mut sum, mut ce, mut l1, mut gi, mut batches) = (0.0, 0.0, 0.0, 0.0, 0usize);
+        let mut done = 0;
+        for chunk in perm.chunks(cfg.batch_size) {
+            let refs: Vec<&Sample> = chunk.iter().map(|&i| &samples[i]).collect();
+            let parts = batch_loss(&model, &refs, cfg, &mut rng, &ad)?;
+            let loss = f64::from(parts.total.clone().detach().into_scalar::<f32>());
+            if !loss.is_finite() {
+                return Err(Error::Invalid {
+                    what: format!("loss at epoch {epoch}, image {done}"),
+                    value: loss.to_string(),
+                    expected: "finite (training diverged)".into(),
+                });
+            }
+            let mut grads = parts.total.backward();
+            let mut g_bb = GradientsParams::from_params(&mut grads, &model, &bb_ids.0);
+            let mut g_rest = GradientsParams::from_grads(grads, &model);
+            clip_global(&model, &mut [&mut g_bb, &mut g_rest], cfg.clip_max_norm);
+            model = optim.step(cfg.lr * drop, model, g_rest);
+            if cfg.lr_backbone > 0.0 {
+                model = optim.step(cfg.lr_backbone * drop, model, g_bb);
+            }
+            sum += loss;
+            ce += parts.ce;
+            l1 += parts.bbox;
+            gi += parts.giou;
+            batches += 1;
+            done += chunk.len();
+            if hook(&Progress::Batch {
+                epoch,
+                images: done,
+                total: n,
+                loss,
+            })
+            .is_break()
+            {
+                return Ok(TrainReport {
+                    history: state.history,
+                    out: out.to_path_buf(),
+                    seconds: state.seconds,
+                });
+            }
+        }
+        let b = batches.max(1) as f64;
+        let stats = EpochStats {
+            epoch,
+            loss: sum / b,
+            loss_ce: ce / b,
+            loss_bbox: l1 / b,
+            loss_giou: gi / b,
+            seconds: t0.elapsed().as_secs_f64(),
+        };
+        state.seconds += stats.seconds;
+        state.history.push(stats.clone());
+        state.epoch += 1;
+        // checkpoint: weights, optimizer, then state (names the epoch)
+        std::fs::create_dir_all(&ck).map_err(Error::io(&ck))?;
+        let tensors = crate::hf::named_tensors(&model.valid(), dcfg.backbone.layout)?;
+        let wpath = ck.join("model.safetensors");
+        crate::hf::write_atomic(&wpath, &crate::hf::safetensors_bytes(&tensors, &wpath)?)?;
+        let opath = ck.join("optimizer.bin");
+        let ob = optim.into_bytes().map_err(|e| Error::Checkpoint {
+            path: opath.clone(),
+            msg: e.to_string(),
+        })?;
+        crate::hf::write_atomic(&opath, &ob)?;
+        let text = serde_json::to_string(&state).unwrap_or_default();
+        crate::hf::write_atomic(&spath, text.as_bytes())?;
+        let _ = hook(&Progress::Epoch(stats));
+    }
+    let infer_model = model.valid();
+    crate::hf::save_folder(out, &dcfg, &infer_model, &cfg.processor())?;
+    let hist = serde_json::to_string_pretty(&state.history).unwrap_or_default();
+    crate::hf::write_atomic(&out.join("history.json"), hist.as_bytes())?;
+    Ok(TrainReport {
+        history: state.history,
+        out: out.to_path_buf(),
+        seconds: state.seconds,
+    })
+}
