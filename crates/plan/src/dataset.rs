@@ -6,6 +6,21 @@
 //! in s, `x, y, z` the flange position in the base frame in m), optionally
 //! `q1..q6, qd1..qd6, qdd1..qdd6` (rad, rad/s, rad/s²).
 //!
+//! # Files: the one contract between the planner and the predictors
+//!
+//! This module owns the schema, the writer and the reader ([`read`]), which `vservo-learn`
+//! uses; nothing else parses these files.
+//! - CSV: plain RFC 4180 CSV, the header row first, one row per sample, so `pandas.read_csv`,
+//!   polars, DuckDB and `csv.DictReader` read it as it is. The metadata ([`DatasetMeta`]) sits
+//!   beside it in `F.csv.json`. `t` is written from the step index (`0.15`, not
+//!   `0.15000000000000002`): stored times are rounded to the nanosecond.
+//! - Parquet: the same columns (`traj_id`, `step` INT32, the rest DOUBLE, uncompressed), the
+//!   metadata JSON under the key-value key `vservo.dataset`.
+//!
+//! The reader checks what the predictors rely on and names the file, line (CSV) and column of
+//! the first violation: the six position columns present, every value finite, and every
+//! trajectory's steps consecutive (no gap, no duplicate).
+//!
 //! # Speed scaling
 //!
 //! At the ER20-1780's full limits the PSO-optimised trajectories last 5.55 s on average (seed 0), so 1000 of them
@@ -39,6 +54,15 @@ use vservo_robot::{Chain, DOF, JointLimits};
 
 /// Default speed scale `s` (module doc): velocity limits × s, acceleration limits × s².
 pub const DEFAULT_SPEED_SCALE: Real = 0.4;
+
+/// Format tag in [`DatasetMeta::format`].
+pub const FORMAT: &str = "vservo-plan dataset v1";
+
+/// Key of the metadata JSON in the Parquet key-value metadata.
+pub const PARQUET_META_KEY: &str = "vservo.dataset";
+
+/// The position columns every reader needs, in file order.
+pub const POSITION_COLUMNS: [&str; 6] = ["traj_id", "step", "t", "x", "y", "z"];
 
 /// Settings of a dataset (module doc).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -127,8 +151,8 @@ impl DatasetConfig {
     }
 }
 
-/// What the file's metadata records (JSON in Parquet key `vservo.dataset`, or the CSV's leading
-/// `# ` line).
+/// What the file's metadata records (JSON in Parquet key [`PARQUET_META_KEY`], or the CSV's
+/// sidecar `F.csv.json`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct DatasetMeta {
     /// Format tag, `"vservo-plan dataset v1"`.
@@ -230,7 +254,7 @@ pub fn generate(
                 let t = (k * cfg.decimation) as Real * cfg.sample_period;
                 let (q, qd, qdd) = spline.state_at(t);
                 let p = chain.fk(&q).translation.vector;
-                rows.t.push(t);
+                rows.t.push(round_ns(t));
                 rows.xyz.push([p.x, p.y, p.z]);
                 if cfg.joint_columns {
                     rows.joints.push([
@@ -252,7 +276,7 @@ pub fn generate(
     }
     let mean = |f: &dyn Fn(&TrajectoryRows) -> Real| trajectories.iter().map(f).sum::<Real>() / n;
     let meta = DatasetMeta {
-        format: "vservo-plan dataset v1".into(),
+        format: FORMAT.into(),
         robot: chain.name().to_owned(),
         d6: chain.dh().map(|dh| dh[5].d),
         config: *cfg,
@@ -266,6 +290,21 @@ pub fn generate(
         rejections,
     };
     Ok(Dataset { meta, trajectories })
+}
+
+/// `t` rounded to the nanosecond, so that `k · 0.05` is stored and printed as the decimal it
+/// means (`0.15`, not `0.15000000000000002`).
+#[must_use]
+pub fn round_ns(t: Real) -> Real {
+    (t * 1e9).round() / 1e9
+}
+
+/// The CSV's sidecar metadata file: `F.csv` → `F.csv.json`.
+#[must_use]
+pub fn sidecar_path(csv: &Path) -> std::path::PathBuf {
+    let mut s = csv.as_os_str().to_owned();
+    s.push(".json");
+    s.into()
 }
 
 /// The column names, in file order.
@@ -291,14 +330,11 @@ impl Dataset {
         Ok(serde_json::to_string(&self.meta)?)
     }
 
-    /// The dataset as CSV: a `# vservo-plan dataset v1` line and a `# {metadata JSON}` line, the
-    /// header, then one row per sample (shortest round-trip decimals). Read it with
-    /// `pandas.read_csv(path, comment="#")`.
+    /// The dataset as plain CSV: the header row, then one row per sample (shortest round-trip
+    /// decimals). The metadata goes to the sidecar (see [`Dataset::write_csv`]).
     pub fn to_csv(&self) -> Result<String> {
         let joints = self.meta.config.joint_columns;
         let mut s = String::with_capacity(self.meta.rows * if joints { 400 } else { 80 });
-        let _ = writeln!(s, "# {}", self.meta.format);
-        let _ = writeln!(s, "# {}", self.meta_json()?);
         s.push_str(&self.meta.columns.join(","));
         s.push('\n');
         for (id, tr) in self.trajectories.iter().enumerate() {
@@ -335,7 +371,7 @@ impl Dataset {
         let schema = Arc::new(parquet::schema::parser::parse_message_type(&schema).map_err(pq)?);
         let props = WriterProperties::builder()
             .set_key_value_metadata(Some(vec![KeyValue::new(
-                "vservo.dataset".to_owned(),
+                PARQUET_META_KEY.to_owned(),
                 self.meta_json()?,
             )]))
             .set_created_by("vservo-plan".to_owned())
@@ -387,11 +423,13 @@ impl Dataset {
         w.into_inner().map_err(pq)
     }
 
-    /// Writes the CSV atomically.
+    /// Writes the CSV and its sidecar `F.csv.json` (pretty metadata JSON), each atomically.
     pub fn write_csv(&self, path: &Path) -> Result<()> {
+        vservo_robot::io::write_atomic(path, self.to_csv()?.as_bytes())?;
+        let meta = serde_json::to_string_pretty(&self.meta)?;
         Ok(vservo_robot::io::write_atomic(
-            path,
-            self.to_csv()?.as_bytes(),
+            &sidecar_path(path),
+            meta.as_bytes(),
         )?)
     }
 
@@ -407,6 +445,248 @@ impl Dataset {
             _ => self.write_csv(path),
         }
     }
+}
+
+/// One trajectory as read back from a file: what the predictors use.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PositionTrack {
+    /// `traj_id` in the file.
+    pub id: i64,
+    /// Row times (s), in step order.
+    pub t: Vec<Real>,
+    /// Flange positions (m), in step order.
+    pub xyz: Vec<[Real; 3]>,
+}
+
+/// A dataset file read back by [`read`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct DatasetFile {
+    /// The metadata (Parquet key-value or CSV sidecar), when the file has it.
+    pub meta: Option<DatasetMeta>,
+    /// Trajectories in order of first appearance in the file.
+    pub tracks: Vec<PositionTrack>,
+}
+
+impl DatasetFile {
+    /// Total rows.
+    #[must_use]
+    pub fn rows(&self) -> usize {
+        self.tracks.iter().map(|t| t.t.len()).sum()
+    }
+}
+
+/// Reads a dataset by extension: `.parquet`/`.pq` as Parquet, anything else as CSV (module
+/// doc). Extra columns (`q1…qdd6`) are ignored; CSV lines starting with `#` (files of earlier
+/// versions) are skipped. A missing sidecar gives `meta: None`; a sidecar or Parquet
+/// metadata that is not valid JSON is an error.
+pub fn read(path: &Path) -> Result<DatasetFile> {
+    match path.extension().and_then(|e| e.to_str()) {
+        Some("parquet" | "pq") => read_parquet(path),
+        _ => {
+            let text = std::fs::read_to_string(path).map_err(|source| Error::ReadFile {
+                path: path.to_path_buf(),
+                source,
+            })?;
+            let mut file = parse_csv(&text, path)?;
+            let side = sidecar_path(path);
+            if let Ok(json) = std::fs::read_to_string(&side) {
+                file.meta =
+                    Some(serde_json::from_str(&json).map_err(|e| {
+                        file_error(&side, None, format!("metadata is not valid: {e}"))
+                    })?);
+            }
+            Ok(file)
+        }
+    }
+}
+
+fn file_error(path: &Path, line: Option<usize>, message: String) -> Error {
+    Error::DatasetFile {
+        path: path.to_path_buf(),
+        line,
+        message,
+    }
+}
+
+/// One row as read: `(step, t, xyz)`.
+type Row = (i64, Real, [Real; 3]);
+
+/// Collects rows per trajectory and checks steps once all are in.
+struct TrackBuilder {
+    rows: Vec<(i64, Vec<Row>)>,
+    index: std::collections::HashMap<i64, usize>,
+}
+
+impl TrackBuilder {
+    fn new() -> Self {
+        Self {
+            rows: Vec::new(),
+            index: std::collections::HashMap::new(),
+        }
+    }
+
+    fn push(&mut self, id: i64, step: i64, t: Real, p: [Real; 3]) {
+        let rows = &mut self.rows;
+        let k = *self.index.entry(id).or_insert_with(|| {
+            rows.push((id, Vec::new()));
+            rows.len() - 1
+        });
+        self.rows[k].1.push((step, t, p));
+    }
+
+    fn finish(self, path: &Path, meta: Option<DatasetMeta>) -> Result<DatasetFile> {
+        if self.rows.is_empty() {
+            return Err(file_error(path, None, "no rows".into()));
+        }
+        let mut tracks = Vec::with_capacity(self.rows.len());
+        for (id, mut rows) in self.rows {
+            rows.sort_by_key(|r| r.0);
+            if let Some(w) = rows.windows(2).find(|w| w[1].0 != w[0].0 + 1) {
+                let what = if w[1].0 == w[0].0 {
+                    "is duplicated"
+                } else {
+                    "is missing (a gap)"
+                };
+                let step = if w[1].0 == w[0].0 { w[0].0 } else { w[0].0 + 1 };
+                return Err(file_error(
+                    path,
+                    None,
+                    format!("trajectory {id}: step {step} {what}"),
+                ));
+            }
+            tracks.push(PositionTrack {
+                id,
+                t: rows.iter().map(|r| r.1).collect(),
+                xyz: rows.iter().map(|r| r.2).collect(),
+            });
+        }
+        Ok(DatasetFile { meta, tracks })
+    }
+}
+
+/// Parses dataset CSV text (module doc); `path` is only used in error messages.
+pub fn parse_csv(text: &str, path: &Path) -> Result<DatasetFile> {
+    let mut lines = text
+        .lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim_start().starts_with('#') && !l.trim().is_empty());
+    let (hl, header) = lines
+        .next()
+        .ok_or_else(|| file_error(path, Some(1), "no header row".into()))?;
+    let cols: Vec<&str> = header.split(',').map(str::trim).collect();
+    let mut idx = [0usize; 6];
+    for (slot, name) in idx.iter_mut().zip(POSITION_COLUMNS) {
+        *slot = cols.iter().position(|c| *c == name).ok_or_else(|| {
+            file_error(
+                path,
+                Some(hl + 1),
+                format!("missing column `{name}` in header `{header}`"),
+            )
+        })?;
+    }
+    let mut b = TrackBuilder::new();
+    for (ln, line) in lines {
+        let line_no = Some(ln + 1);
+        let f: Vec<&str> = line.split(',').map(str::trim).collect();
+        if f.len() != cols.len() {
+            return Err(file_error(
+                path,
+                line_no,
+                format!("expected {} fields, got {}", cols.len(), f.len()),
+            ));
+        }
+        let int = |i: usize| -> Result<i64> {
+            let s = f[idx[i]];
+            s.parse::<i64>().map_err(|e| {
+                file_error(
+                    path,
+                    line_no,
+                    format!("column {}: `{s}`: {e}", cols[idx[i]]),
+                )
+            })
+        };
+        let num = |i: usize| -> Result<Real> {
+            let s = f[idx[i]];
+            let v = s.parse::<Real>().map_err(|e| {
+                file_error(
+                    path,
+                    line_no,
+                    format!("column {}: `{s}`: {e}", cols[idx[i]]),
+                )
+            })?;
+            if v.is_finite() {
+                Ok(v)
+            } else {
+                Err(file_error(
+                    path,
+                    line_no,
+                    format!("column {}: non-finite {v}", cols[idx[i]]),
+                ))
+            }
+        };
+        b.push(int(0)?, int(1)?, num(2)?, [num(3)?, num(4)?, num(5)?]);
+    }
+    b.finish(path, None)
+}
+
+/// Reads the Parquet variant (uncompressed pages only: the `parquet` crate is built without
+/// codecs, matching the writer). `traj_id`/`step` may be INT32 or INT64, the rest FLOAT or
+/// DOUBLE.
+pub fn read_parquet(path: &Path) -> Result<DatasetFile> {
+    use parquet::file::reader::{FileReader, SerializedFileReader};
+    use parquet::record::Field;
+    let perr = |msg: String| file_error(path, None, msg);
+    let file = std::fs::File::open(path).map_err(|source| Error::ReadFile {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let reader = SerializedFileReader::new(file).map_err(|e| perr(e.to_string()))?;
+    let meta = match reader
+        .metadata()
+        .file_metadata()
+        .key_value_metadata()
+        .and_then(|kv| kv.iter().find(|k| k.key == PARQUET_META_KEY))
+        .and_then(|k| k.value.as_deref())
+    {
+        Some(json) => Some(
+            serde_json::from_str(json)
+                .map_err(|e| perr(format!("metadata `{PARQUET_META_KEY}` is not valid: {e}")))?,
+        ),
+        None => None,
+    };
+    let iter = reader.get_row_iter(None).map_err(|e| perr(e.to_string()))?;
+    let mut b = TrackBuilder::new();
+    for (r, row) in iter.enumerate() {
+        let row = row.map_err(|e| perr(format!("row {r}: {e}")))?;
+        let mut v = [Real::NAN; 6];
+        let mut seen = [false; 6];
+        for (name, field) in row.get_column_iter() {
+            let Some(k) = POSITION_COLUMNS.iter().position(|c| c == name) else {
+                continue;
+            };
+            v[k] = match (k, field) {
+                (0 | 1, Field::Int(a)) => Real::from(*a),
+                (0 | 1, Field::Long(a)) => *a as Real,
+                (2.., Field::Float(a)) => Real::from(*a),
+                (2.., Field::Double(a)) => *a,
+                (_, other) => {
+                    return Err(perr(format!("row {r}: column {name}: unsupported {other}")));
+                }
+            };
+            seen[k] = true;
+        }
+        if let Some(k) = seen.iter().position(|s| !s) {
+            return Err(perr(format!("missing column `{}`", POSITION_COLUMNS[k])));
+        }
+        if let Some(k) = (2..6).find(|&k| !v[k].is_finite()) {
+            return Err(perr(format!(
+                "row {r}: column {}: non-finite {}",
+                POSITION_COLUMNS[k], v[k]
+            )));
+        }
+        b.push(v[0] as i64, v[1] as i64, v[2], [v[3], v[4], v[5]]);
+    }
+    b.finish(path, meta)
 }
 
 #[cfg(test)]
@@ -447,9 +727,171 @@ mod tests {
         assert!(c1 == c2, "CSV differs between 1 and 2 threads");
         assert!(p1 == p2, "Parquet differs between 1 and 2 threads");
         assert!(p1.starts_with(b"PAR1") && p1.ends_with(b"PAR1"));
-        let header = c1.lines().nth(2).unwrap();
+        let header = c1.lines().next().unwrap();
         assert!(header.starts_with("traj_id,step,t,x,y,z,q1,"));
-        assert!(c1.lines().nth(1).unwrap().contains("\"speed_scale\""));
+    }
+
+    /// A plain CSV reader (split on commas, the first line is the header) and the `parquet`
+    /// crate's own row reader see the columns and the exact row count; times read as the
+    /// decimals they mean; our reader gives back the same trajectories and the metadata.
+    #[test]
+    fn files_open_in_plain_readers_and_read_back() {
+        let chain = Chain::er20_1780(0.104).unwrap();
+        let d = generate(&chain, &small(false), &|_| {}).unwrap();
+        let dir = std::env::temp_dir().join(format!("vservo-plan-ds-{}", std::process::id()));
+        let csv = dir.join("d.csv");
+        let pq = dir.join("d.parquet");
+        d.write(&csv).unwrap();
+        d.write(&pq).unwrap();
+
+        let text = std::fs::read_to_string(&csv).unwrap();
+        let mut lines = text.lines();
+        let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+        assert_eq!(header, POSITION_COLUMNS);
+        let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+        assert_eq!(rows.len(), d.meta.rows);
+        assert!(rows.iter().all(|r| r.len() == 6));
+        assert_eq!(rows[3][2], "0.15", "t is written from the step index");
+        assert!(
+            rows.iter().all(|r| r[2].len() <= 12),
+            "no long binary tails"
+        );
+        let side: DatasetMeta =
+            serde_json::from_str(&std::fs::read_to_string(sidecar_path(&csv)).unwrap()).unwrap();
+        assert_eq!(side, d.meta);
+
+        use parquet::file::reader::{FileReader, SerializedFileReader};
+        let r = SerializedFileReader::new(std::fs::File::open(&pq).unwrap()).unwrap();
+        let fields: Vec<String> = r
+            .metadata()
+            .file_metadata()
+            .schema_descr()
+            .columns()
+            .iter()
+            .map(|c| c.name().to_owned())
+            .collect();
+        assert_eq!(fields, POSITION_COLUMNS);
+        assert_eq!(
+            r.metadata().file_metadata().num_rows() as usize,
+            d.meta.rows
+        );
+        assert_eq!(r.get_row_iter(None).unwrap().count(), d.meta.rows);
+
+        for f in [read(&csv).unwrap(), read(&pq).unwrap()] {
+            assert_eq!(f.meta.as_ref(), Some(&d.meta));
+            assert_eq!(f.rows(), d.meta.rows);
+            assert_eq!(f.tracks.len(), d.trajectories.len());
+            for (a, b) in f.tracks.iter().zip(&d.trajectories) {
+                assert_eq!(a.t, b.t);
+                assert_eq!(a.xyz, b.xyz);
+            }
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn reader_names_gaps_duplicates_and_non_finite_values() {
+        let p = Path::new("d.csv");
+        let e = parse_csv("traj_id,step,t,x,y\n", p)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("d.csv:1") && e.contains("missing column `z`"),
+            "{e}"
+        );
+        let e = parse_csv("traj_id,step,t,x,y,z\n0,0,0,1,zz,3\n", p)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("d.csv:2") && e.contains("column y"), "{e}");
+        let e = parse_csv("traj_id,step,t,x,y,z\n0,0,0,1,NaN,3\n", p)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("d.csv:2") && e.contains("non-finite"), "{e}");
+        let e = parse_csv("traj_id,step,t,x,y,z\n4,0,0,1,1,1\n4,2,0.1,1,1,1\n", p)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("trajectory 4: step 1 is missing"), "{e}");
+        let e = parse_csv("traj_id,step,t,x,y,z\n4,0,0,1,1,1\n4,0,0.1,1,1,1\n", p)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("step 0 is duplicated") && !e.contains(":0:"),
+            "{e}"
+        );
+        // Rows in any order, extra columns and old `#` lines are fine.
+        let f = parse_csv(
+            "# old\ntraj_id,step,t,x,y,z,q1\n1,1,0.05,1,2,3,9\n1,0,0,0,0,0,9\n0,0,0,5,5,5,9\n",
+            p,
+        )
+        .unwrap();
+        assert_eq!(f.tracks[0].id, 1);
+        assert_eq!(f.tracks[0].xyz, vec![[0.0; 3], [1.0, 2.0, 3.0]]);
+        assert_eq!(f.rows(), 3);
+    }
+
+    /// Parquet with the given (traj_id, step, value) rows; t, x, y, z all equal `value`.
+    fn parquet_of(rows: &[(i32, i32, f64)]) -> Vec<u8> {
+        use parquet::data_type::{DoubleType, Int32Type};
+        use parquet::file::properties::WriterProperties;
+        use parquet::file::writer::SerializedFileWriter;
+        use std::sync::Arc;
+        let schema = "message m { REQUIRED INT32 traj_id; REQUIRED INT32 step; \
+                      REQUIRED DOUBLE t; REQUIRED DOUBLE x; REQUIRED DOUBLE y; REQUIRED DOUBLE z; }";
+        let schema = Arc::new(parquet::schema::parser::parse_message_type(schema).unwrap());
+        let props = Arc::new(WriterProperties::builder().build());
+        let mut w = SerializedFileWriter::new(Vec::new(), schema, props).unwrap();
+        let mut rg = w.next_row_group().unwrap();
+        let mut col = 0;
+        while let Some(mut c) = rg.next_column().unwrap() {
+            match col {
+                0 | 1 => {
+                    let v: Vec<i32> = rows
+                        .iter()
+                        .map(|r| if col == 0 { r.0 } else { r.1 })
+                        .collect();
+                    c.typed::<Int32Type>().write_batch(&v, None, None)
+                }
+                _ => {
+                    let v: Vec<f64> = rows.iter().map(|r| r.2).collect();
+                    c.typed::<DoubleType>().write_batch(&v, None, None)
+                }
+            }
+            .unwrap();
+            c.close().unwrap();
+            col += 1;
+        }
+        rg.close().unwrap();
+        w.into_inner().unwrap()
+    }
+
+    #[test]
+    fn parquet_reader_checks_values_and_steps() {
+        let dir = std::env::temp_dir().join(format!("vservo-plan-bad-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let pq = dir.join("bad.parquet");
+        let check = |rows: &[(i32, i32, f64)], want: &str| {
+            std::fs::write(&pq, parquet_of(rows)).unwrap();
+            let e = read(&pq).unwrap_err().to_string();
+            assert!(e.contains(want) && e.contains("bad.parquet"), "{e}");
+        };
+        check(
+            &[(0, 0, 0.0), (0, 1, f64::NAN)],
+            "row 1: column t: non-finite NaN",
+        );
+        check(
+            &[(3, 0, 0.0), (3, 1, 0.1), (3, 3, 0.2)],
+            "trajectory 3: step 2 is missing",
+        );
+        check(
+            &[(3, 0, 0.0), (3, 0, 0.1)],
+            "trajectory 3: step 0 is duplicated",
+        );
+        std::fs::write(&pq, parquet_of(&[(1, 1, 0.5), (0, 0, 0.0), (1, 0, 0.25)])).unwrap();
+        let f = read(&pq).unwrap();
+        assert_eq!(f.meta, None);
+        assert_eq!(f.tracks[0].id, 1);
+        assert_eq!(f.tracks[0].t, vec![0.25, 0.5]);
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

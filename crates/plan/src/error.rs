@@ -127,6 +127,25 @@ pub enum Error {
     /// Writing Parquet failed.
     #[error("parquet: {0}")]
     Parquet(String),
+    /// A dataset file could not be read.
+    #[error("cannot read {path}: {source}")]
+    ReadFile {
+        /// The file.
+        path: std::path::PathBuf,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// A dataset file breaks the schema (`vservo_plan::dataset`): what, in which file, and on
+    /// which line when the format has lines.
+    #[error("{}{}: {message}", path.display(), line.map(|l| format!(":{l}")).unwrap_or_default())]
+    DatasetFile {
+        /// The file.
+        path: std::path::PathBuf,
+        /// The 1-based line (CSV), when known.
+        line: Option<usize>,
+        /// What is wrong.
+        message: String,
+    },
     /// Serialising the metadata failed.
     #[error("metadata: {0}")]
     Json(#[from] serde_json::Error),

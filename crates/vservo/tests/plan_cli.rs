@@ -145,8 +145,12 @@ fn small_dataset_csv_has_the_columns_and_metadata() {
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let text = std::fs::read_to_string(&f).unwrap();
-    assert!(text.starts_with('#'), "metadata as # comment lines");
-    let header = text.lines().find(|l| !l.starts_with('#')).unwrap();
+    assert!(
+        text.starts_with("traj_id,"),
+        "plain CSV: the header row first"
+    );
+    assert!(dir.join("d.csv.json").is_file(), "metadata in the sidecar");
+    let header = text.lines().next().unwrap();
     assert!(
         header.starts_with("traj_id,step,t,x,y,z") && header.contains("q1"),
         "{header}"
