@@ -200,7 +200,8 @@ pub fn fit_baselines(train: &WindowSet, val: &WindowSet, dt: f64) -> Result<Vec<
     ])
 }
 
-fn fit_ridge(train: &WindowSet, val: &WindowSet, dt: f64) -> Result<Baseline> {
+/// Ridge weights fitted on `train`, `λ` picked on `val` (module doc).
+pub fn fit_ridge(train: &WindowSet, val: &WindowSet, dt: f64) -> Result<Baseline> {
     let nf = 3 * (train.window - 1);
     let d = nf + 1;
     let out = 3 * train.horizon;

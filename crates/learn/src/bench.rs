@@ -4,8 +4,12 @@
 //! Seeds change initialisation and batch order; the split, noise and statistics are those of
 //! `data` (fixed), so the spread measures training randomness only. Baselines are
 //! deterministic (std 0). With `out_dir`, every run checkpoints to
-//! `out_dir/ckpt/{model}-s{seed}.ckpt` and saves `out_dir/models/{model}-s{seed}.vsl`, so an
-//! interrupted bench resumes where it stopped.
+//! `out_dir/ckpt/{model}-s{seed}.ckpt` and saves the model folder
+//! `out_dir/models/{model}-s{seed}/`, so an interrupted bench resumes where it stopped.
+//!
+//! A run that diverges (non-finite loss) is recorded as diverged and the bench goes on; a run
+//! the hook interrupted is listed but never aggregated. Two presets: [`BenchConfig::quick`]
+//! (minutes) and [`BenchConfig::full`] (the README table).
 
 use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
@@ -15,7 +19,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::baselines::fit_baselines;
 use crate::data::{DataConfig, Dataset, prepare};
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::eval::{EvalReport, evaluate_baseline, evaluate_model};
 use crate::metrics::HorizonMetrics;
 use crate::models::ModelConfig;
@@ -34,16 +38,59 @@ pub struct BenchConfig {
     pub seeds: Vec<u64>,
     /// Output folder for checkpoints, models and the tables (default none).
     pub out_dir: Option<PathBuf>,
+    /// Use only the first N trajectories of the dataset (default all).
+    #[serde(default)]
+    pub trajectories: Option<usize>,
 }
 
 impl Default for BenchConfig {
     fn default() -> Self {
+        Self::full()
+    }
+}
+
+impl BenchConfig {
+    /// The full bench: all eight models and their ridge-residual variants, seeds 0-2, every
+    /// trajectory, a budget of 10,000 optimiser steps per run (fresh random 32,768 training
+    /// windows per epoch), early stopping with patience 15.
+    #[must_use]
+    pub fn full() -> Self {
+        let mut models = ModelConfig::all();
+        models.extend(
+            ModelConfig::all()
+                .into_iter()
+                .map(|m| m.with_ridge_residual(true)),
+        );
         Self {
             data: DataConfig::default(),
-            train: TrainConfig::default(),
+            train: TrainConfig {
+                epochs: 400,
+                max_steps: Some(10_000),
+                max_train_windows: Some(32_768),
+                ..TrainConfig::default()
+            },
+            models,
+            seeds: vec![0, 1, 2],
+            out_dir: None,
+            trajectories: None,
+        }
+    }
+
+    /// A short run for a first look (minutes on 2 cores): the first 150 trajectories, 6 epochs
+    /// of 4,096 windows, the eight pure models, seeds 0-2.
+    #[must_use]
+    pub fn quick() -> Self {
+        Self {
+            data: DataConfig::default(),
+            train: TrainConfig {
+                epochs: 6,
+                max_train_windows: Some(4096),
+                ..TrainConfig::default()
+            },
             models: ModelConfig::all(),
             seeds: vec![0, 1, 2],
             out_dir: None,
+            trajectories: Some(150),
         }
     }
 }
@@ -114,6 +161,16 @@ pub struct BenchRow {
     pub horizons: Vec<HorizonRow>,
 }
 
+/// How a run of the bench ended.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RunOutcome {
+    /// Trained and evaluated; why training stopped.
+    Finished(StopReason),
+    /// The loss became non-finite; the message says where.
+    Diverged(String),
+}
+
 /// One training run of the bench, with what the CLI needs for curves.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct BenchRun {
@@ -121,14 +178,23 @@ pub struct BenchRun {
     pub model: String,
     /// Seed.
     pub seed: u64,
-    /// Per-epoch train/val MSE and R².
+    /// How it ended.
+    pub outcome: RunOutcome,
+    /// Per-epoch train/val MSE and R² (empty for a diverged run).
     pub history: Vec<EpochStats>,
     /// Epoch kept.
     pub best_epoch: usize,
-    /// Why it stopped.
-    pub stop: StopReason,
-    /// Test evaluation (includes the predicted-vs-true series).
-    pub report: EvalReport,
+    /// Test evaluation (includes the predicted-vs-true series); none for a diverged run.
+    pub report: Option<EvalReport>,
+}
+
+impl BenchRun {
+    /// Whether the run counts in the table: finished and not interrupted.
+    #[must_use]
+    pub fn aggregated(&self) -> bool {
+        matches!(self.outcome, RunOutcome::Finished(s) if s != StopReason::Interrupted)
+            && self.report.is_some()
+    }
 }
 
 /// Everything [`bench()`] produced.
@@ -148,6 +214,9 @@ pub struct BenchReport {
     pub runs: Vec<BenchRun>,
     /// The hook stopped the bench early (rows cover the finished runs).
     pub interrupted: bool,
+    /// Wall time of the whole bench, s.
+    #[serde(default)]
+    pub wall_seconds: f64,
 }
 
 /// Progress of a bench.
@@ -204,6 +273,16 @@ pub fn bench(
     device: &Device,
     hook: &mut dyn FnMut(&BenchProgress<'_>) -> ControlFlow<()>,
 ) -> Result<BenchReport> {
+    let t0 = std::time::Instant::now();
+    let mut head;
+    let ds = match cfg.trajectories {
+        Some(n) if n < ds.trajectories.len() => {
+            head = ds.clone();
+            head.trajectories.truncate(n);
+            &head
+        }
+        _ => ds,
+    };
     let prep = prepare(ds, &cfg.data)?;
     let ids = |i: usize| ds.trajectories.get(i).map_or(-1, |t| t.id);
     let baselines: Vec<EvalReport> = fit_baselines(&prep.train, &prep.val, prep.dt)?
@@ -235,22 +314,39 @@ pub fn bench(
                 .as_ref()
                 .map(|d| d.join("ckpt").join(format!("{name}-s{seed}.ckpt")));
             let mut brk = false;
-            let tm = train(&prep, &m, &tc, device, &mut |p| {
+            let trained = train(&prep, &m, &tc, device, &mut |p| {
                 let r = hook(&BenchProgress::Train(p));
                 brk |= r.is_break();
                 r
-            })?;
-            if let Some(d) = &cfg.out_dir {
-                save_model(&tm, &d.join("models").join(format!("{name}-s{seed}.vsl")))?;
+            });
+            let tm = match trained {
+                Ok(tm) => tm,
+                Err(e @ Error::Diverged { .. }) => {
+                    runs.push(BenchRun {
+                        model: name.clone(),
+                        seed,
+                        outcome: RunOutcome::Diverged(e.to_string()),
+                        history: Vec::new(),
+                        best_epoch: 0,
+                        report: None,
+                    });
+                    continue;
+                }
+                Err(e) => return Err(e),
+            };
+            if let Some(d) = &cfg.out_dir
+                && tm.stop != StopReason::Interrupted
+            {
+                save_model(&tm, &d.join("models").join(format!("{name}-s{seed}")))?;
             }
             let report = evaluate_model(&tm, &prep, &ids, device)?;
             runs.push(BenchRun {
                 model: name.clone(),
                 seed,
+                outcome: RunOutcome::Finished(tm.stop),
                 history: tm.history,
                 best_epoch: tm.best_epoch,
-                stop: tm.stop,
-                report,
+                report: Some(report),
             });
             if brk {
                 stopped = true;
@@ -263,8 +359,8 @@ pub fn bench(
         let name = m.name();
         let reps: Vec<&EvalReport> = runs
             .iter()
-            .filter(|r| r.model == name)
-            .map(|r| &r.report)
+            .filter(|r| r.model == name && r.aggregated())
+            .filter_map(|r| r.report.as_ref())
             .collect();
         if !reps.is_empty() {
             rows.push(aggregate(&name, &reps));
@@ -285,6 +381,7 @@ pub fn bench(
         baselines,
         runs,
         interrupted: stopped,
+        wall_seconds: t0.elapsed().as_secs_f64(),
     };
     if let Some(d) = &cfg.out_dir {
         write_bench(&report, d)?;
@@ -311,8 +408,9 @@ pub fn markdown(r: &BenchReport) -> String {
     let _ = writeln!(
         s,
         "# Motion prediction benchmark\n\nSplit by trajectory: {} / {} / {} trajectories \
-         ({} / {} / {} windows). W = {}, H = {}, target = {:?}, input noise σ = {} mm, \
-         seeds = {:?}. Test-set numbers, mean ± std over seeds.\n",
+         ({} / {} / {} windows). W = {}, H = {}, target = {:?}, inputs = {}{}, input noise \
+         σ = {} mm, seeds = {:?}; budget {} epochs, {} steps, {} windows per epoch, batch {}, \
+         patience {}. Test-set numbers, mean ± std over seeds. Wall time {:.0} s.\n",
         r.sizes[0],
         r.sizes[1],
         r.sizes[2],
@@ -322,8 +420,22 @@ pub fn markdown(r: &BenchReport) -> String {
         d.window,
         h,
         d.target,
+        d.inputs.name(),
+        if d.absolute_inputs { " + absolute" } else { "" },
         d.noise_mm,
-        r.config.seeds
+        r.config.seeds,
+        r.config.train.epochs,
+        r.config
+            .train
+            .max_steps
+            .map_or_else(|| "unlimited".to_owned(), |v| v.to_string()),
+        r.config
+            .train
+            .max_train_windows
+            .map_or_else(|| "all".to_owned(), |v| v.to_string()),
+        r.config.train.batch_size,
+        r.config.train.patience,
+        r.wall_seconds
     );
     let _ = writeln!(
         s,
@@ -372,6 +484,35 @@ pub fn markdown(r: &BenchReport) -> String {
         }
         let _ = writeln!(s);
     }
+    let odd: Vec<String> = r
+        .runs
+        .iter()
+        .filter(|x| !x.aggregated())
+        .map(|x| match &x.outcome {
+            RunOutcome::Diverged(m) => format!("- {} seed {}: diverged ({m})", x.model, x.seed),
+            RunOutcome::Finished(_) => format!("- {} seed {}: interrupted", x.model, x.seed),
+        })
+        .collect();
+    if !odd.is_empty() {
+        let _ = writeln!(s, "\nRuns not in the table:\n\n{}", odd.join("\n"));
+    }
+    let _ = writeln!(
+        s,
+        "\n## Training\n\n| run | stop | best epoch | steps | val RMSE mm h={h} at best |\n|---|---|---:|---:|---:|"
+    );
+    for x in r.runs.iter().filter(|x| x.aggregated()) {
+        let best = x.history.iter().find(|e| e.epoch == x.best_epoch);
+        let _ = writeln!(
+            s,
+            "| {} s{} | {:?} | {} | {} | {:.3} |",
+            x.model,
+            x.seed,
+            x.outcome,
+            x.best_epoch + 1,
+            x.history.last().map_or(0, |e| e.steps),
+            best.map_or(f64::NAN, |e| e.val_rmse_last_mm)
+        );
+    }
     let _ = writeln!(
         s,
         "\nMSE_std: squared error in per-horizon, per-axis standardised target units (the \
@@ -383,6 +524,7 @@ pub fn markdown(r: &BenchReport) -> String {
 
 /// Write `bench.md` and `bench.json` into `dir` atomically.
 pub fn write_bench(r: &BenchReport, dir: &Path) -> Result<()> {
+    std::fs::create_dir_all(dir).map_err(crate::error::io_err(dir))?;
     vservo_robot::io::write_atomic(&dir.join("bench.md"), markdown(r).as_bytes())?;
     vservo_robot::io::write_atomic(&dir.join("bench.json"), &serde_json::to_vec_pretty(r)?)?;
     Ok(())

@@ -17,6 +17,9 @@ pub enum Error {
     /// Atomic write through `vservo_robot::io` failed.
     #[error(transparent)]
     Robot(#[from] vservo_robot::Error),
+    /// The dataset file breaks the plan crate's schema (file, line, column named).
+    #[error(transparent)]
+    Plan(#[from] vservo_plan::Error),
     /// A CSV/Parquet dataset line or column could not be parsed.
     #[error("{path}:{line}: {msg}")]
     Parse {

@@ -30,8 +30,13 @@
 //! API), so it cannot be used with burn 0.22; the layer is ~200 lines and is checked here
 //! against a line-for-line port of efficient-kan (`tools/learn/kan_reference.py`).
 //!
-//! Initialisation approximates efficient-kan's (Kaiming-uniform base and scaler weights,
-//! small uniform noise for the coefficients instead of a least-squares fit of noise).
+//! Initialisation is efficient-kan's `reset_parameters`: Kaiming-uniform base and scaler
+//! weights (`a = √5 · scale`), and spline coefficients that are the minimum-norm
+//! least-squares fit (`curve2coeff`) of uniform noise in `±scale_noise/(2G)` sampled at the
+//! `G + 1` grid points.
+//!
+//! Every parameter a grid update rebuilds keeps `require_grad` (a regression test guards
+//! this: earlier the rebuilt spline weights silently stopped training).
 
 use burn::config::Config;
 use burn::module::{Module, Param};
@@ -127,6 +132,47 @@ pub fn bspline_basis(x: f64, knots: &[f64], order: usize) -> Vec<f64> {
 }
 
 impl KanLinearConfig {
+    /// efficient-kan's `curve2coeff` of noise (module doc): `[d_output, d_input·(G + k)]`.
+    /// The noise comes from the device's seeded generator; the fit is the same for every
+    /// input because the initial grids are equal.
+    fn noise_coefficients(&self, knots: &[f64], device: &Device) -> Tensor<2> {
+        let (g, k) = (self.grid_size, self.spline_order);
+        let c = g + k;
+        let amp = 0.5 * self.scale_noise / g as f64;
+        let noise = Tensor::<2>::random(
+            [g + 1, self.d_input * self.d_output],
+            Distribution::Uniform(-amp, amp),
+            device,
+        );
+        // Basis at the G + 1 interior knots, and its minimum-norm pseudo-inverse (c × (G+1)).
+        let mut a = nalgebra::DMatrix::<f64>::zeros(g + 1, c);
+        for j in 0..=g {
+            let x = knots[k + j];
+            // The last interior knot sits on the half-open boundary: evaluate just inside.
+            let x = if j == g {
+                x - 1e-12 * (1.0 + x.abs())
+            } else {
+                x
+            };
+            for (cc, v) in bspline_basis(x, knots, k).into_iter().enumerate() {
+                a[(j, cc)] = v;
+            }
+        }
+        let pinv = a
+            .pseudo_inverse(1e-12)
+            .unwrap_or_else(|_| nalgebra::DMatrix::zeros(c, g + 1));
+        let pinv: Vec<f32> = (0..c)
+            .flat_map(|r| (0..=g).map(move |j| (r, j)))
+            .map(|(r, j)| pinv[(r, j)] as f32)
+            .collect();
+        let pinv = Tensor::<2>::from_data(TensorData::new(pinv, [c, g + 1]), device);
+        // [c, G+1] · [G+1, in·out] → [c, in·out] → [out, in, c].
+        pinv.matmul(noise)
+            .reshape([c, self.d_input, self.d_output])
+            .permute([2, 1, 0])
+            .reshape([self.d_output, self.d_input * c])
+    }
+
     /// Check ranges: sizes ≥ 1, `grid_max > grid_min`, `grid_eps ∈ [0, 1]`.
     pub fn validate(&self) -> Result<()> {
         let bad = |field, value: String, expected| {
@@ -183,9 +229,9 @@ impl KanLinearConfig {
         };
         let bb = kaiming(self.scale_base);
         let bs = kaiming(self.scale_spline);
-        let noise = 0.5 * self.scale_noise / self.grid_size as f64;
         let shape2 = [self.d_output, self.d_input];
         let coeffs = self.grid_size + self.spline_order;
+        let spline = self.noise_coefficients(&knots, device);
         KanLinear {
             grid: Param::from_tensor(grid).set_require_grad(false),
             base_weight: Param::from_tensor(Tensor::random(
@@ -193,11 +239,11 @@ impl KanLinearConfig {
                 Distribution::Uniform(-bb, bb),
                 device,
             )),
-            spline_weight: Param::from_tensor(Tensor::random(
-                [self.d_output, self.d_input, coeffs],
-                Distribution::Uniform(-noise, noise),
-                device,
-            )),
+            spline_weight: Param::from_tensor(spline.reshape([
+                self.d_output,
+                self.d_input,
+                coeffs,
+            ])),
             spline_scaler: Param::from_tensor(Tensor::random(
                 shape2,
                 Distribution::Uniform(-bs, bs),
@@ -397,10 +443,12 @@ impl KanLinear {
         let coef =
             Tensor::<3>::from_data(TensorData::new(f32v(new_coef), [n_out, n_in, c]), &device);
         let ones = Tensor::<2>::ones([n_out, n_in], &device);
+        // `Param::initialized` alone gives a tensor without gradient tracking: set it again,
+        // or the spline branch stops training after the first update.
         Ok(Self {
             grid: Param::initialized(self.grid.id, grid).set_require_grad(false),
-            spline_weight: Param::initialized(self.spline_weight.id, coef),
-            spline_scaler: Param::initialized(self.spline_scaler.id, ones),
+            spline_weight: Param::initialized(self.spline_weight.id, coef).set_require_grad(true),
+            spline_scaler: Param::initialized(self.spline_scaler.id, ones).set_require_grad(true),
             ..self
         })
     }
@@ -533,6 +581,62 @@ mod tests {
             let e = bspline_basis(f64::from(xv), &knots, 3);
             for c in 0..8 {
                 assert!((b[r * 8 + c] - e[c]).abs() < 1e-5, "x={xv} c={c}");
+            }
+        }
+    }
+
+    /// Regression: after a grid update the spline weights must still receive gradients and
+    /// change under an optimiser step.
+    #[test]
+    fn spline_weights_train_after_grid_update() {
+        use burn::optim::{AdamConfig, GradientsParams};
+        let device = Device::default().autodiff();
+        device.seed(3);
+        let kan = KanConfig::new(vec![3, 4, 2]).init(&device);
+        let x = Tensor::<2>::random([64, 3], Distribution::Normal(0.0, 1.0), &device);
+        let kan = kan.update_grid(x.clone(), 0.01).unwrap();
+        for l in &kan.layers {
+            assert!(l.spline_weight.val().is_require_grad());
+            assert!(l.spline_scaler.val().is_require_grad());
+            assert!(!l.grid.val().is_require_grad());
+        }
+        let before = to_f64(kan.layers[0].spline_weight.val().into_data()).unwrap();
+        let mut optim = AdamConfig::new().init();
+        let loss = kan.forward(x).powi_scalar(2).mean();
+        let grads = GradientsParams::from_grads(loss.backward(), &kan);
+        let kan = optim.step(1e-2, kan, grads);
+        let after = to_f64(kan.layers[0].spline_weight.val().into_data()).unwrap();
+        let moved = before.iter().zip(&after).filter(|(a, b)| a != b).count();
+        assert!(
+            moved > before.len() / 2,
+            "{moved} of {} moved",
+            before.len()
+        );
+    }
+
+    /// efficient-kan's init: the spline of every edge passes through noise of amplitude
+    /// `scale_noise/(2G)` at the grid points, so coefficients are of that order and not all
+    /// equal.
+    #[test]
+    fn spline_init_fits_noise_at_grid_points() {
+        let device = Device::default();
+        let cfg = KanLinearConfig::new(3, 2);
+        let l = cfg.init(&device);
+        let c = to_f64(l.spline_weight.val().into_data()).unwrap();
+        let amp = 0.5 * 0.1 / 5.0;
+        let max = c.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        assert!(max > 0.2 * amp && max < 4.0 * amp, "{max}");
+        let knots = uniform_knots(5, 3, -1.0, 1.0);
+        // Each edge's spline values at the 6 grid points lie within the noise amplitude.
+        for e in 0..6 {
+            for j in 0..5 {
+                let b = bspline_basis(knots[3 + j], &knots, 3);
+                let v: f64 = b
+                    .iter()
+                    .zip(&c[e * 8..(e + 1) * 8])
+                    .map(|(a, w)| a * w)
+                    .sum();
+                assert!(v.abs() <= amp * 1.0001, "edge {e} point {j}: {v}");
             }
         }
     }

@@ -10,28 +10,28 @@
 //! (see [`default_device`]) and [`train::train`] enables autodiff itself. Backends are Cargo
 //! features: `flex` (default, pure-Rust CPU), `ndarray`, `wgpu`.
 //!
-//! # Use from the CLI
+//! # Use
 //!
 //! ```text
-//! let ds    = data::load_dataset(path)?;                       // CSV or Parquet
-//! let prep  = data::prepare(&ds, &DataConfig::default())?;     // split, windows, stats
-//! let model = ModelConfig::from_name("bilstm-kan")?;           // window/horizon = data's
-//! let tm    = train::train(&prep, &model, &TrainConfig { checkpoint: Some(p), ..Default::default() },
-//!                          &device, &mut |p: &Progress| ControlFlow::Continue(()))?;
-//! train::save_model(&tm, &path)?;                              // tm.history → curves
-//! let rep   = eval::evaluate_model(&tm, &prep, &|i| ds.trajectories[i].id, &device)?;
-//! let tm    = train::load_model(&path, &device)?; eval::eval_on_dataset(&tm, &ds, &device)?;
-//! let r     = bench::bench(&ds, &BenchConfig::default(), &device, &mut hook)?; // writes md+json
+//! let ds    = data::load_dataset(path)?;                       // CSV or Parquet (plan crate)
+//! let (tm, ev) = folder::train_folder(&ds, &DataConfig::default(),
+//!                    &ModelConfig::from_name("bilstm-kan+ridge")?, &TrainConfig::default(),
+//!                    dir, &device, &mut |_| ControlFlow::Continue(()))?;
+//! let tm    = train::load_model(dir, &device)?;                 // model.safetensors + model.json
+//! let next  = tm.predict(&last_w_positions)?;                   // p(t+1) … p(t+H), m
+//! let ev    = eval::eval_on_dataset(&tm, &ds, &device)?;        // with the five baselines
+//! let r     = bench::bench(&ds, &BenchConfig::quick(), &device, &mut hook)?;
 //! ```
 //!
-//! Model files and checkpoints: burn's own recorder (`ModuleRecord`, burnpack bytes) inside
-//! a checksummed container with a JSON header ([`store`]).
+//! Trained models are safetensors weights beside a JSON config ([`train::save_model`]);
+//! training checkpoints use a checksummed container ([`store`]).
 
 pub mod baselines;
 pub mod bench;
 pub mod data;
 pub mod error;
 pub mod eval;
+pub mod folder;
 pub mod kan;
 pub mod metrics;
 pub mod models;

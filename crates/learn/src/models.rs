@@ -19,7 +19,8 @@
 //! - MLP: `Linear(F → m) → GELU → Linear(m → 3H)`;
 //! - KAN: `KAN([F, kan_hidden, 3H])` ([`crate::kan`]).
 //!
-//! Optionally (`linear_skip`) a linear map of the whole window is added to the output.
+//! Optionally (`linear_skip`) a linear map of the whole window is added to the output, and
+//! (`ridge_residual`, name suffix `+ridge`) the network learns the residual of ridge regression.
 //!
 //! The MLP width `m` defaults to the value that makes both heads' parameter counts equal as
 //! nearly as an integer width allows ([`ModelConfig::matched_mlp_hidden`]); encoders are
@@ -139,19 +140,28 @@ pub struct ModelConfig {
     /// Same for both heads, so head matching is unaffected.
     #[config(default = false)]
     pub linear_skip: bool,
+    /// Learn the residual of ridge regression instead of the whole target (name suffix
+    /// `+ridge`, see [`crate::train`]; default false).
+    #[config(default = false)]
+    pub ridge_residual: bool,
 }
 
 impl ModelConfig {
     /// `"{encoder}-{head}"`, e.g. `"bilstm-kan"`, with `"+skip"` appended when
-    /// `linear_skip` is on.
+    /// `linear_skip` is on and `"+ridge"` for a ridge-residual model.
     #[must_use]
     pub fn name(&self) -> String {
         let skip = if self.linear_skip { "+skip" } else { "" };
-        format!("{}-{}{skip}", self.encoder.name(), self.head.name())
+        let ridge = if self.ridge_residual { "+ridge" } else { "" };
+        format!("{}-{}{skip}{ridge}", self.encoder.name(), self.head.name())
     }
 
-    /// Parse a `"{encoder}-{head}[+skip]"` name (default sizes).
+    /// Parse a `"{encoder}-{head}[+skip][+ridge]"` name (default sizes).
     pub fn from_name(name: &str) -> Result<Self> {
+        let (name, ridge) = match name.strip_suffix("+ridge") {
+            Some(b) => (b, true),
+            None => (name, false),
+        };
         let (base, skip) = match name.strip_suffix("+skip") {
             Some(b) => (b, true),
             None => (name, false),
@@ -160,11 +170,13 @@ impl ModelConfig {
         let encoder = EncoderKind::ALL.into_iter().find(|k| k.name() == e);
         let head = HeadKind::ALL.into_iter().find(|k| k.name() == h);
         match (encoder, head) {
-            (Some(e), Some(h)) => Ok(Self::new(e, h).with_linear_skip(skip)),
+            (Some(e), Some(h)) => Ok(Self::new(e, h)
+                .with_linear_skip(skip)
+                .with_ridge_residual(ridge)),
             _ => Err(Error::InvalidConfig {
                 field: "model",
                 value: name.to_owned(),
-                expected: "{lstm,bilstm,tcn,transformer}-{mlp,kan}[+skip]",
+                expected: "{lstm,bilstm,tcn,transformer}-{mlp,kan}[+skip][+ridge]",
             }),
         }
     }

@@ -1,4 +1,5 @@
-//! File container for model files and training checkpoints.
+//! File container for training checkpoints (trained models are safetensors folders, see
+//! [`crate::train::save_model`]).
 //!
 //! Layout (little-endian): magic `VSLEARN1`, `u64` header length, header JSON, `u64` blob
 //! count, then per blob `u64` length + bytes, and a trailing `u64` FNV-1a checksum of all
@@ -13,7 +14,9 @@ use crate::error::{Error, Result, io_err};
 
 const MAGIC: &[u8; 8] = b"VSLEARN1";
 
-fn fnv1a(bytes: &[u8]) -> u64 {
+/// FNV-1a (64-bit) of `bytes`.
+#[must_use]
+pub fn fnv1a(bytes: &[u8]) -> u64 {
     let mut h: u64 = 0xcbf2_9ce4_8422_2325;
     for &b in bytes {
         h ^= u64::from(b);

@@ -1,17 +1,31 @@
-//! Training loop: AdamW, cosine schedule, early stopping, gradient clipping, seeded,
-//! checkpoint/resume.
+//! Training loop: AdamW, cosine schedule over optimiser steps, early stopping, gradient
+//! clipping, seeded, checkpoint/resume.
 //!
 //! Loss: `L = mean_{b,h,a} (ŷ − y)² + L_KAN` in standardised target units, where `L_KAN` is
-//! the efficient-kan regulariser (off by default). Learning rate per epoch `e` of `E`:
-//! `η_e = η_min + (η₀ − η_min)(1 + cos(π e/E))/2`. AdamW with weight decay 0 is Adam.
+//! the efficient-kan regulariser (off by default). The budget is `T = min(epochs · B,
+//! max_steps)` optimiser steps (`B` batches per epoch); the learning rate at step `s` is
+//! `η_s = η_min + (η₀ − η_min)(1 + cos(π s/T))/2`. AdamW with weight decay 0 is Adam.
 //! Gradients are clipped per parameter tensor by L2 norm (burn's `GradientClipping::Norm`).
-//! Batches are drawn from a permutation seeded by `(seed, epoch)`, so a resumed run draws the
-//! same batches as an uninterrupted one. Early stopping keeps the parameters of the epoch with
-//! the lowest validation MSE and stops after `patience` epochs without improvement.
+//!
+//! Each epoch sees `max_train_windows` training windows (all of them by default) drawn afresh
+//! from a permutation seeded by `(seed, epoch)`, so every window gets its turn and a resumed
+//! run draws the same batches as an uninterrupted one. Early stopping keeps the parameters of
+//! the epoch with the lowest validation MSE and stops after `patience` epochs without
+//! improvement; the validation RMSE at the last horizon (mm) is logged beside it.
+//!
+//! Residual models ([`ModelConfig::ridge_residual`]) fit ridge regression
+//! ([`crate::baselines`]) on the same training windows first and learn the correction
+//! `y − ŷ_ridge` in standardised units; their prediction is `ŷ_ridge + net(x)`.
 //!
 //! Checkpoints ([`TrainConfig::checkpoint`]) are written atomically after every epoch
 //! ([`crate::store`]): model, optimizer state, best model, history and the configs. A resume
-//! refuses a checkpoint written for another model, training config or data preparation.
+//! refuses a checkpoint written for another model, data preparation or training config, except
+//! that `epochs` and `max_steps` may grow (the schedule then stretches over the new budget).
+//!
+//! Trained models are folders ([`save_model`]): `model.safetensors` (the weights, readable by
+//! `safetensors.torch.load_file`; tensor names are burn's module paths, linear weights
+//! `[in, out]`) and `model.json` (configs, standardiser, split, ridge base, history and the
+//! FNV-1a checksum of the weights file, checked on load).
 
 use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
@@ -20,7 +34,7 @@ use std::time::Instant;
 use burn::grad_clipping::GradientClippingConfig;
 use burn::module::Module;
 use burn::optim::{AdamWConfig, GradientsParams};
-use burn::store::ModuleRecord;
+use burn::store::{ModuleRecord, ModuleSnapshot, SafetensorsStore};
 use burn::tensor::{Bytes, Device, Tensor, TensorData};
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
@@ -28,8 +42,9 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use serde_json::json;
 
+use crate::baselines::{Baseline, fit_ridge};
 use crate::data::{DataConfig, Prepared, Split, Standardizer, WindowSet, evenly_spaced};
-use crate::error::{Error, Result};
+use crate::error::{Error, Result, io_err};
 use crate::metrics::{HorizonMetrics, horizon_metrics, mean_over};
 use crate::models::{ModelConfig, Predictor};
 use crate::store;
@@ -40,6 +55,8 @@ use crate::store;
 pub struct TrainConfig {
     /// Maximum epochs (default 100).
     pub epochs: usize,
+    /// Optimiser-step budget; training ends when it is spent (default none: `epochs` decide).
+    pub max_steps: Option<usize>,
     /// Batch size (default 256).
     pub batch_size: usize,
     /// Initial learning rate η₀ (default 1e-3).
@@ -50,7 +67,7 @@ pub struct TrainConfig {
     pub weight_decay: f64,
     /// Per-tensor gradient L2-norm clip (default 1.0; `None` = off).
     pub grad_clip_norm: Option<f64>,
-    /// Early-stopping patience, epochs (default 15).
+    /// Early-stopping patience, epochs ≥ 1 (default 15).
     pub patience: usize,
     /// Seed of initialisation and batch order (default 0).
     pub seed: u64,
@@ -62,7 +79,7 @@ pub struct TrainConfig {
     pub grid_update_every: usize,
     /// No grid updates from this epoch on (default 50).
     pub grid_update_until: usize,
-    /// At most this many training windows, evenly subsampled (default none).
+    /// Training windows per epoch, a fresh seeded random subset each epoch (default none: all).
     pub max_train_windows: Option<usize>,
     /// Validation windows per epoch, evenly subsampled (default 20 000).
     pub max_val_windows: Option<usize>,
@@ -76,6 +93,7 @@ impl Default for TrainConfig {
     fn default() -> Self {
         Self {
             epochs: 100,
+            max_steps: None,
             batch_size: 256,
             lr: 1e-3,
             min_lr: 1e-5,
@@ -108,8 +126,17 @@ impl TrainConfig {
         if self.epochs == 0 {
             return bad("epochs", "0".into(), ">= 1");
         }
+        if self.max_steps == Some(0) {
+            return bad("max_steps", "0".into(), ">= 1");
+        }
         if self.batch_size == 0 {
             return bad("batch_size", "0".into(), ">= 1");
+        }
+        if self.patience == 0 {
+            return bad("patience", "0".into(), ">= 1");
+        }
+        if self.max_train_windows == Some(0) {
+            return bad("max_train_windows", "0".into(), ">= 1");
         }
         if !(self.lr > 0.0 && self.lr.is_finite()) {
             return bad("lr", self.lr.to_string(), "> 0");
@@ -117,25 +144,40 @@ impl TrainConfig {
         if !(self.min_lr >= 0.0 && self.min_lr <= self.lr) {
             return bad("min_lr", self.min_lr.to_string(), "in [0, lr]");
         }
-        if self.weight_decay < 0.0 || self.kan_lambda_act < 0.0 || self.kan_lambda_ent < 0.0 {
-            return bad("weight_decay/kan_lambda", "< 0".into(), ">= 0");
+        for (field, v) in [
+            ("weight_decay", self.weight_decay),
+            ("kan_lambda_act", self.kan_lambda_act),
+            ("kan_lambda_ent", self.kan_lambda_ent),
+        ] {
+            if !(v >= 0.0 && v.is_finite()) {
+                return bad(field, v.to_string(), ">= 0");
+            }
         }
         Ok(())
     }
 
-    /// Learning rate of epoch `e` (0-based).
+    /// Learning rate at optimiser step `step` of a `total`-step budget (module doc).
     #[must_use]
-    pub fn lr_at(&self, epoch: usize) -> f64 {
-        let x = epoch as f64 / self.epochs as f64;
+    pub fn lr_at(&self, step: usize, total: usize) -> f64 {
+        let x = step as f64 / total.max(1) as f64;
         self.min_lr + (self.lr - self.min_lr) * 0.5 * (1.0 + (std::f64::consts::PI * x).cos())
     }
 
-    /// The fields a resumed run must share with the checkpoint (paths and the resume flag
-    /// excluded).
+    /// The step budget for `batches` batches per epoch.
+    #[must_use]
+    pub fn total_steps(&self, batches: usize) -> usize {
+        let t = self.epochs * batches;
+        self.max_steps.map_or(t, |m| m.min(t))
+    }
+
+    /// The fields a resumed run must share with the checkpoint (paths, the resume flag and
+    /// the budget excluded).
     fn fingerprint(&self) -> serde_json::Value {
         let mut c = self.clone();
         c.checkpoint = None;
         c.resume = true;
+        c.epochs = 1;
+        c.max_steps = None;
         serde_json::to_value(c).unwrap_or_default()
     }
 }
@@ -145,8 +187,11 @@ impl TrainConfig {
 pub struct EpochStats {
     /// Epoch (0-based).
     pub epoch: usize,
-    /// Learning rate used.
+    /// Learning rate at the epoch's first step.
     pub lr: f64,
+    /// Optimiser steps done by the end of the epoch.
+    #[serde(default)]
+    pub steps: usize,
     /// Mean training loss (MSE, standardised units, without regularisation).
     pub train_mse: f64,
     /// `1 − train_mse`: R² of the standardised targets (unit variance on train).
@@ -195,6 +240,8 @@ pub enum Progress {
 pub enum StopReason {
     /// All epochs ran.
     Completed,
+    /// The optimiser-step budget was spent.
+    StepBudget,
     /// Validation did not improve for `patience` epochs.
     EarlyStopped,
     /// The hook returned `ControlFlow::Break`.
@@ -212,10 +259,14 @@ pub struct TrainedModel {
     pub train_config: TrainConfig,
     /// Standardisation (fitted on train).
     pub standardizer: Standardizer,
-    /// Trajectory split.
+    /// Trajectory split (indices into the training dataset).
     pub split: Split,
+    /// `traj_id`s of the training trajectories.
+    pub train_ids: Vec<i64>,
     /// Control period, s.
     pub dt: f64,
+    /// The ridge base of a residual model.
+    pub base: Option<Baseline>,
     /// Parameters of the best validation epoch (no autodiff).
     pub model: Predictor,
     /// Per-epoch history.
@@ -228,6 +279,8 @@ pub struct TrainedModel {
     pub train_seconds: f64,
     /// Trainable parameters.
     pub params: usize,
+    /// Device the parameters live on.
+    pub device: Device,
 }
 
 /// Standardised tensors of a window set, kept on the host.
@@ -240,11 +293,31 @@ pub(crate) struct HostSet {
     pub d: usize,
 }
 
+/// The base prediction of every window in standardised target units, `[N, H, 3]` flattened.
+fn base_standard(base: &Baseline, ws: &WindowSet, st: &Standardizer, dt: f64) -> Vec<f32> {
+    let h = ws.horizon;
+    let mut out = Vec::with_capacity(ws.len() * h * 3);
+    for i in 0..ws.len() {
+        let a = ws.anchor(i);
+        for (k, p) in base.predict(ws.history(i), h, dt).into_iter().enumerate() {
+            out.extend(st.to_standard(p, k, a).map(|v| v as f32));
+        }
+    }
+    out
+}
+
 impl HostSet {
-    pub(crate) fn new(ws: &WindowSet, st: &Standardizer) -> Self {
+    /// Inputs and targets; with a base, targets are the residual `y − ŷ_base`.
+    pub(crate) fn new(ws: &WindowSet, st: &Standardizer, base: Option<&Baseline>, dt: f64) -> Self {
+        let mut y = st.targets(ws);
+        if let Some(b) = base {
+            for (t, z) in y.iter_mut().zip(base_standard(b, ws, st, dt)) {
+                *t -= z;
+            }
+        }
         Self {
             x: st.inputs(ws),
-            y: st.targets(ws),
+            y,
             n: ws.len(),
             w: ws.window,
             h: ws.horizon,
@@ -268,7 +341,10 @@ impl HostSet {
     }
 }
 
-/// Predict absolute positions `[N][H]` (m) for all windows of `ws`, in batches.
+/// The raw network's absolute positions `[N][H]` (m) for all windows of `ws`, in batches,
+/// without a residual base: right for pure models only. Prefer [`TrainedModel::predict`]
+/// (one history) or [`TrainedModel::predict_windows`], which add the ridge base of `+ridge`
+/// models.
 pub fn predict_positions(
     model: &Predictor,
     ws: &WindowSet,
@@ -276,7 +352,22 @@ pub fn predict_positions(
     device: &Device,
     batch: usize,
 ) -> Result<Vec<[f64; 3]>> {
-    let hs = HostSet::new(ws, st);
+    predict_with_base(model, ws, st, None, 0.0, device, batch)
+}
+
+/// Absolute positions `[N][H]` (m) for all windows of `ws`, in batches; `base` (with period
+/// `dt`) is added back for residual models.
+pub(crate) fn predict_with_base(
+    model: &Predictor,
+    ws: &WindowSet,
+    st: &Standardizer,
+    base: Option<&Baseline>,
+    dt: f64,
+    device: &Device,
+    batch: usize,
+) -> Result<Vec<[f64; 3]>> {
+    let hs = HostSet::new(ws, st, None, dt);
+    let zb = base.map(|b| base_standard(b, ws, st, dt));
     let mut out = Vec::with_capacity(ws.len() * ws.horizon);
     let all: Vec<usize> = (0..ws.len()).collect();
     for chunk in all.chunks(batch.max(1)) {
@@ -286,11 +377,84 @@ pub fn predict_positions(
             let a = ws.anchor(i);
             for k in 0..ws.horizon {
                 let o = (j * ws.horizon + k) * 3;
-                out.push(st.to_position([z[o], z[o + 1], z[o + 2]], k, a));
+                let g = (i * ws.horizon + k) * 3;
+                let add = |c: usize| zb.as_ref().map_or(0.0, |v| f64::from(v[g + c]));
+                out.push(st.to_position(
+                    [z[o] + add(0), z[o + 1] + add(1), z[o + 2] + add(2)],
+                    k,
+                    a,
+                ));
             }
         }
     }
     Ok(out)
+}
+
+impl TrainedModel {
+    /// History length `W` the model needs, samples.
+    #[must_use]
+    pub fn window(&self) -> usize {
+        self.data_config.window
+    }
+
+    /// Horizons `H` it predicts.
+    #[must_use]
+    pub fn horizon(&self) -> usize {
+        self.data_config.horizon
+    }
+
+    /// Predicts every window of `ws`: `[N][H]` absolute positions (m), in batches of 1024.
+    pub fn predict_windows(&self, ws: &WindowSet) -> Result<Vec<[f64; 3]>> {
+        predict_with_base(
+            &self.model,
+            ws,
+            &self.standardizer,
+            self.base.as_ref(),
+            self.dt,
+            &self.device,
+            1024,
+        )
+    }
+
+    /// Predicts `p(t+1) … p(t+H)` (m, base frame) from the last `W` observed positions
+    /// `history = [p(t−W+1), …, p(t)]` (m, oldest first, one control period `dt` apart).
+    pub fn predict(&self, history: &[[f64; 3]]) -> Result<Vec<[f64; 3]>> {
+        let w = self.window();
+        if history.len() != w {
+            return Err(Error::Shape {
+                what: "history",
+                expected: vec![w, 3],
+                got: vec![history.len(), 3],
+            });
+        }
+        if let Some(p) = history.iter().find(|p| p.iter().any(|v| !v.is_finite())) {
+            return Err(Error::Dataset(format!(
+                "non-finite position {p:?} in the history"
+            )));
+        }
+        let st = &self.standardizer;
+        let mut x = Vec::with_capacity(w * st.d_input());
+        st.push_inputs(history, &mut x);
+        let x = Tensor::<3>::from_data(TensorData::new(x, [1, w, st.d_input()]), &self.device);
+        let z = crate::kan::to_f64(self.model.forward(x).into_data())?;
+        let a = history[w - 1];
+        let base = self
+            .base
+            .as_ref()
+            .map(|b| b.predict(history, self.horizon(), self.dt));
+        Ok((0..self.horizon())
+            .map(|k| {
+                let zb = base
+                    .as_ref()
+                    .map_or([0.0; 3], |b| st.to_standard(b[k], k, a));
+                st.to_position(
+                    [0, 1, 2].map(|c| z[3 * k + c] + f64::from(zb[c] as f32)),
+                    k,
+                    a,
+                )
+            })
+            .collect())
+    }
 }
 
 fn record_bytes(model: &Predictor) -> Result<Vec<u8>> {
@@ -319,6 +483,7 @@ fn load_model_bytes(model: Predictor, bytes: &[u8], path: &Path) -> Result<Predi
 
 struct State {
     epoch: usize,
+    steps: usize,
     history: Vec<EpochStats>,
     best_val: f64,
     best_epoch: usize,
@@ -340,6 +505,7 @@ fn header(
         "data": prep_fp,
         "train_config": train.fingerprint(),
         "epoch": st.epoch,
+        "steps": st.steps,
         "history": st.history,
         "best_val": st.best_val,
         "best_epoch": st.best_epoch,
@@ -383,7 +549,8 @@ fn first_diff(a: &serde_json::Value, b: &serde_json::Value, path: &str) -> Optio
 
 /// Train `model_cfg` on `prep`. `device` is the plain device (autodiff is enabled here).
 /// The hook sees every batch and epoch; `ControlFlow::Break(())` stops after the current
-/// batch and returns the best model so far.
+/// batch and returns the best model so far with [`StopReason::Interrupted`]. A non-finite
+/// loss is [`Error::Diverged`].
 pub fn train(
     prep: &Prepared,
     model_cfg: &ModelConfig,
@@ -409,8 +576,12 @@ pub fn train(
     let ad = device.clone().autodiff();
     ad.seed(cfg.seed);
     let st = &prep.standardizer;
-    let train_idx = evenly_spaced(prep.train.len(), cfg.max_train_windows);
-    let train_set = HostSet::new(&prep.train.subset(&train_idx), st);
+    let base = if model_cfg.ridge_residual {
+        Some(fit_ridge(&prep.train, &prep.val, prep.dt)?)
+    } else {
+        None
+    };
+    let train_set = HostSet::new(&prep.train, st, base.as_ref(), prep.dt);
     let val_ws = prep
         .val
         .subset(&evenly_spaced(prep.val.len(), cfg.max_val_windows));
@@ -426,6 +597,7 @@ pub fn train(
     let prep_fp = data_fingerprint(prep);
     let mut state = State {
         epoch: 0,
+        steps: 0,
         history: Vec::new(),
         best_val: f64::INFINITY,
         best_epoch: 0,
@@ -470,13 +642,14 @@ pub fn train(
                 .ok_or_else(|| err(format!("header field {k}")))
         };
         state.epoch = num("epoch")? as usize;
+        state.steps = num("steps")? as usize;
         state.best_val = num("best_val")?;
         state.best_epoch = num("best_epoch")? as usize;
         state.bad_epochs = num("bad_epochs")? as usize;
         state.seconds = num("seconds")?;
         state.history = serde_json::from_value(h["history"].clone())
             .map_err(|e| err(format!("history: {e}")))?;
-        if state.bad_epochs >= cfg.patience.max(1) {
+        if state.bad_epochs >= cfg.patience {
             stop = StopReason::EarlyStopped;
         }
         if hook(&Progress::Resumed {
@@ -491,11 +664,20 @@ pub fn train(
     if n == 0 {
         return Err(Error::Dataset("no training windows".into()));
     }
-    let batches = n.div_ceil(cfg.batch_size);
-    while state.epoch < cfg.epochs && stop == StopReason::Completed {
+    let per_epoch = cfg.max_train_windows.map_or(n, |m| m.min(n));
+    let batches = per_epoch.div_ceil(cfg.batch_size);
+    let total = cfg.total_steps(batches);
+    while stop == StopReason::Completed {
+        if state.epoch >= cfg.epochs {
+            break;
+        }
+        if state.steps >= total {
+            stop = StopReason::StepBudget;
+            break;
+        }
         let epoch = state.epoch;
         let t0 = Instant::now();
-        let lr = cfg.lr_at(epoch);
+        let lr0 = cfg.lr_at(state.steps, total);
         if model_cfg.head == crate::models::HeadKind::Kan
             && cfg.grid_update_every > 0
             && epoch.is_multiple_of(cfg.grid_update_every)
@@ -510,9 +692,14 @@ pub fn train(
         perm.shuffle(&mut ChaCha8Rng::seed_from_u64(
             cfg.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ epoch as u64,
         ));
+        perm.truncate(per_epoch);
         let mut sum = 0.0;
         let mut count = 0usize;
         for (bi, chunk) in perm.chunks(cfg.batch_size).enumerate() {
+            if state.steps >= total {
+                break;
+            }
+            let lr = cfg.lr_at(state.steps, total);
             let (x, y) = train_set.batch(chunk, &ad);
             let pred = model.forward(x);
             let mse = (pred - y).powi_scalar(2).mean();
@@ -530,6 +717,7 @@ pub fn train(
                 });
             }
             model = optim.step(lr, model, grads);
+            state.steps += 1;
             sum += l * chunk.len() as f64;
             count += chunk.len();
             if hook(&Progress::Batch {
@@ -549,11 +737,12 @@ pub fn train(
             break;
         }
         let valid = model.valid();
-        let vm = evaluate_metrics(&valid, &val_ws, st, device)?;
+        let vm = evaluate_metrics(&valid, &val_ws, st, base.as_ref(), prep.dt, device)?;
         let train_mse = sum / count.max(1) as f64;
         let stats = EpochStats {
             epoch,
-            lr,
+            lr: lr0,
+            steps: state.steps,
             train_mse,
             train_r2: 1.0 - train_mse,
             val_mse: mean_over(&vm, |m| m.mse_std),
@@ -562,6 +751,13 @@ pub fn train(
             val_rmse_last_mm: vm.last().map_or(f64::NAN, |m| m.rmse_mm),
             seconds: t0.elapsed().as_secs_f64(),
         };
+        if !stats.val_mse.is_finite() {
+            return Err(Error::Diverged {
+                epoch,
+                batch: batches,
+                loss: stats.val_mse,
+            });
+        }
         state.seconds += stats.seconds;
         if stats.val_mse < state.best_val || state.best.is_empty() {
             state.best_val = stats.val_mse;
@@ -582,7 +778,7 @@ pub fn train(
             let h = header("checkpoint", model_cfg, &prep_fp, cfg, &state);
             store::write(path, &h, &[&cur, &opt, &state.best])?;
         }
-        if state.bad_epochs >= cfg.patience.max(1) {
+        if state.bad_epochs >= cfg.patience {
             stop = StopReason::EarlyStopped;
         }
         if hook(&Progress::Epoch(stats)).is_break() {
@@ -605,48 +801,185 @@ pub fn train(
         train_config: cfg.clone(),
         standardizer: st.clone(),
         split: prep.split.clone(),
+        train_ids: prep.train_ids.clone(),
         dt: prep.dt,
+        base,
         model: best,
         history: state.history,
         best_epoch: state.best_epoch,
         stop,
         train_seconds: state.seconds,
         params,
+        device: device.clone(),
     })
 }
 
-/// Per-horizon metrics of `model` on `ws`.
+/// Per-horizon metrics of `model` (plus `base` for residual models) on `ws`.
 pub fn evaluate_metrics(
     model: &Predictor,
     ws: &WindowSet,
     st: &Standardizer,
+    base: Option<&Baseline>,
+    dt: f64,
     device: &Device,
 ) -> Result<Vec<HorizonMetrics>> {
-    let pred = predict_positions(model, ws, st, device, 1024)?;
+    let pred = predict_with_base(model, ws, st, base, dt, device, 1024)?;
     Ok(horizon_metrics(&pred, ws, st))
 }
 
-/// Write a trained model (best parameters, configs, standardiser, split, history) atomically.
-pub fn save_model(tm: &TrainedModel, path: &Path) -> Result<()> {
+/// Format tag of `model.json`.
+pub const MODEL_FORMAT: &str = "vservo-learn model v2";
+
+/// The weights file of a model folder.
+pub const WEIGHTS_FILE: &str = "model.safetensors";
+
+/// The config file of a model folder.
+pub const CONFIG_FILE: &str = "model.json";
+
+/// FNV-1a (64-bit) of `bytes`, as 16 hex digits.
+#[must_use]
+pub fn checksum(bytes: &[u8]) -> String {
+    format!("{:016x}", store::fnv1a(bytes))
+}
+
+/// The weights as safetensors bytes (tensor names are module paths).
+pub fn safetensors_bytes(model: &Predictor) -> Result<Vec<u8>> {
+    let mut st = SafetensorsStore::from_bytes(None).metadata("producer", "vservo-learn");
+    let err = |e: burn::store::SafetensorsStoreError| Error::Checkpoint {
+        path: PathBuf::from(WEIGHTS_FILE),
+        msg: format!("cannot serialise weights: {e}"),
+    };
+    model.save_into(&mut st).map_err(err)?;
+    st.get_bytes().map_err(err)
+}
+
+/// Writes a trained model folder `dir` ([`WEIGHTS_FILE`] + [`CONFIG_FILE`], module doc), each
+/// file atomically; the weights first, so a crash between the two leaves a checksum mismatch,
+/// never a silently wrong model.
+pub fn save_model(tm: &TrainedModel, dir: &Path) -> Result<()> {
+    let weights = safetensors_bytes(&tm.model)?;
     let h = json!({
-        "kind": "model",
+        "format": MODEL_FORMAT,
+        "name": tm.model_config.name(),
+        "weights": WEIGHTS_FILE,
+        "weights_fnv1a64": checksum(&weights),
         "model_config": tm.model_config,
         "data_config": tm.data_config,
         "train_config": tm.train_config,
         "standardizer": tm.standardizer,
         "split": tm.split,
+        "train_ids": tm.train_ids,
         "dt": tm.dt,
+        "base": tm.base,
         "history": tm.history,
         "best_epoch": tm.best_epoch,
         "stop": tm.stop,
         "train_seconds": tm.train_seconds,
         "params": tm.params,
     });
-    store::write(path, &h, &[&record_bytes(&tm.model)?])
+    vservo_robot::io::write_atomic(&dir.join(WEIGHTS_FILE), &weights)?;
+    vservo_robot::io::write_atomic(
+        &dir.join(CONFIG_FILE),
+        serde_json::to_string_pretty(&h)?.as_bytes(),
+    )?;
+    Ok(())
 }
 
-/// Load a model written by [`save_model`] onto `device`.
+/// Loads a model folder written by [`save_model`] onto `device` (a path to its
+/// `model.json` works too). A corrupt or swapped weights file fails the checksum; weights
+/// of another architecture fail with the first tensor that does not fit.
 pub fn load_model(path: &Path, device: &Device) -> Result<TrainedModel> {
+    let dir = if path.is_dir() {
+        path
+    } else {
+        path.parent().unwrap_or(Path::new("."))
+    };
+    let cfg_path = dir.join(CONFIG_FILE);
+    let legacy = dir.join("model.vsm");
+    if !cfg_path.exists() && legacy.is_file() {
+        return load_legacy(&legacy, device);
+    }
+    let err = |p: &Path, msg: String| Error::Checkpoint {
+        path: p.to_path_buf(),
+        msg,
+    };
+    let text = std::fs::read_to_string(&cfg_path).map_err(io_err(&cfg_path))?;
+    let h: serde_json::Value =
+        serde_json::from_str(&text).map_err(|e| err(&cfg_path, format!("not valid JSON: {e}")))?;
+    if h["format"] != MODEL_FORMAT {
+        return Err(err(
+            &cfg_path,
+            format!("format {} is not `{MODEL_FORMAT}`", h["format"]),
+        ));
+    }
+    let field = |k: &str| {
+        h.get(k)
+            .cloned()
+            .ok_or_else(|| err(&cfg_path, format!("missing field `{k}`")))
+    };
+    let de = |k: &str| -> Result<serde_json::Value> { field(k) };
+    macro_rules! get {
+        ($k:expr) => {
+            serde_json::from_value(de($k)?).map_err(|e| err(&cfg_path, format!("{}: {e}", $k)))?
+        };
+    }
+    let model_config: ModelConfig = get!("model_config");
+    let wpath = dir.join(WEIGHTS_FILE);
+    let weights = std::fs::read(&wpath).map_err(io_err(&wpath))?;
+    let want: String = get!("weights_fnv1a64");
+    if checksum(&weights) != want {
+        return Err(err(
+            &wpath,
+            format!(
+                "checksum {} differs from {want} in {CONFIG_FILE}: the weights are corrupt or \
+                 belong to another model",
+                checksum(&weights)
+            ),
+        ));
+    }
+    let mut model = model_config.init(device)?;
+    let mut st = SafetensorsStore::from_bytes(Some(weights));
+    let applied = model.load_from(&mut st).map_err(|e| {
+        err(
+            &wpath,
+            format!("weights do not fit {}: {e}", model_config.name()),
+        )
+    })?;
+    if !applied.errors.is_empty() || !applied.missing.is_empty() || !applied.unused.is_empty() {
+        return Err(err(
+            &wpath,
+            format!(
+                "weights do not fit {}: errors {:?}, missing {:?}, unused {:?}",
+                model_config.name(),
+                applied.errors,
+                applied.missing,
+                applied.unused
+            ),
+        ));
+    }
+    Ok(TrainedModel {
+        data_config: get!("data_config"),
+        train_config: get!("train_config"),
+        standardizer: get!("standardizer"),
+        split: get!("split"),
+        train_ids: get!("train_ids"),
+        dt: get!("dt"),
+        base: get!("base"),
+        history: get!("history"),
+        best_epoch: get!("best_epoch"),
+        stop: get!("stop"),
+        train_seconds: get!("train_seconds"),
+        params: get!("params"),
+        model_config,
+        model,
+        device: device.clone(),
+    })
+}
+
+/// A model file of the earlier `.vsm` container (burn record + JSON header; offsets inputs,
+/// index split): loads for prediction; it has no training ids, so evaluating it on a dataset
+/// asks for a retrained folder.
+fn load_legacy(path: &Path, device: &Device) -> Result<TrainedModel> {
     let (h, blobs) = store::read(path)?;
     let err = |msg: String| Error::Checkpoint {
         path: path.to_path_buf(),
@@ -655,24 +988,29 @@ pub fn load_model(path: &Path, device: &Device) -> Result<TrainedModel> {
     if h["kind"] != "model" || blobs.len() != 1 {
         return Err(err("not a model file (a training checkpoint?)".into()));
     }
-    let field = |k: &str| h.get(k).cloned().ok_or_else(|| err(format!("missing {k}")));
-    let de = |k: &str| -> Result<serde_json::Value> { field(k) };
-    let model_config: ModelConfig = serde_json::from_value(de("model_config")?)
-        .map_err(|e| err(format!("model_config: {e}")))?;
+    macro_rules! get {
+        ($k:expr) => {
+            serde_json::from_value(h.get($k).cloned().unwrap_or_default())
+                .map_err(|e| err(format!("{}: {e}", $k)))?
+        };
+    }
+    let model_config: ModelConfig = get!("model_config");
     let model = load_model_bytes(model_config.init(device)?, &blobs[0], path)?;
-    let parse = |k: &str| de(k);
     Ok(TrainedModel {
-        data_config: serde_json::from_value(parse("data_config")?)?,
-        train_config: serde_json::from_value(parse("train_config")?)?,
-        standardizer: serde_json::from_value(parse("standardizer")?)?,
-        split: serde_json::from_value(parse("split")?)?,
-        dt: serde_json::from_value(parse("dt")?)?,
-        history: serde_json::from_value(parse("history")?)?,
-        best_epoch: serde_json::from_value(parse("best_epoch")?)?,
-        stop: serde_json::from_value(parse("stop")?)?,
-        train_seconds: serde_json::from_value(parse("train_seconds")?)?,
-        params: serde_json::from_value(parse("params")?)?,
+        data_config: get!("data_config"),
+        train_config: get!("train_config"),
+        standardizer: get!("standardizer"),
+        split: get!("split"),
+        train_ids: Vec::new(),
+        dt: get!("dt"),
+        base: None,
+        history: get!("history"),
+        best_epoch: get!("best_epoch"),
+        stop: get!("stop"),
+        train_seconds: get!("train_seconds"),
+        params: get!("params"),
         model_config,
         model,
+        device: device.clone(),
     })
 }

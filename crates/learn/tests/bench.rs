@@ -30,6 +30,7 @@ fn cfg(dir: &std::path::Path) -> BenchConfig {
         ],
         seeds: vec![0, 1],
         out_dir: Some(dir.to_path_buf()),
+        trajectories: None,
     }
 }
 
@@ -37,7 +38,7 @@ fn cfg(dir: &std::path::Path) -> BenchConfig {
 fn bench_writes_tables_and_resumes() {
     let dir = std::env::temp_dir().join(format!("vservo-learn-bench-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    let ds = synthetic(20, 40, 0.05, 4);
+    let ds = synthetic(40, 40, 0.05, 4);
     let device = Device::default();
     let mut runs = 0;
     let r = bench(&ds, &cfg(&dir), &device, &mut |p| {
@@ -72,17 +73,20 @@ fn bench_writes_tables_and_resumes() {
     }
 
     // Saved models evaluate on the same dataset and refuse another one.
-    let tm = load_model(&dir.join("models/bilstm-kan-s1.vsl"), &device).unwrap();
+    let tm = load_model(&dir.join("models/bilstm-kan-s1"), &device).unwrap();
     let rep = eval_on_dataset(&tm, &ds, &device).unwrap();
-    assert_eq!(rep.name, "bilstm-kan");
+    assert_eq!(rep.model.name, "bilstm-kan");
+    assert_eq!(rep.baselines.len(), 5);
     let want = &r
         .runs
         .iter()
         .find(|x| x.model == "bilstm-kan" && x.seed == 1)
         .unwrap()
-        .report;
-    assert_eq!(rep.metrics, want.metrics);
-    let other = synthetic(20, 40, 0.05, 5);
+        .report
+        .as_ref()
+        .unwrap();
+    assert_eq!(rep.model.metrics, want.metrics);
+    let other = synthetic(40, 40, 0.05, 5);
     let e = prepare_for(&tm, &other).unwrap_err().to_string();
     assert!(e.contains("differ"), "{e}");
     let _ = std::fs::remove_dir_all(&dir);

@@ -61,7 +61,8 @@ fn a_few_epochs_reduce_the_loss() {
     let (p, device) = setup();
     let m = small(EncoderKind::BiLstm, HeadKind::Kan);
     let untrained = m.init(&device).unwrap();
-    let before = evaluate_metrics(&untrained, &p.val, &p.standardizer, &device).unwrap();
+    let before =
+        evaluate_metrics(&untrained, &p.val, &p.standardizer, None, p.dt, &device).unwrap();
     let before: f64 = before.iter().map(|h| h.mse_std).sum::<f64>() / before.len() as f64;
     let mut batches = 0;
     let tm = train(&p, &m, &quick(EPOCHS), &device, &mut |pr| {
@@ -110,14 +111,18 @@ fn every_model_trains_one_epoch_without_nan() {
 fn resume_equals_uninterrupted_training() {
     let (p, device) = setup();
     let m = small(EncoderKind::Lstm, HeadKind::Kan);
+    // With a KAN grid update every epoch: the rebuilt spline weights must keep training in
+    // both runs (they lost require_grad before the fix, so only the resumed run trained them).
     let a = TrainConfig {
         checkpoint: Some(tmp("a.ckpt")),
+        grid_update_every: 1,
         ..quick(4)
     };
     let full = train(&p, &m, &a, &device, &mut no_hook).unwrap();
 
     let b = TrainConfig {
         checkpoint: Some(tmp("b.ckpt")),
+        grid_update_every: 1,
         ..quick(4)
     };
     let part = train(&p, &m, &b, &device, &mut |pr| match pr {
@@ -179,11 +184,19 @@ fn corrupt_or_mismatched_checkpoints_are_refused() {
         e.contains("written for another run") && e.contains("encoder"),
         "{e}"
     );
-    // Another training config (epochs differ → cosine schedule differs).
-    let e = train(&p, &m, &longer, &device, &mut no_hook)
+    // Another training config.
+    let other_lr = TrainConfig {
+        lr: 5e-3,
+        ..longer.clone()
+    };
+    let e = train(&p, &m, &other_lr, &device, &mut no_hook)
         .unwrap_err()
         .to_string();
-    assert!(e.contains("train_config.epochs"), "{e}");
+    assert!(e.contains("train_config.lr"), "{e}");
+    // More epochs extend the run.
+    let tm = train(&p, &m, &longer, &device, &mut no_hook).unwrap();
+    assert_eq!(tm.history.len(), 2);
+    let cfg = longer;
     // Corrupt bytes.
     let mut bytes = std::fs::read(&path).unwrap();
     let mid = bytes.len() / 2;
@@ -205,27 +218,61 @@ fn corrupt_or_mismatched_checkpoints_are_refused() {
 }
 
 #[test]
-fn model_file_roundtrip() {
+fn model_folder_roundtrip_and_corruption() {
     let (p, device) = setup();
     let m = small(EncoderKind::Transformer, HeadKind::Kan);
     let tm = train(&p, &m, &quick(1), &device, &mut no_hook).unwrap();
-    let path = tmp("m.vsl");
-    save_model(&tm, &path).unwrap();
-    let back = load_model(&path, &device).unwrap();
+    let dir = tmp("m");
+    save_model(&tm, &dir).unwrap();
+    let back = load_model(&dir, &device).unwrap();
     assert_eq!(back.model_config, tm.model_config);
     assert_eq!(back.split, tm.split);
-    let a = predict_positions(&tm.model, &p.test, &p.standardizer, &device, 64).unwrap();
-    let b = predict_positions(&back.model, &p.test, &back.standardizer, &device, 64).unwrap();
+    assert_eq!(back.train_ids, tm.train_ids);
+    let a = tm.predict_windows(&p.test).unwrap();
+    let b = back.predict_windows(&p.test).unwrap();
     assert_eq!(a, b);
-    let e = load_model(&tmp("missing.vsl"), &device)
+    // One history through the public single-window call gives the same numbers.
+    let one = back.predict(p.test.history(7)).unwrap();
+    for (k, q) in one.iter().enumerate() {
+        for ax in 0..3 {
+            assert!((q[ax] - a[7 * tm.horizon() + k][ax]).abs() < 1e-6);
+        }
+    }
+    assert!(back.predict(&p.test.history(7)[1..]).is_err());
+    // Weights of another architecture with a fixed-up checksum: refused by name.
+    let other = train(
+        &p,
+        &small(EncoderKind::Tcn, HeadKind::Mlp),
+        &quick(1),
+        &device,
+        &mut no_hook,
+    )
+    .unwrap();
+    let odir = tmp("other");
+    save_model(&other, &odir).unwrap();
+    let w = dir.join("model.safetensors");
+    std::fs::copy(odir.join("model.safetensors"), &w).unwrap();
+    let e = load_model(&dir, &device).unwrap_err().to_string();
+    assert!(
+        e.contains("checksum") && e.contains("model.safetensors"),
+        "{e}"
+    );
+    let json = std::fs::read_to_string(dir.join("model.json")).unwrap();
+    let want = vservo_learn::train::checksum(&std::fs::read(&w).unwrap());
+    let v: serde_json::Value = serde_json::from_str(&json).unwrap();
+    let fixed = json.replace(v["weights_fnv1a64"].as_str().unwrap(), &want);
+    std::fs::write(dir.join("model.json"), fixed).unwrap();
+    let e = load_model(&dir, &device).unwrap_err().to_string();
+    assert!(e.contains("do not fit"), "{e}");
+    let e = load_model(&tmp("missing"), &device)
         .unwrap_err()
         .to_string();
-    assert!(e.contains("missing.vsl"), "{e}");
+    assert!(e.contains("missing"), "{e}");
 }
 
 #[test]
 fn relative_inputs_need_a_matching_model() {
-    let ds = synthetic(12, 40, 0.05, 2);
+    let ds = synthetic(40, 40, 0.05, 2);
     let data = DataConfig {
         window: 8,
         horizon: 4,
@@ -240,5 +287,5 @@ fn relative_inputs_need_a_matching_model() {
         .to_string();
     assert!(e.contains("d_input"), "{e}");
     let tm = train(&p, &m.for_data(&data), &quick(1), &device, &mut no_hook).unwrap();
-    assert_eq!(tm.model_config.d_input, 3);
+    assert_eq!(tm.model_config.d_input, 12);
 }

@@ -8,10 +8,11 @@ use indicatif::{ProgressBar, ProgressStyle};
 use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 use vservo_learn::bench::{BenchConfig, BenchProgress, BenchReport, bench, markdown, write_bench};
-use vservo_learn::data::{DataConfig, Dataset, TargetKind, load_dataset};
-use vservo_learn::eval::{EvalReport, eval_on_dataset, evaluate_model};
+use vservo_learn::data::{DataConfig, Dataset, InputKind, TargetKind, load_dataset};
+use vservo_learn::eval::{EvalReport, eval_on_dataset};
+use vservo_learn::folder::train_folder;
 use vservo_learn::models::ModelConfig;
-use vservo_learn::train::{EpochStats, Progress, TrainConfig, load_model, save_model, train};
+use vservo_learn::train::{EpochStats, Progress, TrainConfig, load_model};
 use vservo_plot::{Panel, Series, figure};
 
 /// Prediction target.
@@ -23,7 +24,18 @@ pub enum TargetArg {
     Absolute,
 }
 
-/// Protocol and training flags shared by train and bench.
+/// Relative input features per history step.
+#[derive(Copy, Clone, Debug, ValueEnum)]
+pub enum InputsArg {
+    /// Offsets from the last sample (3 per step).
+    Offsets,
+    /// Standardised first, second and third differences: velocity, acceleration, jerk (9).
+    Differences,
+    /// Both (12).
+    Both,
+}
+
+/// Protocol and training flags shared by train and bench; unset flags keep the preset's value.
 #[derive(Args, Debug, Clone)]
 pub struct ProtocolArgs {
     /// History window W (samples, 0.05 s apart).
@@ -35,24 +47,54 @@ pub struct ProtocolArgs {
     /// Target kind.
     #[arg(long, value_enum, default_value = "displacement")]
     target: TargetArg,
+    /// Relative input features.
+    #[arg(long, value_enum, default_value = "both")]
+    inputs: InputsArg,
+    /// Leave the standardised absolute position out of the inputs.
+    #[arg(long)]
+    no_absolute: bool,
     /// Gaussian noise on the observed history (mm), to mimic a measured position.
     #[arg(long, default_value_t = 0.0)]
     noise_mm: f64,
-    /// Maximum epochs (early stopping on validation may end sooner).
+    /// Maximum epochs (early stopping on validation may end sooner; a resumed run may extend it).
     #[arg(long)]
     epochs: Option<usize>,
+    /// Optimiser-step budget (the cosine schedule spans it).
+    #[arg(long)]
+    max_steps: Option<usize>,
+    /// Early-stopping patience, epochs.
+    #[arg(long)]
+    patience: Option<usize>,
     /// Batch size.
     #[arg(long)]
     batch_size: Option<usize>,
     /// Initial learning rate (cosine schedule, AdamW).
     #[arg(long)]
     lr: Option<f64>,
-    /// Use at most this many training windows per epoch (evenly subsampled).
+    /// Training windows per epoch, a fresh random subset each epoch (default all).
     #[arg(long)]
     max_train_windows: Option<usize>,
     /// Use only the first N trajectories of the dataset.
     #[arg(long)]
     trajectories: Option<usize>,
+    /// KAN: grid intervals G.
+    #[arg(long)]
+    kan_grid: Option<usize>,
+    /// KAN: spline order k.
+    #[arg(long)]
+    kan_order: Option<usize>,
+    /// KAN: hidden width.
+    #[arg(long)]
+    kan_hidden: Option<usize>,
+    /// KAN: update the grid to the data every N epochs (0 = never).
+    #[arg(long)]
+    kan_grid_update_every: Option<usize>,
+    /// KAN: L1 regularisation weight λ_act.
+    #[arg(long)]
+    kan_lambda_act: Option<f64>,
+    /// KAN: entropy regularisation weight λ_ent.
+    #[arg(long)]
+    kan_lambda_ent: Option<f64>,
 }
 
 impl ProtocolArgs {
@@ -64,20 +106,36 @@ impl ProtocolArgs {
                 TargetArg::Displacement => TargetKind::Displacement,
                 TargetArg::Absolute => TargetKind::Absolute,
             },
+            inputs: match self.inputs {
+                InputsArg::Offsets => InputKind::Offsets,
+                InputsArg::Differences => InputKind::Differences,
+                InputsArg::Both => InputKind::Both,
+            },
+            absolute_inputs: !self.no_absolute,
             noise_mm: self.noise_mm,
             ..DataConfig::default()
         }
     }
-    fn train(&self, seed: u64) -> TrainConfig {
-        let d = TrainConfig::default();
+    fn train(&self, base: TrainConfig, seed: u64) -> TrainConfig {
         TrainConfig {
-            epochs: self.epochs.unwrap_or(d.epochs),
-            batch_size: self.batch_size.unwrap_or(d.batch_size),
-            lr: self.lr.unwrap_or(d.lr),
-            max_train_windows: self.max_train_windows.or(d.max_train_windows),
+            epochs: self.epochs.unwrap_or(base.epochs),
+            max_steps: self.max_steps.or(base.max_steps),
+            patience: self.patience.unwrap_or(base.patience),
+            batch_size: self.batch_size.unwrap_or(base.batch_size),
+            lr: self.lr.unwrap_or(base.lr),
+            max_train_windows: self.max_train_windows.or(base.max_train_windows),
+            grid_update_every: self.kan_grid_update_every.unwrap_or(base.grid_update_every),
+            kan_lambda_act: self.kan_lambda_act.unwrap_or(base.kan_lambda_act),
+            kan_lambda_ent: self.kan_lambda_ent.unwrap_or(base.kan_lambda_ent),
             seed,
-            ..d
+            ..base
         }
+    }
+    fn model(&self, m: ModelConfig) -> ModelConfig {
+        let d = m.clone();
+        m.with_kan_grid(self.kan_grid.unwrap_or(d.kan_grid))
+            .with_kan_order(self.kan_order.unwrap_or(d.kan_order))
+            .with_kan_hidden(self.kan_hidden.unwrap_or(d.kan_hidden))
     }
     fn load(&self, path: &Path) -> anyhow::Result<Dataset> {
         let mut ds = load_dataset(path)?;
@@ -94,17 +152,18 @@ impl ProtocolArgs {
 /// `vservo learn` subcommands.
 #[derive(Subcommand)]
 pub enum LearnCommand {
-    /// Trains one predictor, with checkpoints every epoch (rerun the same command to resume).
+    /// Trains one predictor, with checkpoints every epoch (rerun the same command to resume,
+    /// with a larger --epochs to extend).
     ///
-    /// Example: vservo learn train --model bilstm-kan --data data/traj.parquet --out models/bilstm-kan
+    /// Example: vservo learn train --model bilstm-kan+ridge --data data/traj.parquet --out models/bilstm-kan
     Train {
-        /// Model: {lstm,bilstm,tcn,transformer}-{mlp,kan}.
+        /// Model: {lstm,bilstm,tcn,transformer}-{mlp,kan}, `+ridge` to learn ridge's residual.
         #[arg(long)]
         model: String,
         /// Dataset from `vservo plan dataset` (Parquet or CSV).
         #[arg(long)]
         data: PathBuf,
-        /// Output folder: model.vsm, checkpoint.ckpt, history.json, eval.json, curves.png, prediction.png.
+        /// Output folder: model.safetensors, model.json, checkpoint.ckpt, history.json, eval.json, curves.png, prediction.png.
         #[arg(long)]
         out: PathBuf,
         /// Seed of initialisation and batch order.
@@ -116,19 +175,22 @@ pub enum LearnCommand {
         #[command(flatten)]
         protocol: ProtocolArgs,
     },
-    /// Evaluates a trained model on a dataset's test split (per-horizon MSE, RMSE, p95, R²).
+    /// Evaluates a trained model on a dataset's test trajectories beside the five baselines
+    /// fitted on the model's own training trajectories (per-horizon MSE, RMSE, p95, R²).
+    ///
+    /// Example: vservo learn eval --model models/bilstm-kan --data data/traj.parquet --json
     Eval {
-        /// Model folder (or model.vsm file) written by `vservo learn train`.
+        /// Model folder written by `vservo learn train`.
         #[arg(long)]
         model: PathBuf,
-        /// Dataset (must be the one the model was trained on: the split is checked).
+        /// Dataset; it must contain the model's training trajectories (by traj_id).
         #[arg(long)]
         data: PathBuf,
-        /// One line of JSON instead of a table.
+        /// One JSON object {"model", "horizons", "rmse_mm", "baselines"} instead of a table.
         #[arg(long)]
         json: bool,
     },
-    /// Trains all eight models over several seeds with the baselines; writes bench.md,
+    /// Trains the models over several seeds with the baselines; writes bench.md,
     /// bench.json and PNG curves (the paper's Figs. 38-45).
     ///
     /// Example: vservo learn bench --data data/traj.parquet --out out/bench --quick
@@ -139,10 +201,11 @@ pub enum LearnCommand {
         /// Output folder.
         #[arg(long)]
         out: PathBuf,
-        /// A short run (150 trajectories, 6 epochs, 4096 windows per epoch): minutes, not hours.
+        /// The quick preset (150 trajectories, 6 epochs of 4096 windows, eight pure models)
+        /// instead of the full one (all trajectories, 10,000 steps, with the +ridge variants).
         #[arg(long)]
         quick: bool,
-        /// Comma-separated models (default all eight).
+        /// Comma-separated models (default: the preset's).
         #[arg(long)]
         models: Option<String>,
         /// Comma-separated seeds.
@@ -182,85 +245,86 @@ pub fn run(cmd: LearnCommand) -> anyhow::Result<()> {
             protocol,
         } => {
             let ds = protocol.load(&data)?;
-            let dcfg = protocol.data();
-            let prep = vservo_learn::data::prepare(&ds, &dcfg)?;
-            let mcfg = ModelConfig::from_name(&model)?.for_data(&dcfg);
-            let mut tcfg = protocol.train(seed);
-            tcfg.checkpoint = Some(dir.join("checkpoint.ckpt"));
+            let mcfg = protocol.model(ModelConfig::from_name(&model)?);
+            let mut tcfg = protocol.train(TrainConfig::default(), seed);
             tcfg.resume = !no_resume;
             let pb = bar(tcfg.epochs as u64);
             pb.set_message(format!("training {model}"));
-            let tm = train(&prep, &mcfg, &tcfg, &device, &mut |p| {
-                match p {
-                    Progress::Batch {
-                        epoch,
-                        batch,
-                        batches,
-                        loss,
-                        ..
-                    } => {
-                        pb.set_message(format!(
-                            "{model} epoch {} batch {}/{} loss {loss:.4}",
-                            epoch + 1,
-                            batch + 1,
-                            batches
-                        ));
+            let (tm, ev) = train_folder(
+                &ds,
+                &protocol.data(),
+                &mcfg,
+                &tcfg,
+                &dir,
+                &device,
+                &mut |p| {
+                    match p {
+                        Progress::Batch {
+                            epoch,
+                            batch,
+                            batches,
+                            loss,
+                            ..
+                        } => {
+                            pb.set_message(format!(
+                                "{model} epoch {} batch {}/{} loss {loss:.4}",
+                                epoch + 1,
+                                batch + 1,
+                                batches
+                            ));
+                        }
+                        Progress::Epoch(s) => {
+                            pb.set_position(s.epoch as u64 + 1);
+                            say(
+                                &pb,
+                                format!(
+                                    "epoch {:>3}  steps {:>6}  train MSE {:.4}  val MSE {:.4}  val R² disp {:.4}  val RMSE@H {:.2} mm",
+                                    s.epoch + 1,
+                                    s.steps,
+                                    s.train_mse,
+                                    s.val_mse,
+                                    s.val_r2_disp,
+                                    s.val_rmse_last_mm
+                                ),
+                            );
+                        }
+                        Progress::Resumed { epochs_done } => {
+                            say(&pb, format!("resumed after {epochs_done} epochs"))
+                        }
+                        _ => {}
                     }
-                    Progress::Epoch(s) => {
-                        pb.set_position(s.epoch as u64 + 1);
-                        say(
-                            &pb,
-                            format!(
-                                "epoch {:>3}  train MSE {:.4}  val MSE {:.4}  val R² disp {:.4}  RMSE@H {:.2} mm",
-                                s.epoch + 1,
-                                s.train_mse,
-                                s.val_mse,
-                                s.val_r2_disp,
-                                s.val_rmse_last_mm
-                            ),
-                        );
-                    }
-                    Progress::Resumed { epochs_done } => {
-                        say(&pb, format!("resumed after {epochs_done} epochs"))
-                    }
-                    _ => {}
-                }
-                ControlFlow::Continue(())
-            })?;
+                    ControlFlow::Continue(())
+                },
+            )?;
             pb.finish_and_clear();
-            save_model(&tm, &dir.join("model.vsm"))?;
-            let ids = |i: usize| ds.trajectories.get(i).map_or(-1, |t| t.id);
-            let report = evaluate_model(&tm, &prep, &ids, &device)?;
-            vservo_robot::io::write_atomic(
-                &dir.join("history.json"),
-                serde_json::to_string_pretty(&tm.history)?.as_bytes(),
-            )?;
-            vservo_robot::io::write_atomic(
-                &dir.join("eval.json"),
-                serde_json::to_string_pretty(&report)?.as_bytes(),
-            )?;
             curves(
                 &dir.join("curves.png"),
                 &format!("{model}: training curves"),
                 &[(model.clone(), tm.history.clone())],
             )?;
-            prediction_plot(&dir.join("prediction.png"), &report)?;
-            out::text(&format!("{}wrote {}\n", table(&[&report]), dir.display()))
+            prediction_plot(&dir.join("prediction.png"), &ev.model)?;
+            let mut all = vec![&ev.model];
+            all.extend(&ev.baselines);
+            out::text(&format!(
+                "{}stopped: {:?} after {} epochs, best epoch {}\nwrote {}\n",
+                table(&all),
+                tm.stop,
+                tm.history.len(),
+                tm.best_epoch + 1,
+                dir.display()
+            ))
         }
         LearnCommand::Eval { model, data, json } => {
-            let file = if model.is_dir() {
-                model.join("model.vsm")
-            } else {
-                model.clone()
-            };
-            let tm = load_model(&file, &device)
-                .with_context(|| format!("loading {}", file.display()))?;
+            let tm = load_model(&model, &device)
+                .with_context(|| format!("loading {}", model.display()))?;
             let ds = load_dataset(&data)?;
-            let report = eval_on_dataset(&tm, &ds, &device)?;
+            let ev = eval_on_dataset(&tm, &ds, &device)?;
             if json {
-                return out::json(&report);
+                return out::json(&ev.summary());
             }
-            out::text(&table(&[&report]))
+            let mut all = vec![&ev.model];
+            all.extend(&ev.baselines);
+            out::text(&table(&all))
         }
         LearnCommand::Bench {
             data,
@@ -268,13 +332,13 @@ pub fn run(cmd: LearnCommand) -> anyhow::Result<()> {
             quick,
             models,
             seeds,
-            mut protocol,
+            protocol,
         } => {
-            if quick {
-                protocol.trajectories = protocol.trajectories.or(Some(150));
-                protocol.epochs = protocol.epochs.or(Some(6));
-                protocol.max_train_windows = protocol.max_train_windows.or(Some(4096));
-            }
+            let preset = if quick {
+                BenchConfig::quick()
+            } else {
+                BenchConfig::full()
+            };
             let ds = protocol.load(&data)?;
             let seeds: Vec<u64> = seeds
                 .split(',')
@@ -289,17 +353,18 @@ pub fn run(cmd: LearnCommand) -> anyhow::Result<()> {
                     .split(',')
                     .map(|n| ModelConfig::from_name(n.trim()))
                     .collect::<Result<_, _>>()?,
-                None => ModelConfig::all(),
+                None => preset.models.clone(),
             };
             let cfg = BenchConfig {
                 data: protocol.data(),
-                train: protocol.train(0),
-                models,
+                train: protocol.train(preset.train.clone(), 0),
+                models: models.into_iter().map(|m| protocol.model(m)).collect(),
                 seeds,
                 out_dir: Some(dir.clone()),
+                trajectories: protocol.trajectories.or(preset.trajectories),
             };
             let runs = (cfg.models.len() * cfg.seeds.len()) as u64;
-            let pb = bar(runs * cfg.train.epochs as u64);
+            let pb = bar(runs);
             let report = bench(&ds, &cfg, &device, &mut |p| {
                 match p {
                     BenchProgress::Run {
@@ -307,8 +372,15 @@ pub fn run(cmd: LearnCommand) -> anyhow::Result<()> {
                         seed,
                         index,
                         total,
-                    } => pb.set_message(format!("run {}/{total}: {model} seed {seed}", index + 1)),
-                    BenchProgress::Train(Progress::Epoch(_)) => pb.inc(1),
+                    } => {
+                        pb.set_position(*index as u64);
+                        pb.set_message(format!("run {}/{total}: {model} seed {seed}", index + 1));
+                    }
+                    BenchProgress::Train(Progress::Epoch(s)) => pb.set_message(format!(
+                        "epoch {} val RMSE@H {:.2} mm",
+                        s.epoch + 1,
+                        s.val_rmse_last_mm
+                    )),
                     _ => {}
                 }
                 ControlFlow::Continue(())
@@ -466,10 +538,11 @@ fn draw_bench(dir: &Path, r: &BenchReport) -> anyhow::Result<()> {
     let pick = r
         .runs
         .iter()
+        .filter(|x| x.report.is_some())
         .find(|x| x.model == "bilstm-kan")
-        .or_else(|| r.runs.first());
-    if let Some(run) = pick {
-        prediction_plot(&dir.join("prediction.png"), &run.report)?;
+        .or_else(|| r.runs.iter().find(|x| x.report.is_some()));
+    if let Some(report) = pick.and_then(|x| x.report.as_ref()) {
+        prediction_plot(&dir.join("prediction.png"), report)?;
     }
     Ok(())
 }
