@@ -6,7 +6,7 @@ set -euo pipefail
 
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 root="$(cd "$here/../.." && pwd)"
-fixtures="$root/crates/servo/tests/fixtures"
+fixtures="$root/crates/run/tests/fixtures"
 
 if ! dpkg -s libvisp-dev >/dev/null 2>&1 || ! command -v cmake >/dev/null || ! command -v g++ >/dev/null; then
   sudo_cmd=""

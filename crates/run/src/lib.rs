@@ -1,1 +1,37 @@
-//! # vservo-run: the closed loop (work in progress).
+//! # vservo-run
+//!
+//! The whole system of Hao et al. (Electronics 2024, 13, 3487, Fig. 13) as one loop: the
+//! eye-in-hand camera's rendered image goes to a [`detector`]; the target's box becomes image
+//! features; the IBVS law turns the feature error into a camera twist and, through the arm's
+//! Jacobian, into joint velocities; a [`predictor`] fed the measured history of the target lets
+//! the arm compensate the detection latency and move ahead of a moving target. The world is the
+//! embedded simulator (`vservo-sim`), the law is `vservo-servo`, target motion comes from the
+//! planner ([`target`]); neither `sim` nor `servo` knows the other: [`closed_loop`] joins them.
+//!
+//! - [`scenario`]: the TOML scenario (presets `static`, `moving`, `moving-fast`);
+//! - [`closed_loop`]: clocks, phases, latency, faults ([`closed_loop::run`]);
+//! - [`report`]: `report.json`; [`figures`]: the PNG plots and the animation;
+//! - [`suite`]: the benchmark matrix, sharded and merged;
+//! - [`experiments`]: the geometric experiments (ViSP's four-point replay, the arm campaign).
+//!
+//! Conventions: SI units, world frame = robot base frame, poses `a_m_b`, pixels in continuous
+//! coordinates (pixel `(i, j)` spans `[i, i+1) × [j, j+1)`).
+
+pub mod closed_loop;
+pub mod detector;
+pub mod error;
+pub mod experiments;
+pub mod figures;
+pub mod predictor;
+pub mod report;
+pub mod scenario;
+pub mod suite;
+pub mod target;
+
+pub use closed_loop::{DetectorChoice, RunOutput, RunSpec, run};
+pub use detector::{Detection, Detector, Observation, OracleDetector};
+pub use error::{Error, Result};
+pub use figures::run_to_folder;
+pub use predictor::{FittedBaselines, Predictor, PredictorChoice};
+pub use report::Report;
+pub use scenario::Scenario;

@@ -4,7 +4,7 @@
 
 use criterion::{Criterion, black_box, criterion_group, criterion_main};
 use vservo_robot::math::{Pose, Vec3, pose_from_tu};
-use vservo_servo::scenario::square_points;
+use vservo_servo::features::square_points;
 use vservo_servo::{Feature, InteractionKind, LawConfig, LawInput, PointFeature, Task};
 
 fn features(c_m_o: &Pose) -> Vec<Feature> {

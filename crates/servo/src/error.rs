@@ -116,7 +116,7 @@ pub(crate) fn check_finite(what: &'static str, index: usize, value: f64) -> Resu
 }
 
 /// Checks `value` is finite and `> 0`.
-pub(crate) fn check_positive(name: &'static str, value: f64) -> Result<f64> {
+pub fn check_positive(name: &'static str, value: f64) -> Result<f64> {
     if value.is_finite() && value > 0.0 {
         Ok(value)
     } else {

@@ -5,7 +5,8 @@
 //! and its law `v = −λ L̂⁺ (s − s*)` (gains in [`gain`], [`saturation`] keeping the direction,
 //! the SVD core in [`linalg`]), and the robots under the camera: a free-flying camera
 //! ([`camera_robot`], ViSP's `vpSimulatorCamera`) and the eye-in-hand ER20-1780 ([`arm`]).
-//! [`scenario`] runs whole experiments with per-iteration diagnostics.
+//! Whole experiments (ViSP's four-point replay, the arm campaign, the closed loop) live in
+//! `vservo-run`.
 //!
 //! Conventions (`vservo_robot::math`): SI units, twists `(v, ω)` in the camera frame `c`, poses
 //! `a_m_b`; normalized image coordinates are dimensionless.
@@ -17,7 +18,6 @@ pub mod features;
 pub mod gain;
 pub mod linalg;
 pub mod saturation;
-pub mod scenario;
 pub mod task;
 
 pub use error::{Error, Result};

@@ -6,7 +6,7 @@ use nalgebra::{DMatrix, Point3};
 use vservo_robot::math::JointVec;
 use vservo_robot::{Chain, Frame};
 use vservo_servo::arm::{ArmConfig, ArmController, JointIntegrator, position_scale};
-use vservo_servo::scenario::square_points;
+use vservo_servo::features::square_points;
 use vservo_servo::{Feature, LawConfig, LawInput, PointFeature, Task};
 
 fn er20() -> Chain {

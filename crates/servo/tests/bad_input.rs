@@ -2,8 +2,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::needless_range_loop)]
 
 use vservo_robot::math::{Jacobian, Vec3};
-use vservo_servo::scenario::four_points::{FourPointsConfig, run_four_points};
-use vservo_servo::scenario::{PoseSpec, square_points};
+use vservo_servo::features::square_points;
 use vservo_servo::{BoundingBox, Error, Feature, LawConfig, LawInput, PointFeature, Task, ThetaU};
 
 fn points(z: f64) -> Vec<Feature> {
@@ -33,15 +32,6 @@ fn point_behind_the_camera_is_an_error() {
         matches!(e, Error::InvalidDepth { index: 2, z } if z == -2.0),
         "{e}"
     );
-    // A scenario whose start puts the square behind the camera fails with that error.
-    let cfg = FourPointsConfig {
-        c_m_o: PoseSpec::from_deg([0.0, 0.0, -1.0], [0.0; 3]),
-        ..FourPointsConfig::default()
-    };
-    assert!(matches!(
-        run_four_points(&cfg),
-        Err(Error::InvalidDepth { .. })
-    ));
 }
 
 #[test]

@@ -43,6 +43,8 @@ enum Command {
     /// Object detection: DETR and the PASCAL VOC devkit metric.
     #[command(subcommand)]
     Detect(cmd::detect::DetectCommand),
+    /// The closed loop (the main job): camera → detector → IBVS → joints, with prediction.
+    Run(cmd::run::RunArgs),
 }
 
 fn run(cli: Cli) -> anyhow::Result<()> {
@@ -53,6 +55,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Servo(c) => cmd::servo::run(c),
         Command::Sim(c) => cmd::sim::run(c),
         Command::Detect(c) => cmd::detect::run(c),
+        Command::Run(a) => cmd::run::run(a),
     }
 }
 

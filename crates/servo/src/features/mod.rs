@@ -13,7 +13,7 @@ pub mod theta_u;
 
 pub use bounding_box::BoundingBox;
 pub use depth::LogDepth;
-pub use point::{PointFeature, points_from_camera};
+pub use point::{PointFeature, points_from_camera, square_points};
 pub use theta_u::ThetaU;
 
 use nalgebra::{DMatrix, DVector};

@@ -117,3 +117,16 @@ pub fn points_from_camera(c_points: &[Vec3]) -> Result<Vec<PointFeature>> {
         })
         .collect()
 }
+
+/// The four corners `(∓h, ∓h, 0)` of the tutorial's square of half-side `h` (m), in the object
+/// frame, in ViSP's order: `(−h, −h)`, `(h, −h)`, `(h, h)`, `(−h, h)`.
+#[must_use]
+pub fn square_points(half_side: f64) -> [Vec3; 4] {
+    let h = half_side;
+    [
+        Vec3::new(-h, -h, 0.0),
+        Vec3::new(h, -h, 0.0),
+        Vec3::new(h, h, 0.0),
+        Vec3::new(-h, h, 0.0),
+    ]
+}

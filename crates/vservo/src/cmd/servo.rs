@@ -8,10 +8,10 @@ use serde::Serialize;
 use std::path::{Path, PathBuf};
 use vservo_plot::{Panel, Series, figure};
 use vservo_robot::math::JointVec;
+use vservo_run::experiments::PoseSpec;
+use vservo_run::experiments::arm::{ArmRun, ArmScenarioConfig, run_arm, run_arm_seeded};
+use vservo_run::experiments::four_points::{FourPointsConfig, FourPointsRun, run_four_points};
 use vservo_servo::gain::Gain;
-use vservo_servo::scenario::PoseSpec;
-use vservo_servo::scenario::arm::{ArmRun, ArmScenarioConfig, run_arm, run_arm_seeded};
-use vservo_servo::scenario::four_points::{FourPointsConfig, FourPointsRun, run_four_points};
 use vservo_servo::task::InteractionKind;
 
 /// Interaction matrix choice.

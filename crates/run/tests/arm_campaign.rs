@@ -4,7 +4,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::needless_range_loop)]
 
 use vservo_robot::Chain;
-use vservo_servo::scenario::arm::{ArmScenarioConfig, run_arm_seeded};
+use vservo_run::experiments::arm::{ArmScenarioConfig, run_arm_seeded};
 
 #[test]
 fn converges_from_100_random_feasible_starts_within_limits() {
@@ -42,4 +42,18 @@ fn converges_from_100_random_feasible_starts_within_limits() {
         "100 runs: mean {} iterations, worst {worst_iters}, κ in [{min_kappa:.2}, {max_kappa:.2}], {limit_scaled} limit-scaled iterations",
         iters / 100
     );
+}
+
+#[test]
+fn a_four_point_start_behind_the_camera_is_an_error() {
+    use vservo_run::experiments::PoseSpec;
+    use vservo_run::experiments::four_points::{FourPointsConfig, run_four_points};
+    let cfg = FourPointsConfig {
+        c_m_o: PoseSpec::from_deg([0.0, 0.0, -1.0], [0.0; 3]),
+        ..FourPointsConfig::default()
+    };
+    assert!(matches!(
+        run_four_points(&cfg),
+        Err(vservo_servo::Error::InvalidDepth { .. })
+    ));
 }

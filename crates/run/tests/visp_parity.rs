@@ -6,7 +6,7 @@
 
 use std::collections::HashMap;
 use std::path::PathBuf;
-use vservo_servo::scenario::four_points::{VispVariant, run_four_points};
+use vservo_run::experiments::four_points::{VispVariant, run_four_points};
 
 const TOL: f64 = 1e-9;
 

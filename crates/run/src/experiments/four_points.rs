@@ -10,16 +10,17 @@
 //! 3. robot: [`CameraRobot::step`] saturates and integrates, `w_m_c ← w_m_c exp(v_s Δt)`.
 //!
 //! [`VispVariant`] gives the settings of the six reference runs in
-//! `crates/servo/tests/fixtures/` (made by `tools/visp/ibvs_4pts.cpp`), which the parity test
+//! `crates/run/tests/fixtures/` (made by `tools/visp/ibvs_4pts.cpp`), which the parity test
 //! replays to 1e-9.
 
-use crate::camera_robot::CameraRobot;
-use crate::error::{Error, Result};
-use crate::features::{Feature, PointFeature};
-use crate::gain::Gain;
-use crate::scenario::{PoseSpec, square_points};
-use crate::task::{InteractionKind, LawConfig, LawInput, Task};
+use crate::experiments::PoseSpec;
 use serde::{Deserialize, Serialize};
+use vservo_servo::camera_robot::CameraRobot;
+use vservo_servo::error::{Error, Result};
+use vservo_servo::features::square_points;
+use vservo_servo::features::{Feature, PointFeature};
+use vservo_servo::gain::Gain;
+use vservo_servo::task::{InteractionKind, LawConfig, LawInput, Task};
 use vservo_vision::{Intrinsics, Visibility};
 
 /// Configuration of a four-point run.
@@ -203,8 +204,8 @@ impl FourPointsConfig {
         self.law.validate()?;
         self.robot.validate()?;
         self.camera.validate()?;
-        crate::error::check_positive("half_side", self.half_side)?;
-        crate::error::check_positive("converged_below", self.converged_below)?;
+        vservo_servo::error::check_positive("half_side", self.half_side)?;
+        vservo_servo::error::check_positive("converged_below", self.converged_below)?;
         if self.iterations == 0 {
             return Err(Error::InvalidParameter {
                 name: "iterations",

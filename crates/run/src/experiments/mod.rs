@@ -1,4 +1,5 @@
-//! Whole experiments with per-iteration diagnostics, for the CLI and the tests:
+//! Whole experiments on geometric points (no rendering), with per-iteration diagnostics, for the
+//! CLI and the tests (moved here from `vservo-servo`, which keeps only features, task and law):
 //! [`four_points`] (ViSP's `tutorial-ibvs-4pts`, free-flying camera) and [`arm`] (the same
 //! target servoed by the ER20-1780 with the camera on its flange).
 
@@ -7,6 +8,8 @@ pub mod four_points;
 
 use serde::{Deserialize, Serialize};
 use vservo_robot::math::{Pose, Vec3, pose_from_tu};
+
+pub use vservo_servo::features::square_points;
 
 /// A pose written as a translation (m) and a θu rotation vector (rad), for configuration files.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
@@ -42,17 +45,4 @@ impl PoseSpec {
             theta_u: p.rotation.scaled_axis().into(),
         }
     }
-}
-
-/// The four corners `(∓h, ∓h, 0)` of the tutorial's square of half-side `h` (m), in the object
-/// frame, in ViSP's order: `(−h, −h)`, `(h, −h)`, `(h, h)`, `(−h, h)`.
-#[must_use]
-pub fn square_points(half_side: f64) -> [Vec3; 4] {
-    let h = half_side;
-    [
-        Vec3::new(-h, -h, 0.0),
-        Vec3::new(h, -h, 0.0),
-        Vec3::new(h, h, 0.0),
-        Vec3::new(-h, h, 0.0),
-    ]
 }

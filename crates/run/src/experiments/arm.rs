@@ -12,12 +12,7 @@
 //! Each iteration: observe (`w_m_c = fk_c(q)`, features of the points) → law and safety
 //! ([`ArmController::command`]) → integrate ([`JointIntegrator::step`]).
 
-use crate::arm::{ArmConfig, ArmController, JointIntegrator};
-use crate::error::{Error, Result};
-use crate::features::{Feature, PointFeature};
-use crate::gain::Gain;
-use crate::scenario::{PoseSpec, square_points};
-use crate::task::{InteractionKind, LawConfig, LawInput, Task};
+use crate::experiments::PoseSpec;
 use nalgebra::Point3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -25,6 +20,12 @@ use serde::{Deserialize, Serialize};
 use vservo_robot::kinematics::condition_number;
 use vservo_robot::math::{JointVec, Pose, Vec3, pose_from_tu};
 use vservo_robot::{Chain, Frame};
+use vservo_servo::arm::{ArmConfig, ArmController, JointIntegrator};
+use vservo_servo::error::{Error, Result};
+use vservo_servo::features::square_points;
+use vservo_servo::features::{Feature, PointFeature};
+use vservo_servo::gain::Gain;
+use vservo_servo::task::{InteractionKind, LawConfig, LawInput, Task};
 use vservo_vision::{Intrinsics, Visibility};
 
 /// How start poses are drawn around the desired one.
@@ -193,8 +194,8 @@ impl ArmScenarioConfig {
         self.law.validate()?;
         self.arm.validate()?;
         self.camera.validate()?;
-        crate::error::check_positive("half_side", self.half_side)?;
-        crate::error::check_positive("converged_below", self.converged_below)?;
+        vservo_servo::error::check_positive("half_side", self.half_side)?;
+        vservo_servo::error::check_positive("converged_below", self.converged_below)?;
         if self.iterations == 0 || self.start.max_attempts == 0 {
             return Err(Error::InvalidParameter {
                 name: "iterations / start.max_attempts",

@@ -1,0 +1,152 @@
+//! `vservo run`: the closed loop, one run or the benchmark suite.
+
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+use std::path::PathBuf;
+use vservo_run::suite::{Shard, SuiteConfig};
+use vservo_run::{DetectorChoice, PredictorChoice, RunSpec, Scenario};
+
+/// The closed loop: camera → detector → box features → IBVS law → joints, with prediction.
+///
+/// The arm retracts to a viewing pose, the side camera finds the target, the arm turns the hand
+/// camera to it, servoes until the target's box matches the desired box (taught at the desired
+/// view), then tracks it while it moves. Writes a run folder: report.json, trace.json, PNG plots
+/// (error, twist, joints, image paths, prediction) and hand_side.png (animated).
+///
+/// Examples:
+///   vservo run                                     # static target, oracle detector
+///   vservo run --scenario moving --predictor kalman --latency 2 --out out/moving
+///   vservo run --suite --seeds 3 --out out/suite   # the benchmark matrix (suite.md, suite.json)
+///   vservo run --suite --shard 2/8 --out out/s2    # one slice of it, for a cluster job array
+///   vservo run --merge out/s1 out/s2 … --out out/suite
+#[derive(Args)]
+#[command(verbatim_doc_comment)]
+pub struct RunArgs {
+    /// Scenario: a preset (static, moving, moving-fast) or a TOML file.
+    #[arg(long, default_value = "static")]
+    scenario: String,
+    /// Detector: oracle (renderer ground truth with the scenario's corruption).
+    #[arg(long, default_value = "oracle")]
+    detector: String,
+    /// Predictor: none, hold, const-vel, const-acc, kalman, ridge, bilstm-kan (models/), or a
+    /// model folder.
+    #[arg(long, default_value = "none")]
+    predictor: String,
+    /// Frames between a frame's capture and its detection reaching the law (overrides the
+    /// scenario).
+    #[arg(long)]
+    latency: Option<u32>,
+    /// Simulated seconds (overrides the scenario).
+    #[arg(long)]
+    seconds: Option<f64>,
+    /// Seed of the start configuration, the target's offset and its trajectory.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Output folder.
+    #[arg(long, default_value = "out/run")]
+    out: PathBuf,
+    /// Folder of the committed models (for --predictor bilstm-kan).
+    #[arg(long, default_value = "models")]
+    models: PathBuf,
+    /// Skip the animation (faster).
+    #[arg(long)]
+    no_animation: bool,
+    /// Print the report as JSON instead of the summary.
+    #[arg(long)]
+    json: bool,
+    /// Print the scenario as TOML and exit (a file to start from).
+    #[arg(long)]
+    print_scenario: bool,
+    /// Run the benchmark matrix instead of one run.
+    #[arg(long)]
+    suite: bool,
+    /// Seeds per combination in the suite (the static convergence row runs max(20, this)).
+    #[arg(long, default_value_t = 3)]
+    seeds: u64,
+    /// Run only slice K of N of the suite (1-based), e.g. 2/8.
+    #[arg(long)]
+    shard: Option<String>,
+    /// Merge the suite.json of these folders into one table (written to --out).
+    #[arg(long, num_args = 1..)]
+    merge: Vec<PathBuf>,
+}
+
+fn bar(len: u64, unit: &str) -> ProgressBar {
+    let pb = ProgressBar::new(len).with_style(
+        ProgressStyle::with_template(&format!(
+            "{{bar:40}} {{pos}}/{{len}} {unit} ({{elapsed}}, eta {{eta}})"
+        ))
+        .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    if std::env::var_os("CI").is_some() {
+        pb.set_draw_target(indicatif::ProgressDrawTarget::hidden());
+    }
+    pb
+}
+
+/// Runs the command.
+pub fn run(a: RunArgs) -> anyhow::Result<()> {
+    if !a.merge.is_empty() {
+        let res = vservo_run::suite::merge_folders(&a.merge, &a.out)?;
+        crate::out::text(&format!(
+            "merged {} cases into {} ({} rows)\n",
+            res.cases.len(),
+            a.out.join("suite.md").display(),
+            res.rows.len()
+        ))?;
+        return Ok(());
+    }
+    if a.suite {
+        let mut cfg = SuiteConfig::standard(&a.models);
+        cfg.seeds = a.seeds;
+        let shard = a.shard.as_deref().map(Shard::parse).transpose()?;
+        let pb = bar(0, "runs");
+        let res = vservo_run::suite::suite_to_folder(&cfg, shard, &a.out, &|d, n| {
+            pb.set_length(n as u64);
+            pb.set_position(d as u64);
+        })?;
+        pb.finish_and_clear();
+        crate::out::text(&format!(
+            "{} runs ({} failed) → {} and suite.json\n",
+            res.cases.len(),
+            res.cases.iter().filter(|c| c.report.is_none()).count(),
+            a.out.join("suite.md").display()
+        ))?;
+        return Ok(());
+    }
+    let mut scenario = Scenario::load(&a.scenario)?;
+    if let Some(l) = a.latency {
+        scenario.clocks.latency_frames = l;
+    }
+    if let Some(s) = a.seconds {
+        scenario.seconds = s;
+    }
+    scenario.validate()?;
+    if a.print_scenario {
+        return crate::out::text(&scenario.to_toml()?);
+    }
+    let spec = RunSpec {
+        predictor: PredictorChoice::parse(&a.predictor, &a.models)?,
+        detector: DetectorChoice::parse(&a.detector)?,
+        scenario,
+        seed: a.seed,
+        animate: !a.no_animation,
+    };
+    let pb = bar(
+        (spec.scenario.seconds * 10.0).round() as u64,
+        "× 0.1 s simulated",
+    );
+    let (report, files) = vservo_run::run_to_folder(&spec, &a.out, &mut |t, _| {
+        pb.set_position((t * 10.0) as u64);
+    })?;
+    pb.finish_and_clear();
+    if a.json {
+        return crate::out::json(&report);
+    }
+    crate::out::text(&format!(
+        "{}\n  wrote {} files to {}\n",
+        report.summary(),
+        files.len(),
+        a.out.display()
+    ))
+}

@@ -1,0 +1,188 @@
+#![allow(clippy::unwrap_used, clippy::expect_used)] // test helpers may panic
+
+//! End-to-end tests of `vservo run`, the closed loop.
+
+use std::path::PathBuf;
+use std::process::{Command, Output};
+
+fn vservo(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_vservo"))
+        .args(args)
+        .output()
+        .expect("vservo runs")
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("vservo-run-cli-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn report(o: &Output) -> serde_json::Value {
+    assert!(
+        o.status.success(),
+        "stderr: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    serde_json::from_slice(&o.stdout).unwrap()
+}
+
+#[test]
+fn the_default_run_converges_and_writes_its_folder() {
+    let d = tmp("default");
+    let out = d.join("run");
+    let r = report(&vservo(&["run", "--out", out.to_str().unwrap(), "--json"]));
+    assert_eq!(r["converged"], true, "{r}");
+    let fin = r["final_error_px"].as_f64().unwrap();
+    assert!(fin < 1.0, "final error {fin} px");
+    assert!(r["rms_error_px"].as_f64().unwrap() < 1.0, "{r}");
+    assert_eq!(r["joint_limit_hits"], 0);
+    assert_eq!(r["frames_lost"], 0);
+    for k in [
+        "time_to_converge_s",
+        "p95_error_px",
+        "max_error_px",
+        "real_time_factor",
+        "stage_ms",
+    ] {
+        assert!(!r[k].is_null(), "{k} missing in {r}");
+    }
+    for f in [
+        "report.json",
+        "trace.json",
+        "error.png",
+        "twist.png",
+        "joints.png",
+        "image_paths.png",
+        "prediction.png",
+        "hand_side.png",
+    ] {
+        let p = out.join(f);
+        assert!(p.metadata().unwrap().len() > 100, "{}", p.display());
+    }
+    // The written report is the printed one.
+    let written: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    assert_eq!(written["final_error_px"], r["final_error_px"]);
+}
+
+#[test]
+fn the_same_seed_gives_the_same_report() {
+    let d = tmp("seed");
+    let run = |k: &str| {
+        let mut r = report(&vservo(&[
+            "run",
+            "--seed",
+            "7",
+            "--seconds",
+            "8",
+            "--no-animation",
+            "--predictor",
+            "const-vel",
+            "--latency",
+            "1",
+            "--out",
+            d.join(k).to_str().unwrap(),
+            "--json",
+        ]));
+        for k in ["real_time_factor", "wall_s", "stage_ms"] {
+            r.as_object_mut().unwrap().remove(k);
+        }
+        r
+    };
+    let (a, b) = (run("a"), run("b"));
+    assert_eq!(a, b);
+    assert_eq!(a["seed"], 7);
+    let c = {
+        let mut r = report(&vservo(&[
+            "run",
+            "--seed",
+            "8",
+            "--seconds",
+            "8",
+            "--no-animation",
+            "--out",
+            d.join("c").to_str().unwrap(),
+            "--json",
+        ]));
+        r.as_object_mut().unwrap().remove("wall_s");
+        r
+    };
+    assert_ne!(
+        a["desired_box_px"], c["desired_box_px"],
+        "another seed moves the target"
+    );
+}
+
+#[test]
+fn a_malformed_scenario_names_its_file_and_line() {
+    let d = tmp("bad");
+    let f = d.join("bad.toml");
+    std::fs::write(&f, "name = \"x\"\n[clocks]\ncamera_hz = \"thirty\"\n").unwrap();
+    let o = vservo(&["run", "--scenario", f.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(e.contains(&format!("{}:3:", f.display())), "{e}");
+    // An out-of-range value names the file and the key.
+    std::fs::write(&f, "seconds = -2\n").unwrap();
+    let e = String::from_utf8_lossy(&vservo(&["run", "--scenario", f.to_str().unwrap()]).stderr)
+        .to_string();
+    assert!(e.contains("bad.toml") && e.contains("seconds"), "{e}");
+    let e = String::from_utf8_lossy(&vservo(&["run", "--scenario", "nope"]).stderr).to_string();
+    assert!(e.contains("static, moving, moving-fast"), "{e}");
+}
+
+#[test]
+fn a_predictor_that_does_not_fit_is_a_clear_error() {
+    let d = tmp("model");
+    let m = d.join("broken-model");
+    std::fs::create_dir_all(&m).unwrap();
+    std::fs::write(m.join("model.vsm"), b"not a model").unwrap();
+    let o = vservo(&["run", "--predictor", m.to_str().unwrap(), "--seconds", "2"]);
+    assert_eq!(o.status.code(), Some(2));
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(e.contains("broken-model"), "{e}");
+    let o = vservo(&["run", "--predictor", "no-such-predictor"]);
+    assert_eq!(o.status.code(), Some(2));
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        e.contains("no-such-predictor") && e.contains("kalman"),
+        "{e}"
+    );
+}
+
+#[test]
+fn a_target_that_leaves_the_view_is_recorded_as_lost_and_the_run_finishes() {
+    let d = tmp("lost");
+    let f = d.join("leave.toml");
+    // Once tracked, the bottle flies off sideways at 3 m/s: no arm can follow.
+    std::fs::write(
+        &f,
+        "name = \"leave\"\nseconds = 11\n[target.motion]\nkind = \"waypoints\"\npoints = [[1.2, 3.5, 0.75]]\nspeed = 3.0\n",
+    )
+    .unwrap();
+    let out = d.join("run");
+    let r = report(&vservo(&[
+        "run",
+        "--scenario",
+        f.to_str().unwrap(),
+        "--no-animation",
+        "--out",
+        out.to_str().unwrap(),
+        "--json",
+    ]));
+    assert_eq!(
+        r["converged"], true,
+        "it converged before the target left: {r}"
+    );
+    assert!(r["frames_lost"].as_u64().unwrap() > 0, "{r}");
+    let events = r["events"].as_array().unwrap();
+    assert!(
+        events
+            .iter()
+            .any(|e| e["kind"] == "lost" || e["kind"] == "hold"),
+        "{r}"
+    );
+    assert!(out.join("report.json").exists());
+}
