@@ -27,5 +27,37 @@ fn main() {
     for e in &out.report.events {
         println!("  {:7.3} {:12} {}", e.t, e.kind, e.detail);
     }
+    spread(&out);
     vservo_run::figures::write_figures(&out, Path::new("/tmp/run_once")).ok();
+}
+
+#[allow(dead_code)]
+fn spread(out: &vservo_run::RunOutput) {
+    let e: Vec<[f64; 3]> = out
+        .trace
+        .frames
+        .iter()
+        .filter(|f| matches!(f.phase, vservo_run::report::Phase::Track))
+        .filter_map(|f| {
+            f.estimated_target
+                .map(|e| [0, 1, 2].map(|i| e[i] - f.true_target[i]))
+        })
+        .collect();
+    let n = e.len() as f64;
+    let m = [0, 1, 2].map(|i| e.iter().map(|v| v[i]).sum::<f64>() / n);
+    let sd = [0, 1, 2].map(|i| (e.iter().map(|v| (v[i] - m[i]).powi(2)).sum::<f64>() / n).sqrt());
+    let d: Vec<f64> = e
+        .windows(2)
+        .map(|w| {
+            ((w[1][0] - w[0][0]).powi(2)
+                + (w[1][1] - w[0][1]).powi(2)
+                + (w[1][2] - w[0][2]).powi(2))
+            .sqrt()
+        })
+        .collect();
+    let md = d.iter().sum::<f64>() / d.len().max(1) as f64;
+    println!(
+        "estimate - truth over track: mean {m:?} m, sd {sd:?} m, mean frame-to-frame jump {md:.5} m ({} frames)",
+        e.len()
+    );
 }

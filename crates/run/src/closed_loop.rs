@@ -18,7 +18,11 @@
 //!      error stays below `converged_px` for `converged_frames` control steps;
 //!    - *track*: the same law while the target moves (its motion clock starts here).
 //!
-//!    With a predictor (anything but `none`), the latest measurement is moved to the present:
+//!    With a predictor (anything but `none`), the latest measurement is moved to the present
+//!    (in the servo phase with zero target motion, as `hold`; the predictor itself runs in the
+//!    track phase, on the measurements since its start, because while the camera swings from the
+//!    approach pose to the desired view the back-projected box centre slides over the object's
+//!    surface, an apparent motion a predictor would feed forward into the very swing causing it):
 //!    its corners, back-projected at `Z` in the capture pose, are displaced by the predicted
 //!    target motion `p̂(t) − p̂(t_capture)` (zero for `hold`) and projected into the current camera
 //!    pose; the predicted velocity `v̂` gives the feed-forward `∂e/∂t = L_v (−ᶜR_w v̂)` (the
@@ -850,6 +854,7 @@ pub fn run(
                         let mut velocity = None;
                         let mut displacement = [0.0; 3];
                         if spec.predictor.compensates()
+                            && st.phase == Phase::Track
                             && let Some(p) = predictor.as_mut()
                         {
                             match MotionEstimate::from_history(p.as_mut(), &history, units) {
@@ -994,6 +999,10 @@ pub fn run(
                                         st.phase = Phase::Track;
                                         st.track_start = Some(t);
                                         events.push(Event::new(t, "phase", "track"));
+                                        // The predictor sees the target from here on: during
+                                        // the servo phase the camera's own large motion changes
+                                        // which surface point the box centre back-projects to.
+                                        history.clear();
                                     } else if t - st.servo_start > sc.phases.servo_timeout
                                         && !counters.servo_timed_out
                                     {

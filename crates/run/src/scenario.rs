@@ -3,7 +3,7 @@
 //!
 //! Presets ([`Scenario::preset`]): `static` (the bottle on the table, still), `moving` (the same
 //! bottle moving, once the arm has converged onto it, along a random 3-5-3 trajectory of the
-//! planner scaled by 0.25 and slowed 2×), `moving-fast` (the same trajectory at 0.25 scale and
+//! planner scaled by 0.15 and slowed 2×), `moving-fast` (the same trajectory at 0.15 scale and
 //! full speed). `vservo run --scenario FILE.toml` reads a file; every key is optional, and
 //! `vservo run --print-scenario` writes the default to start from.
 //!
@@ -189,7 +189,7 @@ pub struct ControlConfig {
     /// Box features. Default corners.
     pub features: BoxFeatures,
     /// The law (its period is `clocks.control_period`). Default: mean interaction, ViSP's adaptive
-    /// gain (λ(0) = 2, λ(∞) = 0.6, slope 30).
+    /// gain (λ(0) = 4, λ(∞) = 1.5, slope 30).
     pub law: LawConfig,
     /// The controller's singularity and joint-limit stages (`dt` is overridden by the control
     /// period).
@@ -204,7 +204,7 @@ impl Default for ControlConfig {
             features: BoxFeatures::Corners,
             law: LawConfig {
                 interaction: InteractionKind::Mean,
-                gain: Gain::adaptive(2.0, 0.6, 30.0),
+                gain: Gain::adaptive(4.0, 1.5, 30.0),
                 ..LawConfig::default()
             },
             arm: ArmConfig::default(),
@@ -306,7 +306,7 @@ impl Scenario {
             target: TargetConfig {
                 motion: MotionConfig::Trajectory353 {
                     seed: 0,
-                    scale: 0.25,
+                    scale: 0.15,
                     slowdown,
                 },
                 ..TargetConfig::default()
