@@ -109,10 +109,9 @@ fn the_same_seed_gives_the_same_report() {
         r.as_object_mut().unwrap().remove("wall_s");
         r
     };
-    assert_ne!(
-        a["desired_box_px"], c["desired_box_px"],
-        "another seed moves the target"
-    );
+    // Another seed draws another start and target offset: the side camera finds the target
+    // elsewhere (the desired box is taught relative to the target, so it stays the same).
+    assert_ne!(a["events"], c["events"]);
 }
 
 #[test]

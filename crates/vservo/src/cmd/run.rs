@@ -63,6 +63,18 @@ pub struct RunArgs {
     /// Seeds per combination in the suite (the static convergence row runs max(20, this)).
     #[arg(long, default_value_t = 3)]
     seeds: u64,
+    /// Suite scenarios (comma-separated presets or files; default all presets).
+    #[arg(long, value_delimiter = ',')]
+    scenarios: Vec<String>,
+    /// Suite latencies in frames (default 0,1,2,4).
+    #[arg(long, value_delimiter = ',')]
+    latencies: Vec<u32>,
+    /// Suite predictors (default none,hold,const-vel,kalman,ridge and bilstm-kan when present).
+    #[arg(long, value_delimiter = ',')]
+    predictors: Vec<String>,
+    /// Seeds of the static convergence row (predictor none).
+    #[arg(long, default_value_t = 20)]
+    static_seeds: u64,
     /// Run only slice K of N of the suite (1-based), e.g. 2/8.
     #[arg(long)]
     shard: Option<String>,
@@ -99,6 +111,20 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
     if a.suite {
         let mut cfg = SuiteConfig::standard(&a.models);
         cfg.seeds = a.seeds;
+        cfg.static_seeds = a.static_seeds;
+        if !a.scenarios.is_empty() {
+            cfg.scenarios = a.scenarios.clone();
+        }
+        if !a.latencies.is_empty() {
+            cfg.latencies = a.latencies.clone();
+        }
+        if !a.predictors.is_empty() {
+            cfg.predictors = a
+                .predictors
+                .iter()
+                .map(|p| PredictorChoice::parse(p, &a.models))
+                .collect::<Result<_, _>>()?;
+        }
         let shard = a.shard.as_deref().map(Shard::parse).transpose()?;
         let pb = bar(0, "runs");
         let res = vservo_run::suite::suite_to_folder(&cfg, shard, &a.out, &|d, n| {
