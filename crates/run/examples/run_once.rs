@@ -31,7 +31,6 @@ fn main() {
     vservo_run::figures::write_figures(&out, Path::new("/tmp/run_once")).ok();
 }
 
-#[allow(dead_code)]
 fn spread(out: &vservo_run::RunOutput) {
     let e: Vec<[f64; 3]> = out
         .trace

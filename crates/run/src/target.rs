@@ -2,20 +2,19 @@
 //! along displacements it is given, and this module gives them, so that neither `sim` nor `plan`
 //! knows the other.
 //!
-//! A track is the flange position of a random 3-5-3 trajectory of the ER20-1780 (the planner's
+//! A track is the flange displacement from its start of a random 3-5-3 trajectory of the ER20-1780 (the planner's
 //! data-set settings: `DatasetConfig::default()` waypoints and speed scale, PSO timing), sampled
 //! every `period` seconds, in the base frame (m).
 
 use crate::error::Result;
-use vservo_plan::dataset::DatasetConfig;
-use vservo_plan::plan::{PlanConfig, plan_random};
-use vservo_robot::Chain;
+use vservo_plan::motion::random_flange_motion;
 use vservo_robot::math::Vec3;
 
-/// Positions (m) of the random trajectory `seed`, every `period` s (linear between the planner's
-/// samples), start to end.
+/// Displacements from the start (m) of the random trajectory `seed`, every `period` s (linear
+/// between the planner's samples), start to end.
 pub fn planner_track(seed: u64, period: f64) -> Result<Vec<[f64; 3]>> {
-    let (p0, route) = planner_route(seed)?;
+    let m = random_flange_motion(seed)?;
+    let (p0, route) = (m.period, m.displacements);
     let n = ((route.len() - 1) as f64 * p0 / period).floor() as usize + 1;
     Ok((0..n)
         .map(|k| {
@@ -29,28 +28,13 @@ pub fn planner_track(seed: u64, period: f64) -> Result<Vec<[f64; 3]>> {
         .collect())
 }
 
-/// `(sample period s, flange positions m)` of the random trajectory `seed`.
-pub fn planner_route(seed: u64) -> Result<(f64, Vec<Vec3>)> {
-    let chain = Chain::er20_1780(0.104)?;
-    let d = DatasetConfig::default();
-    let limits = vservo_plan::cost::scale_limits(&chain.limits(), d.speed_scale);
-    let cfg = PlanConfig {
-        compare_exact: false,
-        compare_reference: false,
-        ..PlanConfig::default()
-    };
-    let (plan, _) = plan_random(&chain, &limits, &d.waypoints, &cfg, seed)?;
-    Ok((cfg.sample_period, plan.route))
-}
-
 /// The displacement source the simulator's `trajectory353` motion asks for: `(period,
 /// displacement from the start)`.
 pub fn displacement_source(seed: u64) -> vservo_sim::Result<(f64, Vec<Vec3>)> {
-    let (period, route) = planner_route(seed).map_err(|e| {
+    let m = random_flange_motion(seed).map_err(|e| {
         vservo_sim::Error::Invalid(format!("trajectory353 motion, seed {seed}: {e}"))
     })?;
-    let start = route.first().copied().unwrap_or_else(Vec3::zeros);
-    Ok((period, route.iter().map(|p| p - start).collect()))
+    Ok((m.period, m.displacements))
 }
 
 #[cfg(test)]
@@ -60,7 +44,8 @@ mod tests {
 
     #[test]
     fn tracks_are_resampled_routes() {
-        let (p0, route) = planner_route(3).unwrap();
+        let m = random_flange_motion(3).unwrap();
+        let (p0, route) = (m.period, m.displacements);
         let t = planner_track(3, 0.05).unwrap();
         let k = (0.05 / p0).round() as usize;
         assert!((0.05 / p0 - k as f64).abs() < 1e-9);
