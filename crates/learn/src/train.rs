@@ -889,6 +889,11 @@ pub fn save_model(tm: &TrainedModel, dir: &Path) -> Result<()> {
 /// `model.json` works too). A corrupt or swapped weights file fails the checksum; weights
 /// of another architecture fail with the first tensor that does not fit.
 pub fn load_model(path: &Path, device: &Device) -> Result<TrainedModel> {
+    if !path.exists() {
+        return Err(io_err(path)(std::io::Error::from(
+            std::io::ErrorKind::NotFound,
+        )));
+    }
     let dir = if path.is_dir() {
         path
     } else {

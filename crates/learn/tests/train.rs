@@ -21,20 +21,23 @@ fn tmp(name: &str) -> PathBuf {
     p
 }
 
-fn setup() -> (Prepared, Device) {
-    let ds = synthetic(40, 50, 0.05, 11);
-    let cfg = DataConfig {
+fn data_config() -> DataConfig {
+    DataConfig {
         window: 8,
         horizon: 4,
         ..DataConfig::default()
-    };
-    (prepare(&ds, &cfg).unwrap(), Device::default())
+    }
 }
 
+fn setup() -> (Prepared, Device) {
+    let ds = synthetic(40, 50, 0.05, 11);
+    (prepare(&ds, &data_config()).unwrap(), Device::default())
+}
+
+/// A small model whose window, horizon and input width fit [`data_config`].
 fn small(enc: EncoderKind, head: HeadKind) -> ModelConfig {
     ModelConfig::new(enc, head)
-        .with_window(8)
-        .with_horizon(4)
+        .for_data(&data_config())
         .with_hidden(8)
         .with_n_heads(2)
         .with_kan_hidden(4)
