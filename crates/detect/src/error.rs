@@ -102,7 +102,9 @@ pub enum Error {
         more: String,
     },
     /// A stored tensor has the wrong shape or dtype.
-    #[error("{path}: tensor {name} has shape {found:?} ({dtype}), the model needs {expected:?} (F32, F16 or BF16)")]
+    #[error(
+        "{path}: tensor {name} has shape {found:?} ({dtype}), the model needs {expected:?} (F32, F16 or BF16)"
+    )]
     TensorShape {
         /// The weights file.
         path: PathBuf,

@@ -9,9 +9,9 @@ use std::path::Path;
 
 use serde::Serialize;
 
+use crate::Detr;
 use crate::error::{Error, Result};
 use crate::postprocess::Detection;
-use crate::Detr;
 
 /// Detections of one image.
 #[derive(Debug, Clone, PartialEq, Serialize)]

@@ -37,11 +37,13 @@ pub mod boxes;
 pub mod error;
 pub mod eval;
 pub mod hf;
+pub mod infer;
 pub mod lsap;
 pub mod matcher;
 pub mod model;
 pub mod postprocess;
 pub mod preprocess;
+pub mod train;
 pub mod voc;
 
 use std::path::{Path, PathBuf};

@@ -31,15 +31,17 @@ use burn::nn::LinearConfig;
 use burn::optim::{AdamWConfig, GradientsParams, ModuleOptimizer};
 use burn::tensor::activation::log_softmax;
 use burn::tensor::{Bytes, Device, Int, Tensor, TensorData};
+use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use rand::seq::SliceRandom;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 use crate::infer::read_rgb;
 use crate::matcher::{MatcherConfig, Predictions as MPred, Targets, match_image, softmax_rows};
-use crate::model::{BackboneConfig, BackboneLayout, BlockKind, DetrConfig, DetrModel, PixelMask, Predictions};
+use crate::model::{
+    BackboneConfig, BackboneLayout, BlockKind, DetrConfig, DetrModel, PixelMask, Predictions,
+};
 use crate::preprocess::{ProcessorConfig, SizeRule, pad_batch, preprocess};
 use crate::voc::VocSplit;
 
@@ -189,18 +191,35 @@ impl TrainConfig {
             })
         };
         if self.epochs == 0 || self.batch_size == 0 {
-            return bad("epochs/batch_size", format!("{}/{}", self.epochs, self.batch_size), "positive");
+            return bad(
+                "epochs/batch_size",
+                format!("{}/{}", self.epochs, self.batch_size),
+                "positive",
+            );
         }
-        for (n, v) in [("lr", self.lr), ("lr_backbone", self.lr_backbone), ("weight_decay", self.weight_decay), ("clip_max_norm", self.clip_max_norm)] {
+        for (n, v) in [
+            ("lr", self.lr),
+            ("lr_backbone", self.lr_backbone),
+            ("weight_decay", self.weight_decay),
+            ("clip_max_norm", self.clip_max_norm),
+        ] {
             if !(v.is_finite() && v >= 0.0) {
                 return bad(n, v.to_string(), "finite and ≥ 0");
             }
         }
         if !(0.0..=1.0).contains(&self.hflip) || !(0.0..=1.0).contains(&self.eos_coef) {
-            return bad("hflip/eos_coef", format!("{}/{}", self.hflip, self.eos_coef), "in [0, 1]");
+            return bad(
+                "hflip/eos_coef",
+                format!("{}/{}", self.hflip, self.eos_coef),
+                "in [0, 1]",
+            );
         }
         if self.scales.is_empty() || self.scales.contains(&0) || self.test_size == 0 {
-            return bad("scales/test_size", format!("{:?}/{}", self.scales, self.test_size), "positive sizes");
+            return bad(
+                "scales/test_size",
+                format!("{:?}/{}", self.scales, self.test_size),
+                "positive sizes",
+            );
         }
         self.matcher.validate()
     }
@@ -333,7 +352,12 @@ fn load_samples(split: &VocSplit, classes: &[String], max: usize) -> Result<Vec<
                 continue;
             }
             labels.push(c);
-            boxes.push([(x0 + x1) / 2.0 / fw, (y0 + y1) / 2.0 / fh, (x1 - x0) / fw, (y1 - y0) / fh]);
+            boxes.push([
+                (x0 + x1) / 2.0 / fw,
+                (y0 + y1) / 2.0 / fh,
+                (x1 - x0) / fw,
+                (y1 - y0) / fh,
+            ]);
         }
         out.push(Sample {
             rgb,
@@ -355,7 +379,11 @@ fn hflip(s: &Sample) -> (Vec<u8>, Vec<[f32; 4]>) {
             rgb[a..a + 3].copy_from_slice(&s.rgb[b..b + 3]);
         }
     }
-    let boxes = s.boxes.iter().map(|b| [1.0 - b[0], b[1], b[2], b[3]]).collect();
+    let boxes = s
+        .boxes
+        .iter()
+        .map(|b| [1.0 - b[0], b[1], b[2], b[3]])
+        .collect();
     (rgb, boxes)
 }
 
@@ -404,8 +432,22 @@ fn set_loss(
     device: &Device,
 ) -> Result<(Tensor<1>, [f64; 3])> {
     let [b, q, c1] = p.logits.dims();
-    let probs: Vec<f32> = p.logits.clone().detach().into_data().convert::<f32>().try_into_vec::<f32>().unwrap_or_default();
-    let boxes: Vec<f32> = p.boxes.clone().detach().into_data().convert::<f32>().try_into_vec::<f32>().unwrap_or_default();
+    let probs: Vec<f32> = p
+        .logits
+        .clone()
+        .detach()
+        .into_data()
+        .convert::<f32>()
+        .try_into_vec::<f32>()
+        .unwrap_or_default();
+    let boxes: Vec<f32> = p
+        .boxes
+        .clone()
+        .detach()
+        .into_data()
+        .convert::<f32>()
+        .try_into_vec::<f32>()
+        .unwrap_or_default();
     let mut target_class = vec![(c1 - 1) as i64; b * q];
     let mut weights = vec![cfg.eos_coef as f32; b * q];
     let mut idx = Vec::new();
@@ -415,12 +457,17 @@ fn set_loss(
             continue;
         }
         let pr = softmax_rows(&probs[i * q * c1..(i + 1) * q * c1], c1);
-        let pb: Vec<[f32; 4]> = (0..q).map(|k| {
-            let s = &boxes[(i * q + k) * 4..(i * q + k) * 4 + 4];
-            [s[0], s[1], s[2], s[3]]
-        }).collect();
+        let pb: Vec<[f32; 4]> = (0..q)
+            .map(|k| {
+                let s = &boxes[(i * q + k) * 4..(i * q + k) * 4 + 4];
+                [s[0], s[1], s[2], s[3]]
+            })
+            .collect();
         let m = match_image(
-            &MPred { prob: &pr, boxes: &pb },
+            &MPred {
+                prob: &pr,
+                boxes: &pb,
+            },
             &Targets { labels, boxes: tb },
             &cfg.matcher,
         )?;
@@ -438,14 +485,25 @@ fn set_loss(
     let w: Tensor<1> = Tensor::from_data(TensorData::new(weights, [b * q]), device);
     let ce = (nll * w).sum().div_scalar(wsum);
     let mut total = ce.clone().mul_scalar(cfg.loss_ce as f32);
-    let mut parts = [f64::from(ce.clone().detach().into_scalar::<f32>()), 0.0, 0.0];
+    let mut parts = [
+        f64::from(ce.clone().detach().into_scalar::<f32>()),
+        0.0,
+        0.0,
+    ];
     if !idx.is_empty() {
         let n = idx.len();
         let it: Tensor<1, Int> = Tensor::from_data(TensorData::new(idx, [n]), device);
         let src = p.boxes.clone().reshape([b * q, 4]).select(0, it);
         let tgt: Tensor<2> = Tensor::from_data(TensorData::new(tboxes, [n, 4]), device);
-        let l1 = (src.clone() - tgt.clone()).abs().sum().div_scalar(num_boxes);
-        let gl = giou_pairs(src, tgt).neg().add_scalar(1.0).sum().div_scalar(num_boxes);
+        let l1 = (src.clone() - tgt.clone())
+            .abs()
+            .sum()
+            .div_scalar(num_boxes);
+        let gl = giou_pairs(src, tgt)
+            .neg()
+            .add_scalar(1.0)
+            .sum()
+            .div_scalar(num_boxes);
         parts[1] = f64::from(l1.clone().detach().into_scalar::<f32>());
         parts[2] = f64::from(gl.clone().detach().into_scalar::<f32>());
         total = total + l1.mul_scalar(cfg.loss_bbox as f32) + gl.mul_scalar(cfg.loss_giou as f32);
@@ -475,14 +533,20 @@ fn batch_loss(
             let (rgb, boxes) = hflip(s);
             (preprocess(&rgb, s.width, s.height, &proc)?, boxes)
         } else {
-            (preprocess(&s.rgb, s.width, s.height, &proc)?, s.boxes.clone())
+            (
+                preprocess(&s.rgb, s.width, s.height, &proc)?,
+                s.boxes.clone(),
+            )
         };
         processed.push(p);
         targets.push((s.labels.clone(), boxes));
     }
     let batch = pad_batch(&processed);
     let x: Tensor<4> = Tensor::from_data(
-        TensorData::new(batch.pixel_values, [batch.batch, 3, batch.height, batch.width]),
+        TensorData::new(
+            batch.pixel_values,
+            [batch.batch, 3, batch.height, batch.width],
+        ),
         device,
     );
     let mask = PixelMask {
@@ -600,7 +664,10 @@ pub fn train(
     let classes = split.classes();
     if dcfg.id2label != classes {
         // fine-tuning on other classes: a fresh class head
-        let missing: Vec<&String> = classes.iter().filter(|c| !dcfg.id2label.contains(c)).collect();
+        let missing: Vec<&String> = classes
+            .iter()
+            .filter(|c| !dcfg.id2label.contains(c))
+            .collect();
         if from.is_some() && !missing.is_empty() || from.is_none() {
             dcfg.id2label = classes.clone();
             dcfg.num_labels = classes.len();
@@ -642,7 +709,12 @@ pub fn train(
                 msg: "written for another configuration, data or --from (delete the checkpoint folder to start over)".into(),
             });
         }
-        crate::hf::load_weights(&mut model, dcfg.backbone.layout, &ck.join("model.safetensors"), &ad)?;
+        crate::hf::load_weights(
+            &mut model,
+            dcfg.backbone.layout,
+            &ck.join("model.safetensors"),
+            &ad,
+        )?;
         let opath = ck.join("optimizer.bin");
         let bytes = std::fs::read(&opath).map_err(Error::io(&opath))?;
         optim = optim
@@ -662,8 +734,13 @@ pub fn train(
     while state.epoch < cfg.epochs {
         let epoch = state.epoch;
         let t0 = Instant::now();
-        let drop = if cfg.lr_drop > 0 && epoch >= cfg.lr_drop { 0.1 } else { 1.0 };
-        let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ epoch as u64);
+        let drop = if cfg.lr_drop > 0 && epoch >= cfg.lr_drop {
+            0.1
+        } else {
+            1.0
+        };
+        let mut rng =
+            ChaCha8Rng::seed_from_u64(cfg.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ epoch as u64);
         let mut perm: Vec<usize> = (0..n).collect();
         perm.shuffle(&mut rng);
         let (mut sum, mut ce, mut l1, mut gi, mut batches) = (0.0, 0.0, 0.0, 0.0, 0usize);

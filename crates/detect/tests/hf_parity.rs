@@ -139,19 +139,27 @@ fn padded_batches_and_detections_match_transformers() {
                 &detr.config.id2label,
             );
             let hf = &m["detections"][k];
-            let labels: Vec<u64> = hf["labels"]
-                .as_array()
-                .unwrap()
+            // Scores within f32 rounding of the threshold may fall on either side of it (the
+            // random-weight fixtures give near-uniform scores): compare the clear-cut ones.
+            const MARGIN: f32 = 1e-5;
+            let ours: Vec<_> = dets
                 .iter()
-                .map(|x| x.as_u64().unwrap())
+                .filter(|d| d.score > thr + MARGIN)
+                .collect();
+            let theirs: Vec<usize> = (0..hf["labels"].as_array().unwrap().len())
+                .filter(|&i| hf["scores"][i].as_f64().unwrap() as f32 > thr + MARGIN)
                 .collect();
             assert_eq!(
-                dets.len(),
-                labels.len(),
-                "{case} image {k}: number of detections"
+                ours.len(),
+                theirs.len(),
+                "{case} image {k}: number of detections clearly above the threshold"
             );
-            for (i, det) in dets.iter().enumerate() {
-                assert_eq!(det.label as u64, labels[i], "{case} image {k} det {i}");
+            for (det, &i) in ours.iter().zip(&theirs) {
+                assert_eq!(
+                    det.label as u64,
+                    hf["labels"][i].as_u64().unwrap(),
+                    "{case} image {k} det {i}"
+                );
                 let s = hf["scores"][i].as_f64().unwrap() as f32;
                 assert!(
                     (det.score - s).abs() < 1e-5,

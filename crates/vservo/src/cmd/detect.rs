@@ -9,6 +9,54 @@ use vservo_detect::eval::{DetectionSource, EvalConfig, evaluate_voc, table};
 /// `vservo detect` subcommands.
 #[derive(Subcommand)]
 pub enum DetectCommand {
+    /// Runs a DETR on one image and prints its detections (score > threshold, query order,
+    /// boxes [x0, y0, x1, y1] in pixels of the image).
+    ///
+    /// Weights are a Hugging Face `DetrForObjectDetection` folder (config.json,
+    /// model.safetensors, preprocessor_config.json) as `save_pretrained` writes it, or the
+    /// name of a committed model (`small-detr`). `--threshold 0` keeps every query.
+    ///
+    /// Example: vservo detect infer --weights small-detr --image data/voc/JPEGImages/000001.png --out det.png
+    Infer {
+        /// DETR folder or committed model name.
+        #[arg(long)]
+        weights: String,
+        /// Image file (PNG or JPEG).
+        #[arg(long)]
+        image: PathBuf,
+        /// Keep detections whose score is above this.
+        #[arg(long, default_value_t = 0.5)]
+        threshold: f32,
+        /// Write a PNG copy with the boxes drawn.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// One JSON object: {"width", "height", "detections": [{"query", "label", "class", "score", "box"}]}.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Trains a DETR on a VOC folder (from scratch, or fine-tuned `--from` a DETR folder with a
+    /// new class head when the classes differ): Hungarian set loss with auxiliary losses,
+    /// AdamW (backbone at its own rate), global-norm clipping, flip and scale augmentation.
+    /// A checkpoint is written every epoch; rerun the same command to resume.
+    ///
+    /// Example: vservo detect train --data data/voc --out models/my-detr --config detr.toml
+    Train {
+        /// VOC folder (Annotations/, ImageSets/Main/<split>.txt, JPEGImages/).
+        #[arg(long)]
+        data: PathBuf,
+        /// Output folder: the final model (HF layout), history.json, checkpoint/.
+        #[arg(long)]
+        out: PathBuf,
+        /// Start from this DETR folder (fine-tuning) instead of random weights.
+        #[arg(long)]
+        from: Option<String>,
+        /// TOML training settings (every field optional; see `vservo_detect::train::TrainConfig`).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Override the number of epochs.
+        #[arg(long)]
+        epochs: Option<usize>,
+    },
     /// Evaluates detections on a VOC split with the devkit metric: per-class AP (VOC2007
     /// 11-point and all-point), mAP, precision/recall/F1 at a score threshold, max-F1, PR curves.
     ///
@@ -53,6 +101,98 @@ pub enum DetectCommand {
 /// Runs one `vservo detect` subcommand.
 pub fn run(cmd: DetectCommand) -> anyhow::Result<()> {
     match cmd {
+        DetectCommand::Train {
+            data,
+            out: dir,
+            from,
+            config,
+            epochs,
+        } => {
+            let mut cfg = match &config {
+                Some(p) => vservo_detect::train::TrainConfig::from_toml_file(p)?,
+                None => vservo_detect::train::TrainConfig::default(),
+            };
+            if let Some(e) = epochs {
+                cfg.epochs = e;
+            }
+            let from = from.map(|f| vservo_detect::resolve_weights(&f));
+            let bar = ProgressBar::new(0).with_style(
+                ProgressStyle::with_template(
+                    "epoch {msg} {pos}/{len} images [{elapsed_precise}, eta {eta}] {wide_bar}",
+                )
+                .unwrap_or_else(|_| ProgressStyle::default_bar()),
+            );
+            let mut hook = |p: &vservo_detect::train::Progress| {
+                use vservo_detect::train::Progress;
+                match p {
+                    Progress::Resumed { epochs_done } => {
+                        bar.println(format!("resumed after {epochs_done} epochs"));
+                    }
+                    Progress::Batch {
+                        epoch,
+                        images,
+                        total,
+                        loss,
+                    } => {
+                        bar.set_length(*total as u64);
+                        bar.set_position(*images as u64);
+                        bar.set_message(format!("{epoch} loss {loss:.3}"));
+                    }
+                    Progress::Epoch(s) => bar.println(format!(
+                        "epoch {:>3}  loss {:.4}  ce {:.4}  l1 {:.4}  giou {:.4}  {:.0} s",
+                        s.epoch, s.loss, s.loss_ce, s.loss_bbox, s.loss_giou, s.seconds
+                    )),
+                }
+                std::ops::ControlFlow::Continue(())
+            };
+            let rep = vservo_detect::train::train(
+                &data,
+                &dir,
+                from.as_deref(),
+                &cfg,
+                &vservo_detect::default_device(),
+                &mut hook,
+            )?;
+            bar.finish_and_clear();
+            out::text(&format!(
+                "trained {} epochs in {:.0} s; model in {}\n",
+                rep.history.len(),
+                rep.seconds,
+                rep.out.display()
+            ))
+        }
+        DetectCommand::Infer {
+            weights,
+            image,
+            threshold,
+            out: annotated,
+            json,
+        } => {
+            let detr = vservo_detect::Detr::load(vservo_detect::resolve_weights(&weights))?;
+            let rep =
+                vservo_detect::infer::infer_file(&detr, &image, threshold, annotated.as_deref())?;
+            if json {
+                return out::json(&rep);
+            }
+            let mut s = format!(
+                "{}: {}×{}, {} detections above {threshold}\n",
+                image.display(),
+                rep.width,
+                rep.height,
+                rep.detections.len()
+            );
+            for d in &rep.detections {
+                let [x0, y0, x1, y1] = d.box_xyxy;
+                s += &format!(
+                    "  query {:>3}  {:<14} {:.3}  [{x0:.1}, {y0:.1}, {x1:.1}, {y1:.1}]\n",
+                    d.query, d.class_name, d.score
+                );
+            }
+            if let Some(p) = &annotated {
+                s += &format!("wrote {}\n", p.display());
+            }
+            out::text(&s)
+        }
         DetectCommand::Eval {
             data,
             weights,

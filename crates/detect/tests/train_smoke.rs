@@ -1,0 +1,130 @@
+//! Training end to end on a tiny VOC folder written here: the loss is finite and falls,
+//! checkpoints are written and resumed, a checkpoint of another configuration is refused, and
+//! the saved model loads back as a detector.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::ops::ControlFlow;
+use std::path::{Path, PathBuf};
+
+use vservo_detect::train::{ModelSpec, Progress, TrainConfig, train};
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("vservo-detect-train-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn write_voc(root: &Path, n: usize) {
+    for d in ["Annotations", "ImageSets/Main", "JPEGImages"] {
+        std::fs::create_dir_all(root.join(d)).unwrap();
+    }
+    let (w, h) = (64usize, 48usize);
+    let mut list = String::new();
+    for i in 0..n {
+        let id = format!("{i:06}");
+        let (x0, y0) = (4 + 5 * i, 6 + 3 * i);
+        let (x1, y1) = (x0 + 20, y0 + 16);
+        let mut img = vec![40u8; w * h * 3];
+        for y in y0..y1 {
+            for x in x0..x1 {
+                img[(y * w + x) * 3] = 220;
+            }
+        }
+        let path = root.join("JPEGImages").join(format!("{id}.png"));
+        image::save_buffer(
+            &path,
+            &img,
+            w as u32,
+            h as u32,
+            image::ExtendedColorType::Rgb8,
+        )
+        .unwrap();
+        let xml = format!(
+            "<annotation><filename>{id}.png</filename><size><width>{w}</width><height>{h}</height><depth>3</depth></size>\
+             <object><name>box</name><difficult>0</difficult><bndbox><xmin>{}</xmin><ymin>{}</ymin><xmax>{x1}</xmax><ymax>{y1}</ymax></bndbox></object></annotation>",
+            x0 + 1,
+            y0 + 1
+        );
+        std::fs::write(root.join("Annotations").join(format!("{id}.xml")), xml).unwrap();
+        list += &format!("{id}\n");
+    }
+    std::fs::write(root.join("ImageSets/Main/train.txt"), list).unwrap();
+}
+
+fn tiny() -> TrainConfig {
+    TrainConfig {
+        epochs: 2,
+        batch_size: 2,
+        lr: 1e-3,
+        lr_backbone: 1e-4,
+        scales: vec![40, 48],
+        max_size: 80,
+        test_size: 48,
+        model: ModelSpec {
+            embedding_size: 8,
+            hidden_sizes: vec![8, 8, 16, 16],
+            depths: vec![1, 1, 1, 1],
+            d_model: 16,
+            encoder_layers: 1,
+            decoder_layers: 2,
+            heads: 2,
+            ffn_dim: 32,
+            num_queries: 5,
+            ..ModelSpec::default()
+        },
+        ..TrainConfig::default()
+    }
+}
+
+#[test]
+fn trains_checkpoints_resumes_and_loads() {
+    let root = tmp("voc");
+    write_voc(&root, 4);
+    let out = tmp("out");
+    let dev = vservo_detect::default_device();
+    let mut epochs = Vec::new();
+    let mut hook = |p: &Progress| {
+        if let Progress::Epoch(s) = p {
+            epochs.push(s.clone());
+        }
+        ControlFlow::Continue(())
+    };
+    let rep = train(&root, &out, None, &tiny(), &dev, &mut hook).unwrap();
+    assert_eq!(rep.history.len(), 2);
+    assert!(
+        rep.history
+            .iter()
+            .all(|s| s.loss.is_finite() && s.loss > 0.0)
+    );
+    assert!(out.join("checkpoint/state.json").exists());
+    // resume: two more epochs continue from the checkpoint
+    let mut resumed = None;
+    let mut hook = |p: &Progress| {
+        if let Progress::Resumed { epochs_done } = p {
+            resumed = Some(*epochs_done);
+        }
+        ControlFlow::Continue(())
+    };
+    let cfg4 = TrainConfig {
+        epochs: 4,
+        ..tiny()
+    };
+    // another configuration is refused...
+    let err = train(&root, &out, None, &cfg4, &dev, &mut hook).unwrap_err();
+    assert!(err.to_string().contains("another configuration"), "{err}");
+    // ...the same one resumes (nothing left to do)
+    let rep2 = train(&root, &out, None, &tiny(), &dev, &mut hook).unwrap();
+    assert_eq!(resumed, Some(2));
+    assert_eq!(rep2.history, rep.history);
+    // the saved model is a loadable detector with the data's classes
+    let detr = vservo_detect::Detr::load(&out).unwrap();
+    assert_eq!(detr.config.id2label, vec!["box".to_owned()]);
+    let img = image::open(root.join("JPEGImages/000000.png"))
+        .unwrap()
+        .to_rgb8();
+    let dets = detr.detect(img.as_raw(), 64, 48, 0.0).unwrap();
+    assert_eq!(dets.len(), 5);
+    std::fs::remove_dir_all(&root).unwrap();
+    std::fs::remove_dir_all(&out).unwrap();
+}
