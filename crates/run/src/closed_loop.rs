@@ -76,17 +76,36 @@ use vservo_vision::{Camera, Intrinsics};
 pub enum DetectorChoice {
     /// The renderer's ground truth, with the scenario's corruption.
     Oracle,
+    /// A DETR folder (Hugging Face layout, see `vservo_detect::hf`): `small-detr` names the
+    /// committed `models/small-detr`, any other value is a folder.
+    Detr(std::path::PathBuf),
 }
 
 impl DetectorChoice {
-    /// Parses a detector name.
+    /// Parses a detector name: `oracle`, `small-detr` (the committed model) or the path of a
+    /// DETR folder.
     pub fn parse(s: &str) -> Result<Self> {
         match s {
             "oracle" => Ok(Self::Oracle),
-            other => Err(Error::Detector {
-                name: other.into(),
-                message: "unknown detector (available: oracle)".into(),
+            "" => Err(Error::Detector {
+                name: s.into(),
+                message: "empty detector name (available: oracle, small-detr, a DETR folder)"
+                    .into(),
             }),
+            other => {
+                let dir = vservo_detect::resolve_weights(other);
+                if dir.join("config.json").is_file() {
+                    Ok(Self::Detr(dir))
+                } else {
+                    Err(Error::Detector {
+                        name: other.into(),
+                        message: format!(
+                            "not a detector name (oracle, small-detr) nor a DETR folder ({} has no config.json)",
+                            dir.display()
+                        ),
+                    })
+                }
+            }
         }
     }
 
@@ -95,6 +114,10 @@ impl DetectorChoice {
     pub fn label(&self) -> String {
         match self {
             Self::Oracle => "oracle".into(),
+            Self::Detr(dir) => dir.file_name().map_or_else(
+                || dir.display().to_string(),
+                |n| n.to_string_lossy().into_owned(),
+            ),
         }
     }
 }
@@ -191,6 +214,9 @@ struct Measurement {
     z: f64,
     w_m_c: Pose,
     p: [f64; 3],
+    /// The box touches the image border: its centre and size are biased, so its position
+    /// estimate is kept out of the predictor's history (the law still uses the box).
+    truncated: bool,
 }
 
 /// The taught desired view.
@@ -539,6 +565,19 @@ pub fn run(
             cfg.seed = cfg.seed.wrapping_add(spec.seed);
             Box::new(crate::detector::OracleDetector::new(classes, cfg)?)
         }
+        DetectorChoice::Detr(dir) => {
+            let d = crate::detector::DetrDetector::load(dir, sc.detection.threshold)?;
+            if !d.classes().contains(&target_class) {
+                return Err(Error::Detector {
+                    name: spec.detector.label(),
+                    message: format!(
+                        "the model does not know the target's class {target_class:?} (it knows {:?})",
+                        d.classes()
+                    ),
+                });
+            }
+            Box::new(d)
+        }
     };
 
     // The predictor.
@@ -646,7 +685,8 @@ pub fn run(
                 prev_box = Some(d.box_px);
                 let b = d.box_px;
                 let (w, h) = (f64::from(hand.width_px), f64::from(hand.height_px));
-                if servoing && (b[0] <= 0.5 || b[1] <= 0.5 || b[2] >= w - 0.5 || b[3] >= h - 0.5) {
+                let truncated = b[0] <= 0.5 || b[1] <= 0.5 || b[2] >= w - 0.5 || b[3] >= h - 0.5;
+                if servoing && truncated {
                     counters.truncated_frames += 1;
                 }
                 let z = match median_depth(&frame, &b, sc.detection.depth_core) {
@@ -676,6 +716,7 @@ pub fn run(
                     z,
                     w_m_c,
                     p: [p.x, p.y, p.z],
+                    truncated,
                 });
             } else {
                 frames_since_detection = frames_since_detection.saturating_add(1);
@@ -728,7 +769,9 @@ pub fn run(
         // Measurements reaching the law.
         while pending.front().is_some_and(|m| m.available <= t) {
             if let Some(m) = pending.pop_front() {
-                history.push((m.t, m.p));
+                if !m.truncated {
+                    history.push((m.t, m.p));
+                }
                 latest = Some(m);
             }
         }

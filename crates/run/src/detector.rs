@@ -234,6 +234,66 @@ impl Detector for OracleDetector {
     }
 }
 
+/// A DETR of `crates/detect` (a Hugging Face `DetrForObjectDetection` folder) as a loop
+/// detector: it sees the RGB image only (never depth or ids). Its boxes `[x0, y0, x1, y1]`
+/// are already continuous pixel coordinates of the image (DETR's `cx·W ± w·W/2`), the
+/// convention of this module.
+pub struct DetrDetector {
+    detr: vservo_detect::Detr,
+    name: String,
+    threshold: f32,
+}
+
+impl DetrDetector {
+    /// Loads the folder `dir`; `threshold` is DETR's score threshold (the loop applies its own
+    /// on top).
+    pub fn load(dir: &std::path::Path, threshold: f64) -> Result<Self> {
+        let name = dir.file_name().map_or_else(
+            || dir.display().to_string(),
+            |n| n.to_string_lossy().into_owned(),
+        );
+        let detr = vservo_detect::Detr::load(dir).map_err(|e| crate::error::Error::Detector {
+            name: dir.display().to_string(),
+            message: e.to_string(),
+        })?;
+        Ok(Self {
+            detr,
+            name,
+            threshold: threshold as f32,
+        })
+    }
+
+    /// The class names the model knows (`id2label` in id order).
+    #[must_use]
+    pub fn classes(&self) -> Vec<String> {
+        self.detr.config.id2label.clone()
+    }
+}
+
+impl Detector for DetrDetector {
+    fn name(&self) -> String {
+        self.name.clone()
+    }
+
+    fn detect(&mut self, obs: &Observation<'_>) -> Result<Vec<Detection>> {
+        let dets = self
+            .detr
+            .detect(obs.rgb, obs.width, obs.height, self.threshold)
+            .map_err(|e| crate::error::Error::Detector {
+                name: self.name.clone(),
+                message: e.to_string(),
+            })?;
+        Ok(dets
+            .into_iter()
+            .map(|d| Detection {
+                class: d.class_name,
+                score: f64::from(d.score),
+                box_px: d.box_xyxy.map(f64::from),
+            })
+            .collect())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     #![allow(clippy::unwrap_used)]

@@ -40,8 +40,9 @@ pub struct SuiteConfig {
 }
 
 impl SuiteConfig {
-    /// The default matrix: the three presets, latency 0/1/2/4, every predictor, the oracle,
-    /// 3 seeds (20 for the static convergence row). `models_dir` holds `bilstm-kan` when present.
+    /// The default matrix: the three presets, latency 0/1/2/4, every predictor, the oracle (and
+    /// `small-detr` when present), 3 seeds (20 for the static convergence row). `models_dir`
+    /// holds `bilstm-kan` and `small-detr` when present.
     #[must_use]
     pub fn standard(models_dir: &Path) -> Self {
         let mut predictors = vec![
@@ -55,6 +56,11 @@ impl SuiteConfig {
         if m.is_dir() {
             predictors.push(PredictorChoice::Model(m));
         }
+        let mut detectors = vec![DetectorChoice::Oracle];
+        let d = models_dir.join("small-detr");
+        if d.join("config.json").is_file() {
+            detectors.push(DetectorChoice::Detr(d));
+        }
         Self {
             scenarios: crate::scenario::PRESETS
                 .iter()
@@ -62,7 +68,7 @@ impl SuiteConfig {
                 .collect(),
             latencies: vec![0, 1, 2, 4],
             predictors,
-            detectors: vec![DetectorChoice::Oracle],
+            detectors,
             seeds: 3,
             static_seeds: 20,
         }

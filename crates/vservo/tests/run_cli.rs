@@ -152,6 +152,71 @@ fn a_predictor_that_does_not_fit_is_a_clear_error() {
 }
 
 #[test]
+fn a_detector_that_does_not_fit_is_a_clear_error() {
+    // Not a detector name nor a DETR folder.
+    let o = vservo(&["run", "--detector", "no-such-detector", "--seconds", "2"]);
+    assert_eq!(o.status.code(), Some(2));
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        e.contains("no-such-detector") && e.contains("oracle"),
+        "{e}"
+    );
+    // A real DETR folder (random weights of the parity fixture) runs in the loop: its boxes are
+    // noise, so the run does not converge, but it finishes with a report.
+    let detr =
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../detect/tests/fixtures/basic_resize");
+    let d = tmp("detr");
+    let out = d.join("run");
+    let r = report(&vservo(&[
+        "run",
+        "--detector",
+        detr.to_str().unwrap(),
+        "--seconds",
+        "1",
+        "--no-animation",
+        "--json",
+        "--out",
+        out.to_str().unwrap(),
+    ]));
+    assert_eq!(r["detector"], "basic_resize", "{r}");
+    assert!(
+        r["stage_ms"]["detect"]["calls"].as_u64().unwrap() > 0,
+        "{r}"
+    );
+    // The same model with classes that do not include the target's.
+    let other = d.join("other-classes");
+    std::fs::create_dir_all(&other).unwrap();
+    for f in ["model.safetensors", "preprocessor_config.json"] {
+        std::fs::copy(detr.join(f), other.join(f)).unwrap();
+    }
+    let cfg = std::fs::read_to_string(detr.join("config.json")).unwrap();
+    std::fs::write(
+        other.join("config.json"),
+        cfg.replace("\"bottle\"", "\"cat\""),
+    )
+    .unwrap();
+    let o = vservo(&[
+        "run",
+        "--detector",
+        other.to_str().unwrap(),
+        "--seconds",
+        "1",
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(e.contains("does not know the target's class"), "{e}");
+    // A corrupt weights file names the file.
+    let bad = d.join("bad-detr");
+    std::fs::create_dir_all(&bad).unwrap();
+    std::fs::copy(detr.join("config.json"), bad.join("config.json")).unwrap();
+    std::fs::write(bad.join("model.safetensors"), b"not safetensors").unwrap();
+    let o = vservo(&["run", "--detector", bad.to_str().unwrap(), "--seconds", "2"]);
+    assert_eq!(o.status.code(), Some(2));
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(e.contains("model.safetensors"), "{e}");
+}
+
+#[test]
 fn a_target_that_leaves_the_view_is_recorded_as_lost_and_the_run_finishes() {
     let d = tmp("lost");
     let f = d.join("leave.toml");

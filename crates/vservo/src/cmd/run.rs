@@ -25,7 +25,8 @@ pub struct RunArgs {
     /// Scenario: a preset (static, moving, moving-fast) or a TOML file.
     #[arg(long, default_value = "static")]
     scenario: String,
-    /// Detector: oracle (renderer ground truth with the scenario's corruption).
+    /// Detector: oracle (renderer ground truth with the scenario's corruption), small-detr (the
+    /// committed DETR in models/), or any DETR folder in Hugging Face layout.
     #[arg(long, default_value = "oracle")]
     detector: String,
     /// Predictor: none, hold, const-vel, const-acc, kalman, ridge, bilstm-kan (models/), or a
@@ -72,6 +73,9 @@ pub struct RunArgs {
     /// Suite predictors (default none,hold,const-vel,kalman,ridge and bilstm-kan when present).
     #[arg(long, value_delimiter = ',')]
     predictors: Vec<String>,
+    /// Suite detectors (default oracle, and small-detr when models/small-detr exists).
+    #[arg(long, value_delimiter = ',')]
+    detectors: Vec<String>,
     /// Seeds of the static convergence row (predictor none).
     #[arg(long, default_value_t = 20)]
     static_seeds: u64,
@@ -123,6 +127,13 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
                 .predictors
                 .iter()
                 .map(|p| PredictorChoice::parse(p, &a.models))
+                .collect::<Result<_, _>>()?;
+        }
+        if !a.detectors.is_empty() {
+            cfg.detectors = a
+                .detectors
+                .iter()
+                .map(|d| DetectorChoice::parse(d))
                 .collect::<Result<_, _>>()?;
         }
         let shard = a.shard.as_deref().map(Shard::parse).transpose()?;
