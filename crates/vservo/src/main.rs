@@ -45,6 +45,9 @@ enum Command {
     Detect(cmd::detect::DetectCommand),
     /// The closed loop (the main job): camera → detector → IBVS → joints, with prediction.
     Run(cmd::run::RunArgs),
+    /// ROS 2 bridge: the simulator on DDS (no ROS installation needed) and MCAP bags.
+    #[command(subcommand)]
+    Ros(cmd::ros::RosCommand),
 }
 
 fn run(cli: Cli) -> anyhow::Result<()> {
@@ -56,6 +59,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Sim(c) => cmd::sim::run(c),
         Command::Detect(c) => cmd::detect::run(c),
         Command::Run(a) => cmd::run::run(a),
+        Command::Ros(c) => cmd::ros::run(c),
     }
 }
 

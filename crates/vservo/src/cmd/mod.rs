@@ -4,6 +4,7 @@ pub mod detect;
 pub mod learn;
 pub mod plan;
 pub mod robot;
+pub mod ros;
 pub mod run;
 pub mod servo;
 pub mod sim;
