@@ -142,10 +142,7 @@ fn padded_batches_and_detections_match_transformers() {
             // Scores within f32 rounding of the threshold may fall on either side of it (the
             // random-weight fixtures give near-uniform scores): compare the clear-cut ones.
             const MARGIN: f32 = 1e-5;
-            let ours: Vec<_> = dets
-                .iter()
-                .filter(|d| d.score > thr + MARGIN)
-                .collect();
+            let ours: Vec<_> = dets.iter().filter(|d| d.score > thr + MARGIN).collect();
             let theirs: Vec<usize> = (0..hf["labels"].as_array().unwrap().len())
                 .filter(|&i| hf["scores"][i].as_f64().unwrap() as f32 > thr + MARGIN)
                 .collect();
