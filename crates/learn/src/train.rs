@@ -928,7 +928,7 @@ pub fn load_model(path: &Path, device: &Device) -> Result<TrainedModel> {
             serde_json::from_value(de($k)?).map_err(|e| err(&cfg_path, format!("{}: {e}", $k)))?
         };
     }
-    let model_config: ModelConfig = get!("model_config");
+    let model_config = stored_model_config(&de("model_config")?).map_err(|e| err(&cfg_path, e))?;
     let wpath = dir.join(WEIGHTS_FILE);
     let weights = std::fs::read(&wpath).map_err(io_err(&wpath))?;
     let want: String = get!("weights_fnv1a64");
@@ -984,6 +984,26 @@ pub fn load_model(path: &Path, device: &Device) -> Result<TrainedModel> {
 /// A model file of the earlier `.vsm` container (burn record + JSON header; offsets inputs,
 /// index split): loads for prediction; it has no training ids, so evaluating it on a dataset
 /// asks for a retrained folder.
+/// A stored model configuration; fields added to [`ModelConfig`] since the file was written
+/// take their defaults (burn's `Config` derive does not apply `#[config(default)]` on
+/// deserialisation).
+fn stored_model_config(v: &serde_json::Value) -> std::result::Result<ModelConfig, String> {
+    let Some(stored) = v.as_object() else {
+        return Err("model_config: not an object".into());
+    };
+    let defaults = ModelConfig::new(
+        crate::models::EncoderKind::Lstm,
+        crate::models::HeadKind::Mlp,
+    );
+    let mut full = serde_json::to_value(defaults).map_err(|e| format!("model_config: {e}"))?;
+    if let Some(obj) = full.as_object_mut() {
+        for (k, x) in stored {
+            obj.insert(k.clone(), x.clone());
+        }
+    }
+    serde_json::from_value(full).map_err(|e| format!("model_config: {e}"))
+}
+
 fn load_legacy(path: &Path, device: &Device) -> Result<TrainedModel> {
     let (h, blobs) = store::read(path)?;
     let err = |msg: String| Error::Checkpoint {
@@ -999,7 +1019,7 @@ fn load_legacy(path: &Path, device: &Device) -> Result<TrainedModel> {
                 .map_err(|e| err(format!("{}: {e}", $k)))?
         };
     }
-    let model_config: ModelConfig = get!("model_config");
+    let model_config = stored_model_config(&h["model_config"]).map_err(err)?;
     let model = load_model_bytes(model_config.init(device)?, &blobs[0], path)?;
     Ok(TrainedModel {
         data_config: get!("data_config"),

@@ -446,6 +446,30 @@ mod tests {
     use super::*;
 
     #[test]
+    fn the_committed_model_loads_and_predicts_a_smooth_motion() {
+        let models = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models");
+        let choice = PredictorChoice::parse("bilstm-kan", &models).unwrap();
+        let PredictorChoice::Model(dir) = choice else {
+            panic!("bilstm-kan is a model folder")
+        };
+        let mut p = ModelPredictor::load(&dir).unwrap();
+        // A straight line at 0.2 m/s, as offsets from the latest sample (model units).
+        let w = p.window();
+        let dt = p.period();
+        let hist: Vec<[f64; 3]> = (0..w)
+            .map(|k| {
+                let back = (w - 1 - k) as f64 * dt;
+                [-0.2 * back, 0.0, 0.0]
+            })
+            .collect();
+        let f = p.predict(&hist).unwrap();
+        assert_eq!(f.len(), p.horizon());
+        // It continues forwards along x (a 0.5 s horizon: 0.1 m at this speed).
+        let last = f[f.len() - 1];
+        assert!(last[0] > 0.03 && last[0] < 0.2, "{f:?}");
+    }
+
+    #[test]
     fn const_vel_estimate_extrapolates_a_straight_line_exactly() {
         let mut p = BaselinePredictor::new(Baseline::ConstVel, 10, 10, 0.05);
         // 30 Hz samples of p(t) = (0.1 t, −0.2 t, 1), in world units scaled by 0.5 and slowed 2×.
