@@ -476,7 +476,20 @@ pub fn markdown(res: &SuiteResult) -> String {
             r.real_time_factor.show(1),
         ));
     }
+    // Prediction against no prediction (`none`) and against latency compensation of the
+    // camera's own motion with the target held still (`hold`), per scenario, latency, detector.
     let mut ratios = String::new();
+    let mean_of = |r: &Row, p: &str| {
+        res.rows
+            .iter()
+            .find(|x| {
+                x.scenario == r.scenario
+                    && x.latency == r.latency
+                    && x.detector == r.detector
+                    && x.predictor == p
+            })
+            .and_then(|x| x.rms_error_px.mean)
+    };
     for r in res
         .rows
         .iter()
@@ -485,6 +498,7 @@ pub fn markdown(res: &SuiteResult) -> String {
         let Some(base) = r.rms_error_px.mean else {
             continue;
         };
+        let hold = mean_of(r, "hold");
         let best = res
             .rows
             .iter()
@@ -493,24 +507,28 @@ pub fn markdown(res: &SuiteResult) -> String {
                     && x.latency == r.latency
                     && x.detector == r.detector
                     && x.predictor != "none"
+                    && x.predictor != "hold"
             })
             .filter_map(|x| x.rms_error_px.mean.map(|m| (m, x.predictor.clone())))
             .min_by(|a, b| a.0.total_cmp(&b.0));
         if let Some((m, name)) = best {
+            let show = |v: Option<f64>| v.map_or_else(|| "—".to_owned(), |v| format!("{v:.2}"));
             ratios.push_str(&format!(
-                "| {} | {} | {} | {:.2} | {} | {:.2} | {:.2} |\n",
+                "| {} | {} | {} | {:.2} | {} | {} | {:.2} | {:.2} | {} |\n",
                 r.scenario,
                 r.latency,
                 r.detector,
                 base,
+                show(hold),
                 name,
                 m,
-                m / base
+                m / base,
+                show(hold.map(|h| m / h)),
             ));
         }
     }
     if !ratios.is_empty() {
-        s.push_str("\n## Does prediction help?\n\nBest predictor against `none` (tracking RMS error, px):\n\n| scenario | latency | detector | none | best | its error | ratio |\n|---|---|---|---|---|---|---|\n");
+        s.push_str("\n## Does prediction help?\n\nBest motion predictor against `none` (no prediction, no latency compensation) and `hold` (latency compensation of the camera's own motion, target assumed still); tracking RMS error, px, mean over seeds:\n\n| scenario | latency | detector | none | hold | best | its error | best / none | best / hold |\n|---|---|---|---|---|---|---|---|---|\n");
         s.push_str(&ratios);
     }
     s
