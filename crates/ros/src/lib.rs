@@ -24,6 +24,7 @@ pub mod live;
 pub mod msg;
 pub mod node;
 pub mod record;
+pub mod run_bag;
 pub mod sim;
 
 pub use error::{Error, Result};

@@ -494,6 +494,16 @@ pub fn run(
     baselines: Option<&FittedBaselines>,
     progress: &mut dyn FnMut(f64, f64),
 ) -> Result<RunOutput> {
+    run_observed(spec, baselines, progress, &mut crate::observer::NoObserver)
+}
+
+/// [`run`], showing every hand-camera frame to `observer` (see [`crate::observer`]).
+pub fn run_observed(
+    spec: &RunSpec,
+    baselines: Option<&FittedBaselines>,
+    progress: &mut dyn FnMut(f64, f64),
+    observer: &mut dyn crate::observer::Observer,
+) -> Result<RunOutput> {
     let wall0 = Instant::now();
     let sc = &spec.scenario;
     sc.validate()?;
@@ -669,6 +679,17 @@ pub fn run(
             };
             let dets = detector.detect(&obs)?;
             times.detect.add(t1.elapsed());
+            observer.frame(&crate::observer::FrameView {
+                t,
+                q: q.into(),
+                q_dot: q_dot.into(),
+                chain: &chain,
+                intrinsics: &hand,
+                rgb: &frame.rgb,
+                depth: &frame.depth,
+                detections: &dets,
+                phase: st.phase.name(),
+            })?;
             let t2 = Instant::now();
             let (det, invalid) = pick(
                 &dets,

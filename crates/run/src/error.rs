@@ -24,6 +24,12 @@ pub enum Error {
         /// Why.
         message: String,
     },
+    /// An observer of the run (e.g. a bag recorder) failed.
+    #[error("observer: {message}")]
+    Observer {
+        /// Why.
+        message: String,
+    },
     /// A predictor cannot be built or loaded.
     #[error("predictor {name}: {message}")]
     Predictor {

@@ -174,7 +174,17 @@ pub fn run_to_folder(
     dir: &Path,
     progress: &mut dyn FnMut(f64, f64),
 ) -> Result<(crate::report::Report, Vec<std::path::PathBuf>)> {
-    let out = crate::closed_loop::run(spec, None, progress)?;
+    run_to_folder_observed(spec, dir, progress, &mut crate::observer::NoObserver)
+}
+
+/// [`run_to_folder`] with an [`Observer`](crate::observer::Observer) of every hand-camera frame.
+pub fn run_to_folder_observed(
+    spec: &crate::closed_loop::RunSpec,
+    dir: &Path,
+    progress: &mut dyn FnMut(f64, f64),
+    observer: &mut dyn crate::observer::Observer,
+) -> Result<(crate::report::Report, Vec<std::path::PathBuf>)> {
+    let out = crate::closed_loop::run_observed(spec, None, progress, observer)?;
     let files = write_run(&out, dir)?;
     Ok((out.report, files))
 }

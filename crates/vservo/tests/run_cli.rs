@@ -250,3 +250,43 @@ fn a_target_that_leaves_the_view_is_recorded_as_lost_and_the_run_finishes() {
     );
     assert!(out.join("report.json").exists());
 }
+
+#[test]
+fn record_writes_a_ros2_bag_and_the_same_seed_gives_the_same_bytes() {
+    let d = tmp("record");
+    let bag = |name: &str| {
+        let path = d.join(name);
+        let o = vservo(&[
+            "run",
+            "--seconds",
+            "0.5",
+            "--no-animation",
+            "--out",
+            d.join("run").to_str().unwrap(),
+            "--record",
+            path.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let text = String::from_utf8_lossy(&o.stdout).to_string();
+        // 0.5 s at 30 Hz, both ends included: 16 frames × 7 topics (joint states, tf, image,
+        // camera info, depth, depth camera info, detections).
+        assert!(text.contains("recorded 112 messages on 7 topics"), "{text}");
+        std::fs::read(&path).unwrap()
+    };
+    let a = bag("a.mcap");
+    assert_eq!(&a[..8], b"\x89MCAP0\r\n");
+    assert_eq!(&a[a.len() - 8..], b"\x89MCAP0\r\n");
+    assert!(
+        a == bag("b.mcap"),
+        "two runs of the same seed wrote different bags"
+    );
+    // A folder that cannot be written is a clear error, not a panic.
+    let o = vservo(&[
+        "run",
+        "--seconds",
+        "0.5",
+        "--record",
+        "/proc/no-such-dir/x.mcap",
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+}

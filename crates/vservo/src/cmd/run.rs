@@ -4,7 +4,7 @@ use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::PathBuf;
 use vservo_run::suite::{Shard, SuiteConfig};
-use vservo_run::{DetectorChoice, PredictorChoice, RunSpec, Scenario};
+use vservo_run::{DetectorChoice, FrameView, Observer, PredictorChoice, RunSpec, Scenario};
 
 /// The closed loop: camera → detector → box features → IBVS law → joints, with prediction.
 ///
@@ -16,6 +16,7 @@ use vservo_run::{DetectorChoice, PredictorChoice, RunSpec, Scenario};
 /// Examples:
 ///   vservo run                                     # static target, oracle detector
 ///   vservo run --scenario moving --predictor kalman --latency 2 --out out/moving
+///   vservo run --record out/run.mcap               # also a ROS 2 bag (Foxglove, rerun, ros2 bag)
 ///   vservo run --suite --seeds 3 --out out/suite   # the benchmark matrix (suite.md, suite.json)
 ///   vservo run --suite --shard 2/8 --out out/s2    # one slice of it, for a cluster job array
 ///   vservo run --merge out/s1 out/s2 … --out out/suite
@@ -49,6 +50,10 @@ pub struct RunArgs {
     /// Folder of the committed models (for --predictor bilstm-kan).
     #[arg(long, default_value = "models")]
     models: PathBuf,
+    /// Also record the run as a ROS 2 bag (MCAP): joint states, tf, the hand camera's image,
+    /// depth and camera info, and the detections, per camera frame, stamped in simulation time.
+    #[arg(long, value_name = "FILE.mcap")]
+    record: Option<PathBuf>,
     /// Skip the animation (faster).
     #[arg(long)]
     no_animation: bool,
@@ -173,17 +178,77 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
         (spec.scenario.seconds * 10.0).round() as u64,
         "× 0.1 s simulated",
     );
-    let (report, files) = vservo_run::run_to_folder(&spec, &a.out, &mut |t, _| {
-        pb.set_position((t * 10.0) as u64);
-    })?;
+    let mut bag = a.record.as_ref().map(|p| Bag::create(p)).transpose()?;
+    let mut none = vservo_run::NoObserver;
+    let observer: &mut dyn Observer = match bag.as_mut() {
+        Some(b) => b,
+        None => &mut none,
+    };
+    let (report, files) = vservo_run::run_to_folder_observed(
+        &spec,
+        &a.out,
+        &mut |t, _| {
+            pb.set_position((t * 10.0) as u64);
+        },
+        observer,
+    )?;
     pb.finish_and_clear();
+    let recorded = bag.map(|b| b.bag.finish()).transpose()?;
     if a.json {
         return crate::out::json(&report);
     }
-    crate::out::text(&format!(
+    let mut text = format!(
         "{}\n  wrote {} files to {}\n",
         report.summary(),
         files.len(),
         a.out.display()
-    ))
+    );
+    if let Some(r) = recorded {
+        text.push_str(&format!(
+            "  recorded {} messages on {} topics ({} bytes) to {}\n",
+            r.messages.values().sum::<u64>(),
+            r.messages.len(),
+            r.bytes,
+            r.path.display()
+        ));
+    }
+    crate::out::text(&text)
+}
+
+/// `--record`: the loop's frames into a ROS 2 bag (`vservo_ros::run_bag`).
+struct Bag {
+    bag: vservo_ros::run_bag::RunBag,
+}
+
+impl Bag {
+    fn create(path: &std::path::Path) -> anyhow::Result<Self> {
+        let topics = vservo_ros::config::RosConfig::default().topics;
+        Ok(Self {
+            bag: vservo_ros::run_bag::RunBag::create(path, topics)?,
+        })
+    }
+}
+
+impl Observer for Bag {
+    fn frame(&mut self, v: &FrameView<'_>) -> vservo_run::Result<()> {
+        let dets: Vec<(String, f64, [f64; 4])> = v
+            .detections
+            .iter()
+            .map(|d| (d.class.clone(), d.score, d.box_px))
+            .collect();
+        self.bag
+            .frame(&vservo_ros::run_bag::BagFrame {
+                t: v.t,
+                q: v.q,
+                q_dot: v.q_dot,
+                chain: v.chain,
+                intrinsics: v.intrinsics,
+                rgb: v.rgb,
+                depth: v.depth,
+                detections: &dets,
+            })
+            .map_err(|e| vservo_run::Error::Observer {
+                message: e.to_string(),
+            })
+    }
 }
