@@ -76,8 +76,8 @@ use vservo_vision::{Camera, Intrinsics};
 pub enum DetectorChoice {
     /// The renderer's ground truth, with the scenario's corruption.
     Oracle,
-    /// A DETR folder (Hugging Face layout, see `vservo_detect::hf`): `small-detr` names the
-    /// committed `models/small-detr`, any other value is a folder.
+    /// A DETR folder (Hugging Face layout, see `vservo_detect::hf`): `small-detr` names
+    /// `models/small-detr` of this repository (when trained there), any other value is a folder.
     Detr(std::path::PathBuf),
 }
 

@@ -26,8 +26,8 @@ pub struct RunArgs {
     /// Scenario: a preset (static, moving, moving-fast) or a TOML file.
     #[arg(long, default_value = "static")]
     scenario: String,
-    /// Detector: oracle (renderer ground truth with the scenario's corruption), small-detr (the
-    /// committed DETR in models/), or any DETR folder in Hugging Face layout.
+    /// Detector: oracle (renderer ground truth with the scenario's corruption), small-detr
+    /// (models/small-detr, once trained there), or any DETR folder in Hugging Face layout.
     #[arg(long, default_value = "oracle")]
     detector: String,
     /// Predictor: none, hold, const-vel, const-acc, kalman, ridge, bilstm-kan (models/), or a
