@@ -538,7 +538,7 @@ pub fn run_observed(
             },
             m => m.clone(),
         };
-        target_class = o.class.clone();
+        target_class = o.class.name().to_owned();
     }
     let source = crate::target::displacement_source;
     let scene_path = sc

@@ -58,9 +58,7 @@ pub fn build(cfg: &ObjectConfig, scene_path: &Path) -> Result<Vec<Part>> {
     };
     let col = |c: [f32; 3]| Albedo::Color(c);
     let size = cfg.size;
-    let class = cfg
-        .object_class()
-        .ok_or_else(|| Error::Invalid(format!("unknown object class `{}`", cfg.class)))?;
+    let class = cfg.class;
     let parts = match class {
         ObjectClass::Bottle => vec![
             part(
@@ -317,7 +315,7 @@ mod tests {
             "sphere",
         ] {
             let cfg = ObjectConfig {
-                class: class.into(),
+                class: ObjectClass::from_name(class).unwrap(),
                 ..ObjectConfig::default()
             };
             let parts = build(&cfg, Path::new("x.toml")).unwrap();
@@ -344,7 +342,7 @@ mod tests {
         assert_eq!((t.width, t.height), (4, 2));
         assert_eq!(t.texels[0], [1.0, 0.0, 0.0]);
         let cfg = ObjectConfig {
-            class: "box".into(),
+            class: ObjectClass::Box,
             texture: Some(png.to_string_lossy().into_owned()),
             ..ObjectConfig::default()
         };

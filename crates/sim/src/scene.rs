@@ -217,6 +217,24 @@ impl ObjectClass {
     }
 }
 
+impl Serialize for ObjectClass {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
+        s.serialize_str(self.name())
+    }
+}
+
+impl<'de> Deserialize<'de> for ObjectClass {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        let name = String::deserialize(d)?;
+        Self::from_name(&name).ok_or_else(|| {
+            serde::de::Error::custom(format!(
+                "unknown class `{name}` (known: {})",
+                CLASSES.join(", ")
+            ))
+        })
+    }
+}
+
 impl std::fmt::Display for ObjectClass {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.write_str(self.name())
@@ -241,9 +259,9 @@ pub const CLASSES: [&str; 8] = [
 pub struct ObjectConfig {
     /// Instance name.
     pub name: String,
-    /// Class, one of [`CLASSES`] (parsed into an [`ObjectClass`] by
-    /// [`ObjectConfig::object_class`]); also the VOC label.
-    pub class: String,
+    /// Class (its [`name`](ObjectClass::name), one of [`CLASSES`], in scene files); also the
+    /// VOC label.
+    pub class: ObjectClass,
     /// Centre of the bottom face in the world (m).
     pub position: [f64; 3],
     /// Rotation about the world z axis (rad).
@@ -263,19 +281,11 @@ pub struct ObjectConfig {
     pub motion: MotionConfig,
 }
 
-impl ObjectConfig {
-    /// The object's class, or `None` when `class` names none of [`CLASSES`].
-    #[must_use]
-    pub fn object_class(&self) -> Option<ObjectClass> {
-        ObjectClass::from_name(&self.class)
-    }
-}
-
 impl Default for ObjectConfig {
     fn default() -> Self {
         Self {
             name: String::new(),
-            class: "box".into(),
+            class: ObjectClass::Box,
             position: [1.2, 0.0, 0.75],
             yaw: 0.0,
             scale: 1.0,
@@ -364,7 +374,7 @@ fn object(
         0..0,
         ObjectConfig {
             name: name.into(),
-            class: class.name().into(),
+            class,
             position,
             yaw,
             colour,
@@ -525,17 +535,7 @@ impl SceneConfig {
             // Objects built in code have no place in a file (an empty span).
             let line = (o.span().end > 0).then(|| line_of(text, o.span().start));
             let c = o.get_ref();
-            let Some(class) = c.object_class() else {
-                return Err(err(
-                    line,
-                    format!(
-                        "object `{}`: unknown class `{}` (known: {})",
-                        c.name,
-                        c.class,
-                        CLASSES.join(", ")
-                    ),
-                ));
-            };
+            let class = c.class;
             if !(c.scale > 0.0
                 && c.scale.is_finite()
                 && c.position.iter().chain([&c.yaw]).all(|v| v.is_finite()))
@@ -663,10 +663,11 @@ mod tests {
     fn errors_name_file_and_line() {
         let e = SceneConfig::from_toml("[robot]\nd6 = \"x\"\n", Path::new("s.toml")).unwrap_err();
         assert!(e.to_string().starts_with("s.toml:2:"), "{e}");
+        // An unknown class is refused while parsing, at the line of its `class` key.
         let text = "[robot]\nd6 = 0.1\n\n[[objects]]\nname = \"a\"\nclass = \"teapot\"\n";
         let e = SceneConfig::from_toml(text, Path::new("s.toml")).unwrap_err();
         assert!(
-            e.to_string().starts_with("s.toml:4:") && e.to_string().contains("teapot"),
+            e.to_string().starts_with("s.toml:6:") && e.to_string().contains("teapot"),
             "{e}"
         );
         let text = "[[objects]]\nname = \"m\"\nclass = \"mesh\"\nmesh = \"missing.obj\"\n";

@@ -80,7 +80,7 @@ pub fn random_scene(seed: u64, index: u64) -> SceneConfig {
             0..0,
             ObjectConfig {
                 name: format!("{class}{k}"),
-                class: class.name().into(),
+                class,
                 position: [x, y, t.height],
                 yaw: rng.random_range(-std::f64::consts::PI..std::f64::consts::PI),
                 scale: rng.random_range(0.85..1.15),
@@ -100,7 +100,7 @@ pub fn random_scene(seed: u64, index: u64) -> SceneConfig {
             0..0,
             ObjectConfig {
                 name: "chair".into(),
-                class: ObjectClass::Chair.name().into(),
+                class: ObjectClass::Chair,
                 position: [
                     t.centre[0] + rng.random_range(-0.3..0.3),
                     side * (t.size[1] / 2.0 + rng.random_range(0.3..0.6)),

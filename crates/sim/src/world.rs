@@ -269,7 +269,7 @@ impl World {
             };
             objects.push(SimObject {
                 name: c.name.clone(),
-                class: c.class.clone(),
+                class: c.class.name().to_owned(),
                 parts: objects::build(c, scene_path)?,
                 start,
                 yaw: c.yaw,

@@ -15,7 +15,7 @@ fn box_scene() -> SceneConfig {
         0..0,
         ObjectConfig {
             name: "cube".into(),
-            class: "box".into(),
+            class: vservo_sim::scene::ObjectClass::Box,
             size: Some([0.1, 0.1, 0.1]),
             position: [1.2, -0.05, 0.75],
             yaw: 0.3,
