@@ -174,7 +174,7 @@ impl SimBridge {
         ));
         for i in 0..self.world.object_count() {
             if let Some(w_m_o) = self.world.object_pose(i) {
-                let name = self.world.config().objects[i].get_ref().name.clone();
+                let name = self.world.config().objects[i].name.clone();
                 tfs.push(convert::transform(stamp, WORLD_FRAME, &name, &w_m_o));
             }
         }

@@ -518,11 +518,11 @@ pub fn run_observed(
     let target = scene
         .objects
         .iter()
-        .position(|o| o.get_ref().name == sc.target.name)
+        .position(|o| o.name == sc.target.name)
         .ok_or_else(|| Error::NoTarget(sc.target.name.clone()))?;
     let target_class;
     {
-        let o = scene.objects[target].get_mut();
+        let o = &mut scene.objects[target];
         let j = sc.target.start_jitter;
         o.position[0] += rng.random_range(-1.0..=1.0) * j;
         o.position[1] += rng.random_range(-1.0..=1.0) * j;

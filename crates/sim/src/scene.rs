@@ -12,7 +12,6 @@
 use crate::error::{Error, Result};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
-use toml::Spanned;
 use vservo_vision::render::Lighting;
 
 /// The whole scene.
@@ -32,7 +31,7 @@ pub struct SceneConfig {
     /// The table.
     pub table: TableConfig,
     /// Target objects.
-    pub objects: Vec<Spanned<ObjectConfig>>,
+    pub objects: Vec<ObjectConfig>,
     /// Sensor effects.
     pub sensor: SensorConfig,
 }
@@ -369,18 +368,15 @@ fn object(
     position: [f64; 3],
     yaw: f64,
     colour: Option<[f32; 3]>,
-) -> Spanned<ObjectConfig> {
-    Spanned::new(
-        0..0,
-        ObjectConfig {
-            name: name.into(),
-            class,
-            position,
-            yaw,
-            colour,
-            ..ObjectConfig::default()
-        },
-    )
+) -> ObjectConfig {
+    ObjectConfig {
+        name: name.into(),
+        class,
+        position,
+        yaw,
+        colour,
+        ..ObjectConfig::default()
+    }
 }
 
 impl Default for SceneConfig {
@@ -434,6 +430,25 @@ pub fn line_of(text: &str, at: usize) -> usize {
         .filter(|&&b| b == b'\n')
         .count()
         + 1
+}
+
+/// 1-based lines of the `[[objects]]` entries of `text`, in order (empty for a text that does not
+/// parse, or has none). The public [`SceneConfig`] carries no spans, so that scenes built in code
+/// need no fake ones; errors find their line here.
+fn object_lines(text: &str) -> Vec<usize> {
+    #[derive(Deserialize)]
+    struct Lines {
+        #[serde(default)]
+        objects: Vec<toml::Spanned<toml::Table>>,
+    }
+    toml::from_str::<Lines>(text)
+        .map(|l| {
+            l.objects
+                .iter()
+                .map(|o| line_of(text, o.span().start))
+                .collect()
+        })
+        .unwrap_or_default()
 }
 
 /// 1-based line of the `[name]` table header in `text`, if the file has one.
@@ -531,10 +546,10 @@ impl SceneConfig {
                 "[sensor]: blur_samples ≥ 1 and non-negative noise".into(),
             ));
         }
-        for o in &self.objects {
-            // Objects built in code have no place in a file (an empty span).
-            let line = (o.span().end > 0).then(|| line_of(text, o.span().start));
-            let c = o.get_ref();
+        // Objects built in code have no place in a file (no line).
+        let lines = object_lines(text);
+        for (i, c) in self.objects.iter().enumerate() {
+            let line = lines.get(i).copied();
             let class = c.class;
             if !(c.scale > 0.0
                 && c.scale.is_finite()
@@ -655,7 +670,7 @@ mod tests {
         let text = s.to_toml().unwrap();
         let back = SceneConfig::from_toml(&text, Path::new("default.toml")).unwrap();
         assert_eq!(back.objects.len(), s.objects.len());
-        assert_eq!(back.objects[0].get_ref(), s.objects[0].get_ref());
+        assert_eq!(back.objects[0], s.objects[0]);
         assert_eq!(back.robot, s.robot);
     }
 
@@ -678,6 +693,13 @@ mod tests {
         );
         let e = SceneConfig::from_toml("bogus = 1\n", Path::new("s.toml")).unwrap_err();
         assert!(e.to_string().contains("s.toml:1:"), "{e}");
+        // A bad value found by validation names the line of its own `[[objects]]` entry.
+        let text = "[[objects]]\nname = \"a\"\n\n[[objects]]\nname = \"b\"\nscale = -1.0\n";
+        let e = SceneConfig::from_toml(text, Path::new("s.toml")).unwrap_err();
+        assert!(
+            e.to_string().starts_with("s.toml:4:") && e.to_string().contains("`b`"),
+            "{e}"
+        );
     }
 
     #[test]

@@ -26,7 +26,6 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use std::path::Path;
-use toml::Spanned;
 use vservo_vision::render::{DirectionalLight, Frame};
 
 /// Fewest visible pixels for an object to be annotated.
@@ -76,19 +75,16 @@ pub fn random_scene(seed: u64, index: u64) -> SceneConfig {
         let x = t.centre[0] + rng.random_range(-0.4..0.4) * (t.size[0] - 0.15);
         let y = t.centre[1] + rng.random_range(-0.4..0.4) * (t.size[1] - 0.15);
         let c = colour(&mut rng);
-        scene.objects.push(Spanned::new(
-            0..0,
-            ObjectConfig {
-                name: format!("{class}{k}"),
-                class,
-                position: [x, y, t.height],
-                yaw: rng.random_range(-std::f64::consts::PI..std::f64::consts::PI),
-                scale: rng.random_range(0.85..1.15),
-                colour: Some(c),
-                texture: (rng.random_range(0.0..1.0) < 0.15).then(|| "checker".to_string()),
-                ..ObjectConfig::default()
-            },
-        ));
+        scene.objects.push(ObjectConfig {
+            name: format!("{class}{k}"),
+            class,
+            position: [x, y, t.height],
+            yaw: rng.random_range(-std::f64::consts::PI..std::f64::consts::PI),
+            scale: rng.random_range(0.85..1.15),
+            colour: Some(c),
+            texture: (rng.random_range(0.0..1.0) < 0.15).then(|| "checker".to_string()),
+            ..ObjectConfig::default()
+        });
     }
     if rng.random_range(0.0..1.0) < 0.5 {
         let side = if rng.random_range(0.0..1.0) < 0.5 {
@@ -96,21 +92,18 @@ pub fn random_scene(seed: u64, index: u64) -> SceneConfig {
         } else {
             -1.0
         };
-        scene.objects.push(Spanned::new(
-            0..0,
-            ObjectConfig {
-                name: "chair".into(),
-                class: ObjectClass::Chair,
-                position: [
-                    t.centre[0] + rng.random_range(-0.3..0.3),
-                    side * (t.size[1] / 2.0 + rng.random_range(0.3..0.6)),
-                    0.0,
-                ],
-                yaw: rng.random_range(-std::f64::consts::PI..std::f64::consts::PI),
-                colour: Some(colour(&mut rng)),
-                ..ObjectConfig::default()
-            },
-        ));
+        scene.objects.push(ObjectConfig {
+            name: "chair".into(),
+            class: ObjectClass::Chair,
+            position: [
+                t.centre[0] + rng.random_range(-0.3..0.3),
+                side * (t.size[1] / 2.0 + rng.random_range(0.3..0.6)),
+                0.0,
+            ],
+            yaw: rng.random_range(-std::f64::consts::PI..std::f64::consts::PI),
+            colour: Some(colour(&mut rng)),
+            ..ObjectConfig::default()
+        });
     }
     let az: f64 = rng.random_range(-2.6..2.6);
     let el: f64 = rng.random_range(0.35..1.1);

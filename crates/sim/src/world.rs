@@ -224,8 +224,7 @@ impl World {
             }
         }
         let mut objects = Vec::new();
-        for o in &config.objects {
-            let c = o.get_ref();
+        for c in &config.objects {
             let start = Vec3::from(c.position);
             let motion = match &c.motion {
                 MotionConfig::Static => Motion::Static,

@@ -11,17 +11,14 @@ use vservo_vision::render::Frame;
 fn box_scene() -> SceneConfig {
     let mut s = SceneConfig::default();
     s.objects.clear();
-    s.objects.push(toml::Spanned::new(
-        0..0,
-        ObjectConfig {
-            name: "cube".into(),
-            class: vservo_sim::scene::ObjectClass::Box,
-            size: Some([0.1, 0.1, 0.1]),
-            position: [1.2, -0.05, 0.75],
-            yaw: 0.3,
-            ..ObjectConfig::default()
-        },
-    ));
+    s.objects.push(ObjectConfig {
+        name: "cube".into(),
+        class: vservo_sim::scene::ObjectClass::Box,
+        size: Some([0.1, 0.1, 0.1]),
+        position: [1.2, -0.05, 0.75],
+        yaw: 0.3,
+        ..ObjectConfig::default()
+    });
     s
 }
 
@@ -133,7 +130,7 @@ fn noise_depends_on_camera_and_time_not_on_render_count() {
 #[test]
 fn moving_target_and_truth() {
     let mut cfg = box_scene();
-    cfg.objects[0].get_mut().motion = MotionConfig::Waypoints {
+    cfg.objects[0].motion = MotionConfig::Waypoints {
         points: vec![[1.2, 0.15, 0.75]],
         speed: 0.1,
         cyclic: false,
