@@ -75,6 +75,17 @@ pub fn resolve_weights(name: &str) -> PathBuf {
     if repo.exists() { repo } else { p }
 }
 
+/// A tensor's values on the host as `f32` (`what` names it in the error).
+pub(crate) fn host_f32<const D: usize>(t: Tensor<D>, what: &str) -> Result<Vec<f32>> {
+    t.into_data()
+        .convert::<f32>()
+        .try_into_vec::<f32>()
+        .map_err(|e| Error::Image {
+            what: what.into(),
+            msg: format!("{e:?}"),
+        })
+}
+
 /// Raw model output for one image.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RawOutput {
@@ -155,18 +166,9 @@ impl Detr {
         );
         let out = self.model.forward(x, None, false)?;
         let [_, _, c1] = out.last.logits.dims();
-        let host = |t: Tensor<3>| -> Result<Vec<f32>> {
-            t.into_data()
-                .convert::<f32>()
-                .try_into_vec::<f32>()
-                .map_err(|e| Error::Image {
-                    what: "model output".into(),
-                    msg: format!("{e:?}"),
-                })
-        };
         Ok(RawOutput {
-            logits: host(out.last.logits)?,
-            boxes: host(out.last.boxes)?,
+            logits: host_f32(out.last.logits, "model logits")?,
+            boxes: host_f32(out.last.boxes, "model boxes")?,
             classes_plus_one: c1,
         })
     }

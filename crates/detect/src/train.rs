@@ -17,8 +17,9 @@
 //! `scales` (long side bounded by `max_size`). Boxes are normalised by the image size, so a
 //! resize leaves the targets unchanged.
 //!
-//! Checkpoints (every epoch, in `OUT/checkpoint/`): `model.safetensors` (HF layout),
-//! `optimizer.bin` (burn's optimizer record) and `state.json` (epoch, history, config
+//! Checkpoints (every epoch, in `OUT/checkpoint/`): a whole Hugging Face DETR folder
+//! (`model.safetensors`, `config.json`, `preprocessor_config.json`, so `--weights
+//! OUT/checkpoint` evaluates or detects with the last epoch), `optimizer.bin` (burn's optimizer record) and `state.json` (epoch, history, config
 //! fingerprint), each written atomically, `state.json` last. Rerunning the same command
 //! resumes; a checkpoint of another configuration is refused.
 
@@ -432,22 +433,8 @@ fn set_loss(
     device: &Device,
 ) -> Result<(Tensor<1>, [f64; 3])> {
     let [b, q, c1] = p.logits.dims();
-    let probs: Vec<f32> = p
-        .logits
-        .clone()
-        .detach()
-        .into_data()
-        .convert::<f32>()
-        .try_into_vec::<f32>()
-        .unwrap_or_default();
-    let boxes: Vec<f32> = p
-        .boxes
-        .clone()
-        .detach()
-        .into_data()
-        .convert::<f32>()
-        .try_into_vec::<f32>()
-        .unwrap_or_default();
+    let probs = crate::host_f32(p.logits.clone().detach(), "training logits")?;
+    let boxes = crate::host_f32(p.boxes.clone().detach(), "training boxes")?;
     let mut target_class = vec![(c1 - 1) as i64; b * q];
     let mut weights = vec![cfg.eos_coef as f32; b * q];
     let mut idx = Vec::new();
@@ -799,9 +786,8 @@ pub fn train(
         state.epoch += 1;
         // checkpoint: weights, optimizer, then state (names the epoch)
         std::fs::create_dir_all(&ck).map_err(Error::io(&ck))?;
-        let tensors = crate::hf::named_tensors(&model.valid(), dcfg.backbone.layout)?;
-        let wpath = ck.join("model.safetensors");
-        crate::hf::write_atomic(&wpath, &crate::hf::safetensors_bytes(&tensors, &wpath)?)?;
+        // The weights as a whole DETR folder, so any checkpoint also loads as a detector.
+        crate::hf::save_folder(&ck, &dcfg, &model.valid(), &cfg.processor())?;
         let opath = ck.join("optimizer.bin");
         let ob = optim.into_bytes().map_err(|e| Error::Checkpoint {
             path: opath.clone(),

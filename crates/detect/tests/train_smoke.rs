@@ -98,6 +98,13 @@ fn trains_checkpoints_resumes_and_loads() {
             .all(|s| s.loss.is_finite() && s.loss > 0.0)
     );
     assert!(out.join("checkpoint/state.json").exists());
+    // the checkpoint is itself a DETR folder: after the last epoch, the same model as the output
+    let ck = vservo_detect::Detr::load(out.join("checkpoint")).unwrap();
+    assert_eq!(ck.config.id2label, vec!["box".to_owned()]);
+    assert_eq!(
+        std::fs::read(out.join("checkpoint/model.safetensors")).unwrap(),
+        std::fs::read(out.join("model.safetensors")).unwrap()
+    );
     // resume: two more epochs continue from the checkpoint
     let mut resumed = None;
     let mut hook = |p: &Progress| {
