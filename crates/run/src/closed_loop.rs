@@ -114,10 +114,7 @@ impl DetectorChoice {
     pub fn label(&self) -> String {
         match self {
             Self::Oracle => "oracle".into(),
-            Self::Detr(dir) => dir.file_name().map_or_else(
-                || dir.display().to_string(),
-                |n| n.to_string_lossy().into_owned(),
-            ),
+            Self::Detr(dir) => crate::folder_label(dir),
         }
     }
 }

@@ -248,10 +248,7 @@ impl DetrDetector {
     /// Loads the folder `dir`; `threshold` is DETR's score threshold (the loop applies its own
     /// on top).
     pub fn load(dir: &std::path::Path, threshold: f64) -> Result<Self> {
-        let name = dir.file_name().map_or_else(
-            || dir.display().to_string(),
-            |n| n.to_string_lossy().into_owned(),
-        );
+        let name = crate::folder_label(dir);
         let detr = vservo_detect::Detr::load(dir).map_err(|e| crate::error::Error::Detector {
             name: dir.display().to_string(),
             message: e.to_string(),

@@ -37,3 +37,12 @@ pub use observer::{FrameView, NoObserver, Observer};
 pub use predictor::{FittedBaselines, Predictor, PredictorChoice};
 pub use report::Report;
 pub use scenario::Scenario;
+
+/// The short name of a model folder in reports: its last component (the whole path when it has
+/// none).
+pub(crate) fn folder_label(dir: &std::path::Path) -> String {
+    dir.file_name().map_or_else(
+        || dir.display().to_string(),
+        |n| n.to_string_lossy().into_owned(),
+    )
+}

@@ -105,9 +105,7 @@ impl PredictorChoice {
             Self::ConstAcc => "const-acc".into(),
             Self::Kalman => "kalman".into(),
             Self::Ridge => "ridge".into(),
-            Self::Model(p) => p
-                .file_name()
-                .map_or_else(|| p.display().to_string(), |n| n.to_string_lossy().into()),
+            Self::Model(p) => crate::folder_label(p),
         }
     }
 
@@ -193,9 +191,7 @@ impl ModelPredictor {
     /// Loads a model folder written by `vservo learn train`.
     pub fn load(dir: &Path) -> Result<Self> {
         let device = vservo_learn::default_device();
-        let name = dir
-            .file_name()
-            .map_or_else(|| dir.display().to_string(), |n| n.to_string_lossy().into());
+        let name = crate::folder_label(dir);
         let model =
             vservo_learn::train::load_model(dir, &device).map_err(|e| Error::Predictor {
                 name: dir.display().to_string(),
