@@ -981,9 +981,6 @@ pub fn load_model(path: &Path, device: &Device) -> Result<TrainedModel> {
     })
 }
 
-/// A model file of the earlier `.vsm` container (burn record + JSON header; offsets inputs,
-/// index split): loads for prediction; it has no training ids, so evaluating it on a dataset
-/// asks for a retrained folder.
 /// A stored model configuration; fields added to [`ModelConfig`] since the file was written
 /// take their defaults (burn's `Config` derive does not apply `#[config(default)]` on
 /// deserialisation).
@@ -1004,6 +1001,9 @@ fn stored_model_config(v: &serde_json::Value) -> std::result::Result<ModelConfig
     serde_json::from_value(full).map_err(|e| format!("model_config: {e}"))
 }
 
+/// A model file of the earlier `.vsm` container (burn record + JSON header; offsets inputs,
+/// index split): loads for prediction; it has no training ids, so evaluating it on a dataset
+/// asks for a retrained folder.
 fn load_legacy(path: &Path, device: &Device) -> Result<TrainedModel> {
     let (h, blobs) = store::read(path)?;
     let err = |msg: String| Error::Checkpoint {
