@@ -7,6 +7,10 @@
 //! Boxes arrive in continuous pixel coordinates `[u0, v0, u1, v1)` (pixel `(i, j)` covers
 //! `[i, i + 1) × [j, j + 1)`) and are stored over the inclusive pixel indices they touch,
 //! clamped to the image, as [`convert::detection`] expects.
+//!
+//! [`BagFrame`] mirrors `vservo_run::FrameView` field by field on purpose: this crate does not
+//! depend on `vservo-run` (which would pull burn in through the detector and predictors), so the
+//! CLI maps one onto the other.
 
 use std::path::Path;
 
