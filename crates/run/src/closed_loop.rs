@@ -48,27 +48,25 @@
 //! detector's cost shows as its measured wall time per frame (`stage_ms.detect`), which the
 //! `latency_frames` setting turns into delay.
 
+use crate::box_servo::{BoxServo, Hold, Measurement, back_project, median_depth_of};
+pub use crate::box_servo::{DesiredView, box_corners, corner_rms};
 use crate::detector::{Detection, Detector, Observation, boxes_of_ids, iou};
 use crate::error::{Error, Result};
-use crate::predictor::{FittedBaselines, MotionEstimate, Predictor, PredictorChoice};
+use crate::predictor::{FittedBaselines, Predictor, PredictorChoice};
 use crate::report::{Event, Phase, Report, StageTimes};
-use crate::scenario::{BoxFeatures, Scenario};
-use nalgebra::{Point2, Point3};
+use crate::scenario::Scenario;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 use std::path::Path;
 use std::time::Instant;
-use vservo_robot::math::{JointVec, Pose, Vec3};
-use vservo_robot::{AnalyticIk, Chain, Frame};
-use vservo_servo::arm::{ArmConfig, ArmController, JointIntegrator};
-use vservo_servo::features::{BoundingBox, Feature, PointFeature};
-use vservo_servo::task::{LawInput, Task};
+use vservo_robot::math::{JointVec, Vec3};
+use vservo_robot::{AnalyticIk, Chain};
+use vservo_servo::arm::JointIntegrator;
 use vservo_sim::scene::MotionConfig;
 use vservo_sim::world::{OBJECT_ID0, look_at};
 use vservo_sim::{CameraId, World};
 use vservo_vision::render::Frame as RenderFrame;
-use vservo_vision::{Camera, Intrinsics};
 
 /// Which detector a run uses.
 #[derive(Debug, Clone, PartialEq, Eq, Hash, Serialize, serde::Deserialize)]
@@ -202,82 +200,10 @@ pub struct FrameRecord {
     pub true_target: [f64; 3],
 }
 
-/// A measurement of the target.
-#[derive(Debug, Clone, Copy)]
-struct Measurement {
-    t: f64,
-    available: f64,
-    box_px: [f64; 4],
-    z: f64,
-    w_m_c: Pose,
-    p: [f64; 3],
-    /// The box touches the image border: its centre and size are biased, so its position
-    /// estimate is kept out of the predictor's history (the law still uses the box).
-    truncated: bool,
-}
-
-/// The taught desired view.
-#[derive(Debug, Clone, Copy, Serialize)]
-pub struct DesiredView {
-    /// Desired box (px).
-    pub box_px: [f64; 4],
-    /// Its depth (m).
-    pub z: f64,
-    /// The configuration it was taught at (rad).
-    pub q: [f64; 6],
-}
-
-/// Corners `(u0,v0) (u1,v0) (u1,v1) (u0,v1)` of a box.
-#[must_use]
-pub fn box_corners(b: &[f64; 4]) -> [[f64; 2]; 4] {
-    [[b[0], b[1]], [b[2], b[1]], [b[2], b[3]], [b[0], b[3]]]
-}
-
-/// RMS over the four corners of the corner distance (px).
-#[must_use]
-pub fn corner_rms(a: &[[f64; 2]; 4], b: &[[f64; 2]; 4]) -> f64 {
-    let s: f64 = a
-        .iter()
-        .zip(b)
-        .map(|(p, q)| (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2))
-        .sum();
-    (s / 4.0).sqrt()
-}
-
 /// Median depth (m) of the finite, positive depth pixels in the centred `core` fraction of `b`.
 #[must_use]
 pub fn median_depth(frame: &RenderFrame, b: &[f64; 4], core: f64) -> Option<f64> {
-    let (cu, cv) = ((b[0] + b[2]) / 2.0, (b[1] + b[3]) / 2.0);
-    let (hw, hh) = ((b[2] - b[0]) * core / 2.0, (b[3] - b[1]) * core / 2.0);
-    let clampi = |x: f64, n: usize| (x.max(0.0) as usize).min(n);
-    let (x0, x1) = (
-        clampi((cu - hw).floor(), frame.width),
-        clampi((cu + hw).ceil(), frame.width),
-    );
-    let (y0, y1) = (
-        clampi((cv - hh).floor(), frame.height),
-        clampi((cv + hh).ceil(), frame.height),
-    );
-    let mut d: Vec<f32> = Vec::new();
-    for y in y0..y1 {
-        for x in x0..x1 {
-            let z = frame.depth[y * frame.width + x];
-            if z.is_finite() && z > 0.0 {
-                d.push(z);
-            }
-        }
-    }
-    if d.is_empty() {
-        return None;
-    }
-    let k = d.len() / 2;
-    d.select_nth_unstable_by(k, f32::total_cmp);
-    Some(f64::from(d[k]))
-}
-
-fn back_project(intr: &Intrinsics, w_m_c: &Pose, u: f64, v: f64, z: f64) -> Vec3 {
-    let n = intr.pixel_to_normalized(&Point2::new(u, v));
-    (w_m_c * Point3::new(n.x * z, n.y * z, z)).coords
+    median_depth_of(&frame.depth, frame.width, frame.height, b, core)
 }
 
 /// The horizontal unit direction from `p` towards the robot base, turned by `azimuth` about z.
@@ -477,10 +403,8 @@ fn draw_box(rgb: &mut [u8], w: usize, h: usize, b: &[f64; 4], colour: [u8; 3]) {
 struct PhaseState {
     phase: Phase,
     goal: Option<JointVec>,
-    servo_start: f64,
     track_start: Option<f64>,
     below: u32,
-    e1_at_start: Option<vservo_robot::math::Twist>,
 }
 
 /// Runs one closed loop (module doc). `baselines` supplies the fitted classical predictors
@@ -550,7 +474,6 @@ pub fn run_observed(
     world.set_joints(&q_start)?;
     let hand = world.intrinsics(CameraId::Hand)?;
     let side = world.intrinsics(CameraId::Side)?;
-    let camera = Camera::pinhole(hand);
     let mut frame = RenderFrame::new(&hand);
     let mut side_frame = RenderFrame::new(&side);
     let target_id = OBJECT_ID0 + target as u16;
@@ -589,7 +512,7 @@ pub fn run_observed(
 
     // The predictor.
     let fitted;
-    let mut predictor: Option<Box<dyn Predictor>> = match &spec.predictor {
+    let predictor: Option<Box<dyn Predictor>> = match &spec.predictor {
         PredictorChoice::None | PredictorChoice::Hold => None,
         PredictorChoice::Model(dir) => Some(Box::new(crate::predictor::ModelPredictor::load(dir)?)),
         other => {
@@ -603,25 +526,18 @@ pub fn run_observed(
             b.predictor(other)?
         }
     };
-    let units = sc.units();
-
-    // The desired view.
+    // The desired view, and the law.
     let desired = teach(&mut world, target, sc, &ik, &mut frame)?;
     world.set_joints(&q_start)?;
-    let desired_corners = box_corners(&desired.box_px);
-    let desired_bb = BoundingBox::from_pixels(&camera, desired.box_px, desired.z)?;
-    let desired_feature = match sc.control.features {
-        BoxFeatures::Corners => Feature::BoxCorners(desired_bb),
-        BoxFeatures::Compact => Feature::BoxCompact(desired_bb),
-    };
-    let task = Task::new(vec![desired_feature], sc.control.law)?;
-    let mut ws = task.workspace();
-    let controller = ArmController::new(
+    let mut servo = BoxServo::new(
         chain.clone(),
-        ArmConfig {
-            dt: control_dt,
-            ..sc.control.arm
-        },
+        hand,
+        desired,
+        &sc.control,
+        control_dt,
+        predictor,
+        spec.predictor.compensates(),
+        sc.units(),
     )?;
     let integrator = JointIntegrator::new(&chain, dt_phys)?;
 
@@ -633,16 +549,12 @@ pub fn run_observed(
     let mut st = PhaseState {
         phase: Phase::Retract,
         goal: Some(JointVec::from(sc.phases.view_q)),
-        servo_start: 0.0,
         track_start: None,
         below: 0,
-        e1_at_start: None,
     };
     let mut trace = Trace::default();
     let mut events: Vec<Event> = vec![Event::new(0.0, "phase", "retract")];
-    let mut pending: std::collections::VecDeque<Measurement> = Default::default();
-    let mut latest: Option<Measurement> = None;
-    let mut history: Vec<(f64, [f64; 3])> = Vec::new();
+    let mut pending: std::collections::VecDeque<(f64, Measurement)> = Default::default();
     let mut frames_since_detection: u32 = 0;
     let mut last_z = desired.z;
     let mut prev_box: Option<[f64; 4]> = None;
@@ -702,11 +614,6 @@ pub fn run_observed(
                 frames_since_detection = 0;
                 prev_box = Some(d.box_px);
                 let b = d.box_px;
-                let (w, h) = (f64::from(hand.width_px), f64::from(hand.height_px));
-                let truncated = b[0] <= 0.5 || b[1] <= 0.5 || b[2] >= w - 0.5 || b[3] >= h - 0.5;
-                if servoing && truncated {
-                    counters.truncated_frames += 1;
-                }
                 let z = match median_depth(&frame, &b, sc.detection.depth_core) {
                     Some(z) => {
                         last_z = z;
@@ -724,18 +631,12 @@ pub fn run_observed(
                         last_z
                     }
                 };
-                let c = d.centre();
-                let p = back_project(&hand, &w_m_c, c[0], c[1], z);
-                estimated = Some([p.x, p.y, p.z]);
-                pending.push_back(Measurement {
-                    t,
-                    available: t + latency - 1e-9,
-                    box_px: b,
-                    z,
-                    w_m_c,
-                    p: [p.x, p.y, p.z],
-                    truncated,
-                });
+                let m = Measurement::new(&hand, t, b, z, w_m_c);
+                if servoing && m.truncated {
+                    counters.truncated_frames += 1;
+                }
+                estimated = Some(m.p);
+                pending.push_back((t + latency - 1e-9, m));
             } else {
                 frames_since_detection = frames_since_detection.saturating_add(1);
                 if servoing {
@@ -743,7 +644,7 @@ pub fn run_observed(
                 }
             }
             times.features.add(t2.elapsed());
-            let error_px = true_box.map(|b| corner_rms(&box_corners(&b), &desired_corners));
+            let error_px = true_box.map(|b| corner_rms(&box_corners(&b), servo.desired_corners()));
             if servoing && true_box.is_none() {
                 counters.frames_lost += 1;
             }
@@ -785,16 +686,13 @@ pub fn run_observed(
             progress(t, sc.seconds);
         }
         // Measurements reaching the law.
-        while pending.front().is_some_and(|m| m.available <= t) {
-            if let Some(m) = pending.pop_front() {
-                if !m.truncated {
-                    history.push((m.t, m.p));
-                }
-                latest = Some(m);
+        while pending
+            .front()
+            .is_some_and(|(available, _)| *available <= t)
+        {
+            if let Some((_, m)) = pending.pop_front() {
+                servo.push(m);
             }
-        }
-        if history.len() > 400 {
-            history.drain(..history.len() - 300);
         }
         // 2. Control.
         if tick.is_multiple_of(ticks_control) {
@@ -827,12 +725,9 @@ pub fn run_observed(
                             st.phase = next;
                             st.goal = None;
                             if next == Phase::Servo {
-                                st.servo_start = t;
-                                st.e1_at_start = None;
                                 st.below = 0;
                                 pending.clear();
-                                latest = None;
-                                history.clear();
+                                servo.start_servo(t);
                             }
                             events.push(Event::new(t, "phase", next.name()));
                         }
@@ -894,8 +789,8 @@ pub fn run_observed(
                     }
                 }
                 Phase::Servo | Phase::Track => {
-                    let lost =
-                        frames_since_detection > sc.phases.lost_hold_frames || latest.is_none();
+                    let lost = frames_since_detection > sc.phases.lost_hold_frames
+                        || servo.latest().is_none();
                     if frames_since_detection > sc.phases.lost_search_frames {
                         events.push(Event::new(
                             t,
@@ -909,172 +804,63 @@ pub fn run_observed(
                         if frames_since_detection == sc.phases.lost_hold_frames + 1 {
                             events.push(Event::new(t, "hold", "no detection: holding still"));
                         }
-                    } else if let Some(m) = latest {
-                        let tp = Instant::now();
-                        // Latency compensation and feed-forward.
-                        let mut velocity = None;
-                        let mut displacement = [0.0; 3];
-                        if spec.predictor.compensates()
-                            && st.phase == Phase::Track
-                            && let Some(p) = predictor.as_mut()
-                        {
-                            match MotionEstimate::from_history(p.as_mut(), &history, units) {
-                                Ok(Some(est)) => {
-                                    let now = est.position(t);
-                                    let then = est.position(m.t);
-                                    displacement = [0, 1, 2].map(|i| now[i] - then[i]);
-                                    velocity = Some(est.velocity(t));
-                                    rec.predicted_target = Some(now);
-                                }
-                                Ok(None) => {}
-                                Err(e) => {
-                                    counters.predictor_errors += 1;
-                                    if counters.predictor_errors == 1 {
-                                        events.push(Event::new(t, "predictor", &e.to_string()));
-                                    }
-                                }
+                    } else if let Some(step) =
+                        servo.step(t, &q, st.phase == Phase::Track, &mut times)?
+                    {
+                        if let Some(e) = &step.predictor_error {
+                            counters.predictor_errors += 1;
+                            if counters.predictor_errors == 1 {
+                                events.push(Event::new(t, "predictor", e));
                             }
                         }
-                        times.predict.add(tp.elapsed());
-                        rec.measurement_age = Some(t - m.t);
-                        let tf = Instant::now();
-                        let w_m_c_now = chain.fk_frame(&q, Frame::Camera);
-                        let corners_px: [[f64; 2]; 4];
-                        let bb = if spec.predictor.compensates() {
-                            let c_m_w = w_m_c_now.inverse();
-                            let mut pts = [PointFeature::try_new(0.0, 0.0, 1.0)?; 4];
-                            let mut px = [[0.0; 2]; 4];
-                            let mut ok = true;
-                            for (k, c) in box_corners(&m.box_px).iter().enumerate() {
-                                let w = back_project(&hand, &m.w_m_c, c[0], c[1], m.z)
-                                    + Vec3::from(displacement);
-                                let cp = c_m_w * Point3::from(w);
-                                match PointFeature::from_camera_point(&cp.coords) {
-                                    Ok(f) => {
-                                        pts[k] = f;
-                                        let pp =
-                                            hand.normalized_to_pixel(&Point2::new(f.x(), f.y()));
-                                        px[k] = [pp.x, pp.y];
-                                    }
-                                    Err(_) => ok = false,
-                                }
-                            }
-                            corners_px = px;
-                            if ok {
-                                BoundingBox::from_points(pts).ok()
-                            } else {
-                                None
-                            }
-                        } else {
-                            corners_px = box_corners(&m.box_px);
-                            BoundingBox::from_pixels(&camera, m.box_px, m.z).ok()
-                        };
-                        rec.corners_px = Some(corners_px);
-                        let measured = corner_rms(&corners_px, &desired_corners);
-                        rec.measured_error_px = Some(measured);
-                        times.features.add(tf.elapsed());
-                        match bb {
-                            None => {
+                        rec.predicted_target = step.predicted_target;
+                        rec.measurement_age = Some(step.measurement_age);
+                        rec.corners_px = Some(step.corners_px);
+                        rec.measured_error_px = Some(step.error_px);
+                        match &step.hold {
+                            Some(Hold::DegenerateBox) => {
                                 counters.law_errors += 1;
                                 events.push(Event::new(t, "features", "degenerate box: holding"));
                             }
-                            Some(bb) => {
-                                let feature = match sc.control.features {
-                                    BoxFeatures::Corners => Feature::BoxCorners(bb),
-                                    BoxFeatures::Compact => Feature::BoxCompact(bb),
-                                };
-                                let de_dt: Option<Vec<f64>> =
-                                    match (sc.control.feed_forward, velocity) {
-                                        (true, Some(v)) => {
-                                            let c_v = w_m_c_now.rotation.inverse() * Vec3::from(v);
-                                            let l: nalgebra::DMatrix<f64> =
-                                                match sc.control.features {
-                                                    BoxFeatures::Corners => {
-                                                        nalgebra::DMatrix::from_column_slice(
-                                                            8,
-                                                            6,
-                                                            bb.corners_interaction().as_slice(),
-                                                        )
-                                                    }
-                                                    BoxFeatures::Compact => {
-                                                        nalgebra::DMatrix::from_column_slice(
-                                                            4,
-                                                            6,
-                                                            bb.compact_interaction().as_slice(),
-                                                        )
-                                                    }
-                                                };
-                                            let lv = l.columns(0, 3);
-                                            Some((lv * (-c_v)).iter().copied().collect())
-                                        }
-                                        _ => None,
-                                    };
-                                let tl = Instant::now();
-                                let out = controller.command(
-                                    &q,
-                                    &task,
-                                    std::slice::from_ref(&feature),
-                                    &LawInput {
-                                        t: t - st.servo_start,
-                                        e1_at_start: st.e1_at_start,
-                                        de_dt: de_dt.as_deref(),
-                                        c_j: None,
-                                    },
-                                    &mut ws,
-                                );
-                                times.law.add(tl.elapsed());
-                                match out {
-                                    Ok(c) => {
-                                        if st.e1_at_start.is_none() {
-                                            st.e1_at_start = Some(c.law.e1);
-                                        }
-                                        cmd = c.q_dot;
-                                        rec.camera_twist = c.camera_twist.into();
-                                        rec.lambda = Some(c.law.lambda);
-                                        if c.singularity_scale < 1.0 {
-                                            counters.singularity_scaled += 1;
-                                        }
-                                        if c.position_scale < 1.0 || c.velocity_scale < 1.0 {
-                                            counters.limit_scaled += 1;
-                                        }
-                                    }
-                                    Err(e) => {
-                                        counters.law_errors += 1;
-                                        if counters.law_errors <= 3 {
-                                            events.push(Event::new(
-                                                t,
-                                                "law",
-                                                &format!("{e}: holding"),
-                                            ));
-                                        }
-                                    }
+                            Some(Hold::Law(e)) => {
+                                counters.law_errors += 1;
+                                if counters.law_errors <= 3 {
+                                    events.push(Event::new(t, "law", &format!("{e}: holding")));
                                 }
-                                // Convergence of the servo phase.
-                                if st.phase == Phase::Servo {
-                                    if measured < sc.phases.converged_px {
-                                        st.below += 1;
-                                    } else {
-                                        st.below = 0;
-                                    }
-                                    if st.below >= sc.phases.converged_frames {
-                                        st.phase = Phase::Track;
-                                        st.track_start = Some(t);
-                                        events.push(Event::new(t, "phase", "track"));
-                                        // The predictor sees the target from here on: during
-                                        // the servo phase the camera's own large motion changes
-                                        // which surface point the box centre back-projects to.
-                                        history.clear();
-                                    } else if t - st.servo_start > sc.phases.servo_timeout
-                                        && !counters.servo_timed_out
-                                    {
-                                        counters.servo_timed_out = true;
-                                        events.push(Event::new(
-                                            t,
-                                            "timeout",
-                                            "the servo phase did not converge in time; servoing on",
-                                        ));
-                                    }
+                            }
+                            None => {
+                                cmd = step.q_dot;
+                                rec.camera_twist = step.camera_twist;
+                                rec.lambda = step.lambda;
+                                if step.singularity_scaled {
+                                    counters.singularity_scaled += 1;
                                 }
+                                if step.limit_scaled {
+                                    counters.limit_scaled += 1;
+                                }
+                            }
+                        }
+                        // Convergence of the servo phase.
+                        if st.phase == Phase::Servo && step.hold != Some(Hold::DegenerateBox) {
+                            if step.error_px < sc.phases.converged_px {
+                                st.below += 1;
+                            } else {
+                                st.below = 0;
+                            }
+                            if st.below >= sc.phases.converged_frames {
+                                st.phase = Phase::Track;
+                                st.track_start = Some(t);
+                                events.push(Event::new(t, "phase", "track"));
+                                servo.start_track();
+                            } else if t - servo.servo_start() > sc.phases.servo_timeout
+                                && !counters.servo_timed_out
+                            {
+                                counters.servo_timed_out = true;
+                                events.push(Event::new(
+                                    t,
+                                    "timeout",
+                                    "the servo phase did not converge in time; servoing on",
+                                ));
                             }
                         }
                     }
@@ -1121,7 +907,7 @@ pub fn run_observed(
         st.track_start,
         wall,
         detector.name(),
-        predictor.as_ref().map(|p| p.name()),
+        servo.predictor_name(),
     );
     Ok(RunOutput {
         report,
@@ -1136,13 +922,7 @@ pub fn run_observed(
 mod tests {
     #![allow(clippy::unwrap_used)]
     use super::*;
-
-    #[test]
-    fn corner_rms_of_a_shifted_box() {
-        let a = box_corners(&[0.0, 0.0, 10.0, 10.0]);
-        let b = box_corners(&[3.0, 4.0, 13.0, 14.0]);
-        assert!((corner_rms(&a, &b) - 5.0).abs() < 1e-12);
-    }
+    use vservo_vision::Intrinsics;
 
     #[test]
     fn median_depth_ignores_holes() {

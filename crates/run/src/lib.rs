@@ -9,6 +9,8 @@
 //! planner ([`target`]); neither `sim` nor `servo` knows the other: [`closed_loop`] joins them.
 //!
 //! - [`scenario`]: the TOML scenario (presets `static`, `moving`, `moving-fast`);
+//! - [`box_servo`]: the law's half of the loop, measured boxes in, joint velocities out (also
+//!   what `vservo-ros` runs against a robot over ROS 2);
 //! - [`closed_loop`]: clocks, phases, latency, faults ([`closed_loop::run`]);
 //! - [`report`]: `report.json`; [`figures`]: the PNG plots and the animation;
 //! - [`suite`]: the benchmark matrix, sharded and merged;
@@ -17,6 +19,7 @@
 //! Conventions: SI units, world frame = robot base frame, poses `a_m_b`, pixels in continuous
 //! coordinates (pixel `(i, j)` spans `[i, i+1) × [j, j+1)`).
 
+pub mod box_servo;
 pub mod closed_loop;
 pub mod detector;
 pub mod error;
@@ -29,6 +32,7 @@ pub mod scenario;
 pub mod suite;
 pub mod target;
 
+pub use box_servo::{BoxServo, DesiredView, Measurement, ServoStep};
 pub use closed_loop::{DetectorChoice, RunOutput, RunSpec, run, run_observed};
 pub use detector::{Detection, Detector, Observation, OracleDetector};
 pub use error::{Error, Result};

@@ -1,0 +1,485 @@
+//! The law's half of the loop: measured target boxes in, joint velocities out.
+//!
+//! [`BoxServo`] is what runs on the controller whatever the world is: the embedded simulator
+//! ([`crate::closed_loop`]) or a robot reached over ROS 2 (`vservo-ros`'s servo node). It keeps
+//! the latest [`Measurement`] of the target and the history of its back-projected positions, and
+//! each control step turns them into a command:
+//!
+//! - without a predictor the box is used as measured, `s = s(box, Z)`;
+//! - with one, the box's corners, back-projected at `Z` in the capture pose `w_m_c`, are moved by
+//!   the predicted target motion `p̂(t) − p̂(t_capture)` (zero while `track` is false, i.e. in the
+//!   servo phase, and for `hold`) and projected into the current camera pose `w_m_c(q)`: latency
+//!   compensation; the predicted velocity `v̂` gives the feed-forward `∂e/∂t = L_v (−ᶜR_w v̂)`;
+//! - the IBVS law `q̇ = −λ J⁺ e − J⁺ ∂e/∂t`, `J = L̂ c_J(q)` (`vservo_servo::arm::ArmController`,
+//!   with its singularity and joint-limit stages).
+//!
+//! Boxes are `[u0, v0, u1, v1]` in continuous pixel coordinates (pixel `(i, j)` spans
+//! `[i, i+1) × [j, j+1)`), depths in metres along the optical axis, poses `a_m_b`, the world
+//! frame the robot's base frame, times in seconds.
+
+use crate::error::Result;
+use crate::predictor::{MotionEstimate, Predictor, PredictorUnits};
+use crate::report::StageTimes;
+use crate::scenario::{BoxFeatures, ControlConfig};
+use nalgebra::{Point2, Point3};
+use serde::Serialize;
+use std::time::Instant;
+use vservo_robot::math::{JointVec, Pose, Twist, Vec3};
+use vservo_robot::{Chain, Frame};
+use vservo_servo::arm::{ArmConfig, ArmController};
+use vservo_servo::features::{BoundingBox, Feature, PointFeature};
+use vservo_servo::task::{LawInput, Task, Workspace};
+use vservo_vision::{Camera, Intrinsics};
+
+/// The desired view of the target: `s*`.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct DesiredView {
+    /// Desired box (px).
+    pub box_px: [f64; 4],
+    /// Its depth (m).
+    pub z: f64,
+    /// The configuration it was taught at (rad); zeros when it was not taught on the arm.
+    pub q: [f64; 6],
+}
+
+/// One measurement of the target: a detected box with its depth, in the camera pose of its
+/// capture.
+#[derive(Debug, Clone, Copy)]
+pub struct Measurement {
+    /// Capture time (s).
+    pub t: f64,
+    /// The box (px).
+    pub box_px: [f64; 4],
+    /// Depth of the target (m).
+    pub z: f64,
+    /// Camera pose at capture.
+    pub w_m_c: Pose,
+    /// The box centre back-projected at `z` (m, world).
+    pub p: [f64; 3],
+    /// The box touches the image border: its centre and size are biased, so its position
+    /// estimate is kept out of the predictor's history (the law still uses the box).
+    pub truncated: bool,
+}
+
+impl Measurement {
+    /// The measurement of `box_px` at depth `z` seen at time `t` from `w_m_c` by a camera of
+    /// intrinsics `intr`; `truncated` when the box lies within half a pixel of the border.
+    #[must_use]
+    pub fn new(intr: &Intrinsics, t: f64, box_px: [f64; 4], z: f64, w_m_c: Pose) -> Self {
+        let b = box_px;
+        let (w, h) = (f64::from(intr.width_px), f64::from(intr.height_px));
+        let truncated = b[0] <= 0.5 || b[1] <= 0.5 || b[2] >= w - 0.5 || b[3] >= h - 0.5;
+        let c = [(b[0] + b[2]) / 2.0, (b[1] + b[3]) / 2.0];
+        let p = back_project(intr, &w_m_c, c[0], c[1], z);
+        Self {
+            t,
+            box_px,
+            z,
+            w_m_c,
+            p: [p.x, p.y, p.z],
+            truncated,
+        }
+    }
+}
+
+/// The point at depth `z` on the ray of pixel `(u, v)`, in the world (`w_m_c` the camera pose).
+#[must_use]
+pub fn back_project(intr: &Intrinsics, w_m_c: &Pose, u: f64, v: f64, z: f64) -> Vec3 {
+    let n = intr.pixel_to_normalized(&Point2::new(u, v));
+    (w_m_c * Point3::new(n.x * z, n.y * z, z)).coords
+}
+
+/// Corners `(u0,v0) (u1,v0) (u1,v1) (u0,v1)` of a box.
+#[must_use]
+pub fn box_corners(b: &[f64; 4]) -> [[f64; 2]; 4] {
+    [[b[0], b[1]], [b[2], b[1]], [b[2], b[3]], [b[0], b[3]]]
+}
+
+/// RMS over the four corners of the corner distance (px).
+#[must_use]
+pub fn corner_rms(a: &[[f64; 2]; 4], b: &[[f64; 2]; 4]) -> f64 {
+    let s: f64 = a
+        .iter()
+        .zip(b)
+        .map(|(p, q)| (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2))
+        .sum();
+    (s / 4.0).sqrt()
+}
+
+/// Median (m) of the finite, positive values of a row-major `width`-wide depth image in the
+/// centred `core` fraction of `b`.
+#[must_use]
+pub fn median_depth_of(
+    depth: &[f32],
+    width: usize,
+    height: usize,
+    b: &[f64; 4],
+    core: f64,
+) -> Option<f64> {
+    let (cu, cv) = ((b[0] + b[2]) / 2.0, (b[1] + b[3]) / 2.0);
+    let (hw, hh) = ((b[2] - b[0]) * core / 2.0, (b[3] - b[1]) * core / 2.0);
+    let clampi = |x: f64, n: usize| (x.max(0.0) as usize).min(n);
+    let (x0, x1) = (
+        clampi((cu - hw).floor(), width),
+        clampi((cu + hw).ceil(), width),
+    );
+    let (y0, y1) = (
+        clampi((cv - hh).floor(), height),
+        clampi((cv + hh).ceil(), height),
+    );
+    let mut d: Vec<f32> = Vec::new();
+    for y in y0..y1 {
+        for x in x0..x1 {
+            if let Some(&z) = depth.get(y * width + x)
+                && z.is_finite()
+                && z > 0.0
+            {
+                d.push(z);
+            }
+        }
+    }
+    if d.is_empty() {
+        return None;
+    }
+    let k = d.len() / 2;
+    d.select_nth_unstable_by(k, f32::total_cmp);
+    Some(f64::from(d[k]))
+}
+
+/// What one control step of a [`BoxServo`] decided.
+#[derive(Debug, Clone)]
+pub struct ServoStep {
+    /// Joint velocities to command (rad/s); zero when holding.
+    pub q_dot: JointVec,
+    /// The camera twist of the command, `c_J q̇` (m/s, rad/s).
+    pub camera_twist: [f64; 6],
+    /// The corners the law used (px).
+    pub corners_px: [[f64; 2]; 4],
+    /// Their RMS corner error against the desired box (px).
+    pub error_px: f64,
+    /// The feature error `s − s*` the law used (normalised coordinates); empty when holding.
+    pub feature_error: Vec<f64>,
+    /// Gain λ (1/s), when the law ran.
+    pub lambda: Option<f64>,
+    /// Predicted target position now (m, world), when a predictor ran.
+    pub predicted_target: Option<[f64; 3]>,
+    /// Age of the measurement used (s).
+    pub measurement_age: f64,
+    /// The singularity stage scaled the command down.
+    pub singularity_scaled: bool,
+    /// The joint position or velocity limits scaled the command down.
+    pub limit_scaled: bool,
+    /// Why the step holds instead of commanding (`q_dot` is then zero).
+    pub hold: Option<Hold>,
+    /// The predictor failed (the step went on without it).
+    pub predictor_error: Option<String>,
+}
+
+/// Why a [`ServoStep`] holds.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Hold {
+    /// The (displaced) box is degenerate: a corner behind the camera or a zero-area box.
+    DegenerateBox,
+    /// The law or the arm's stages refused (the message says why).
+    Law(String),
+}
+
+/// The servo controller of the loop (module doc).
+pub struct BoxServo {
+    chain: Chain,
+    intrinsics: Intrinsics,
+    camera: Camera,
+    desired: DesiredView,
+    desired_corners: [[f64; 2]; 4],
+    features: BoxFeatures,
+    feed_forward: bool,
+    task: Task,
+    ws: Workspace,
+    controller: ArmController,
+    predictor: Option<Box<dyn Predictor>>,
+    compensates: bool,
+    units: PredictorUnits,
+    history: Vec<(f64, [f64; 3])>,
+    latest: Option<Measurement>,
+    servo_start: f64,
+    e1_at_start: Option<Twist>,
+}
+
+impl BoxServo {
+    /// A controller servoing the hand camera of `chain` (intrinsics `intrinsics`) onto
+    /// `desired`, at control period `control_dt` (s). `compensates`: move the measurement to the
+    /// present (every predictor choice but `none`); `predictor`: the motion predictor, if any.
+    pub fn new(
+        chain: Chain,
+        intrinsics: Intrinsics,
+        desired: DesiredView,
+        control: &ControlConfig,
+        control_dt: f64,
+        predictor: Option<Box<dyn Predictor>>,
+        compensates: bool,
+        units: PredictorUnits,
+    ) -> Result<Self> {
+        let camera = Camera::pinhole(intrinsics);
+        let desired_bb = BoundingBox::from_pixels(&camera, desired.box_px, desired.z)?;
+        let desired_feature = match control.features {
+            BoxFeatures::Corners => Feature::BoxCorners(desired_bb),
+            BoxFeatures::Compact => Feature::BoxCompact(desired_bb),
+        };
+        let task = Task::new(vec![desired_feature], control.law)?;
+        let ws = task.workspace();
+        let controller = ArmController::new(
+            chain.clone(),
+            ArmConfig {
+                dt: control_dt,
+                ..control.arm
+            },
+        )?;
+        Ok(Self {
+            chain,
+            intrinsics,
+            camera,
+            desired,
+            desired_corners: box_corners(&desired.box_px),
+            features: control.features,
+            feed_forward: control.feed_forward,
+            task,
+            ws,
+            controller,
+            predictor,
+            compensates,
+            units,
+            history: Vec::new(),
+            latest: None,
+            servo_start: 0.0,
+            e1_at_start: None,
+        })
+    }
+
+    /// The desired view.
+    #[must_use]
+    pub fn desired(&self) -> &DesiredView {
+        &self.desired
+    }
+
+    /// The desired box's corners (px).
+    #[must_use]
+    pub fn desired_corners(&self) -> &[[f64; 2]; 4] {
+        &self.desired_corners
+    }
+
+    /// The predictor's name, if there is one.
+    #[must_use]
+    pub fn predictor_name(&self) -> Option<String> {
+        self.predictor.as_ref().map(|p| p.name())
+    }
+
+    /// Starts (or restarts) the servo phase at time `t`: forgets the measurements, and the
+    /// adaptive gain's reference error.
+    pub fn start_servo(&mut self, t: f64) {
+        self.servo_start = t;
+        self.e1_at_start = None;
+        self.latest = None;
+        self.history.clear();
+    }
+
+    /// When the servo phase started (s).
+    #[must_use]
+    pub fn servo_start(&self) -> f64 {
+        self.servo_start
+    }
+
+    /// Starts the track phase: the predictor sees the target from here on (during the servo
+    /// phase the camera's own large motion changes which surface point the box centre
+    /// back-projects to).
+    pub fn start_track(&mut self) {
+        self.history.clear();
+    }
+
+    /// A measurement reaches the law.
+    pub fn push(&mut self, m: Measurement) {
+        if !m.truncated {
+            self.history.push((m.t, m.p));
+            if self.history.len() > 400 {
+                self.history.drain(..self.history.len() - 300);
+            }
+        }
+        self.latest = Some(m);
+    }
+
+    /// The latest measurement, if any since the servo phase started.
+    #[must_use]
+    pub fn latest(&self) -> Option<&Measurement> {
+        self.latest.as_ref()
+    }
+
+    /// One control step at time `t` with the arm at `q`; `track`: the target may move (the
+    /// predictor runs). `None` without a measurement. Stage times are added to `times`.
+    pub fn step(
+        &mut self,
+        t: f64,
+        q: &JointVec,
+        track: bool,
+        times: &mut StageTimes,
+    ) -> Result<Option<ServoStep>> {
+        let Some(m) = self.latest else {
+            return Ok(None);
+        };
+        let tp = Instant::now();
+        // Latency compensation and feed-forward.
+        let mut velocity = None;
+        let mut displacement = [0.0; 3];
+        let mut predicted_target = None;
+        let mut predictor_error = None;
+        if self.compensates
+            && track
+            && let Some(p) = self.predictor.as_mut()
+        {
+            match MotionEstimate::from_history(p.as_mut(), &self.history, self.units) {
+                Ok(Some(est)) => {
+                    let now = est.position(t);
+                    let then = est.position(m.t);
+                    displacement = [0, 1, 2].map(|i| now[i] - then[i]);
+                    velocity = Some(est.velocity(t));
+                    predicted_target = Some(now);
+                }
+                Ok(None) => {}
+                Err(e) => predictor_error = Some(e.to_string()),
+            }
+        }
+        times.predict.add(tp.elapsed());
+        let tf = Instant::now();
+        let w_m_c_now = self.chain.fk_frame(q, Frame::Camera);
+        let corners_px: [[f64; 2]; 4];
+        let bb = if self.compensates {
+            let c_m_w = w_m_c_now.inverse();
+            let mut pts = [PointFeature::try_new(0.0, 0.0, 1.0)?; 4];
+            let mut px = [[0.0; 2]; 4];
+            let mut ok = true;
+            for (k, c) in box_corners(&m.box_px).iter().enumerate() {
+                let w = back_project(&self.intrinsics, &m.w_m_c, c[0], c[1], m.z)
+                    + Vec3::from(displacement);
+                let cp = c_m_w * Point3::from(w);
+                match PointFeature::from_camera_point(&cp.coords) {
+                    Ok(f) => {
+                        pts[k] = f;
+                        let pp = self
+                            .intrinsics
+                            .normalized_to_pixel(&Point2::new(f.x(), f.y()));
+                        px[k] = [pp.x, pp.y];
+                    }
+                    Err(_) => ok = false,
+                }
+            }
+            corners_px = px;
+            if ok {
+                BoundingBox::from_points(pts).ok()
+            } else {
+                None
+            }
+        } else {
+            corners_px = box_corners(&m.box_px);
+            BoundingBox::from_pixels(&self.camera, m.box_px, m.z).ok()
+        };
+        let error_px = corner_rms(&corners_px, &self.desired_corners);
+        times.features.add(tf.elapsed());
+        let mut out = ServoStep {
+            q_dot: JointVec::zeros(),
+            camera_twist: [0.0; 6],
+            corners_px,
+            error_px,
+            feature_error: Vec::new(),
+            lambda: None,
+            predicted_target,
+            measurement_age: t - m.t,
+            singularity_scaled: false,
+            limit_scaled: false,
+            hold: None,
+            predictor_error,
+        };
+        let Some(bb) = bb else {
+            out.hold = Some(Hold::DegenerateBox);
+            return Ok(Some(out));
+        };
+        let feature = match self.features {
+            BoxFeatures::Corners => Feature::BoxCorners(bb),
+            BoxFeatures::Compact => Feature::BoxCompact(bb),
+        };
+        let de_dt: Option<Vec<f64>> = match (self.feed_forward, velocity) {
+            (true, Some(v)) => {
+                let c_v = w_m_c_now.rotation.inverse() * Vec3::from(v);
+                let l: nalgebra::DMatrix<f64> = match self.features {
+                    BoxFeatures::Corners => nalgebra::DMatrix::from_column_slice(
+                        8,
+                        6,
+                        bb.corners_interaction().as_slice(),
+                    ),
+                    BoxFeatures::Compact => nalgebra::DMatrix::from_column_slice(
+                        4,
+                        6,
+                        bb.compact_interaction().as_slice(),
+                    ),
+                };
+                let lv = l.columns(0, 3);
+                Some((lv * (-c_v)).iter().copied().collect())
+            }
+            _ => None,
+        };
+        let tl = Instant::now();
+        let cmd = self.controller.command(
+            q,
+            &self.task,
+            std::slice::from_ref(&feature),
+            &LawInput {
+                t: t - self.servo_start,
+                e1_at_start: self.e1_at_start,
+                de_dt: de_dt.as_deref(),
+                c_j: None,
+            },
+            &mut self.ws,
+        );
+        times.law.add(tl.elapsed());
+        match cmd {
+            Ok(c) => {
+                if self.e1_at_start.is_none() {
+                    self.e1_at_start = Some(c.law.e1);
+                }
+                out.q_dot = c.q_dot;
+                out.camera_twist = c.camera_twist.into();
+                out.lambda = Some(c.law.lambda);
+                out.feature_error = self.ws.error().to_vec();
+                out.singularity_scaled = c.singularity_scale < 1.0;
+                out.limit_scaled = c.position_scale < 1.0 || c.velocity_scale < 1.0;
+            }
+            Err(e) => out.hold = Some(Hold::Law(e.to_string())),
+        }
+        Ok(Some(out))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    #[test]
+    fn corner_rms_of_a_shifted_box() {
+        let a = box_corners(&[10.0, 10.0, 20.0, 30.0]);
+        let b = box_corners(&[13.0, 14.0, 23.0, 34.0]);
+        assert!((corner_rms(&a, &b) - 5.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn median_depth_ignores_holes_and_short_buffers() {
+        let (w, h) = (4, 4);
+        let mut d = vec![f32::NAN; w * h];
+        d[5] = 2.0;
+        d[6] = 3.0;
+        d[9] = 4.0;
+        let z = median_depth_of(&d, w, h, &[0.0, 0.0, 4.0, 4.0], 1.0).unwrap();
+        assert_eq!(z, 3.0);
+        assert_eq!(
+            median_depth_of(&d[..3], w, h, &[0.0, 0.0, 4.0, 4.0], 1.0),
+            None
+        );
+    }
+}
