@@ -250,6 +250,69 @@ pub fn image_to_rgb(img: &Image) -> Result<(usize, usize, Vec<u8>)> {
     Ok((w, h, rgb))
 }
 
+/// Metric depth (m) of a `32FC1` (metres) or `16UC1` (millimetres, 0 = no return) depth
+/// image, as `(width, height, depth)`; pixels without a return are NaN.
+pub fn image_to_depth(img: &Image) -> Result<(usize, usize, Vec<f32>)> {
+    let bad = |reason: String| Error::BadMessage {
+        type_name: "sensor_msgs/msg/Image",
+        reason,
+    };
+    let bytes = match img.encoding.as_str() {
+        "32FC1" => 4,
+        "16UC1" | "mono16" => 2,
+        e => {
+            return Err(bad(format!(
+                "encoding `{e}` is not a depth encoding vservo reads (32FC1 in m, 16UC1 in mm)"
+            )));
+        }
+    };
+    let (w, h, step) = (img.width as usize, img.height as usize, img.step as usize);
+    if w == 0 || h == 0 {
+        return Err(bad(format!("empty depth image {w}×{h}")));
+    }
+    if step < w * bytes || img.data.len() < step * (h - 1) + w * bytes {
+        return Err(bad(format!(
+            "{w}×{h} {} image with step {step} needs {} bytes, has {}",
+            img.encoding,
+            step * h,
+            img.data.len()
+        )));
+    }
+    let big = img.is_bigendian != 0;
+    let mut depth = Vec::with_capacity(w * h);
+    for row in 0..h {
+        let line = &img.data[row * step..row * step + w * bytes];
+        for px in line.chunks_exact(bytes) {
+            let z = if bytes == 4 {
+                let b = [px[0], px[1], px[2], px[3]];
+                if big {
+                    f32::from_be_bytes(b)
+                } else {
+                    f32::from_le_bytes(b)
+                }
+            } else {
+                let b = [px[0], px[1]];
+                let mm = if big {
+                    u16::from_be_bytes(b)
+                } else {
+                    u16::from_le_bytes(b)
+                };
+                if mm == 0 {
+                    f32::NAN
+                } else {
+                    f32::from(mm) / 1000.0
+                }
+            };
+            depth.push(if z.is_finite() && z > 0.0 {
+                z
+            } else {
+                f32::NAN
+            });
+        }
+    }
+    Ok((w, h, depth))
+}
+
 /// The joint state of the arm: names from the chain, positions (rad) and, when given,
 /// velocities (rad/s).
 #[must_use]
@@ -345,6 +408,28 @@ pub fn detection(header: Header, class: &str, score: f64, bbox: [usize; 4]) -> D
         },
         id: String::new(),
     }
+}
+
+/// Class, score and box `[u0, v0, u1, v1]` (vservo's continuous pixel coordinates) of the
+/// best hypothesis of a detection (the inverse of [`detection`]); `None` without hypotheses.
+#[must_use]
+pub fn detection_box(d: &Detection2D) -> Option<(String, f64, [f64; 4])> {
+    let best = d
+        .results
+        .iter()
+        .max_by(|a, b| a.hypothesis.score.total_cmp(&b.hypothesis.score))?;
+    let c = &d.bbox.center.position;
+    let (hx, hy) = (d.bbox.size_x / 2.0, d.bbox.size_y / 2.0);
+    Some((
+        best.hypothesis.class_id.clone(),
+        best.hypothesis.score,
+        [
+            c.x - hx - PIXEL_SHIFT,
+            c.y - hy - PIXEL_SHIFT,
+            c.x + hx - PIXEL_SHIFT,
+            c.y + hy - PIXEL_SHIFT,
+        ],
+    ))
 }
 
 /// A `Detection2DArray` of detections in the same header.
@@ -471,5 +556,44 @@ mod tests {
         let d = detection(Header::default(), "bottle", 0.9, [10, 20, 19, 29]);
         assert_eq!(d.bbox.center.position, Point2D { x: 14.5, y: 24.5 });
         assert_eq!((d.bbox.size_x, d.bbox.size_y), (10.0, 10.0));
+        let (class, score, b) = detection_box(&d).unwrap();
+        assert_eq!((class.as_str(), score), ("bottle", 0.9));
+        assert_eq!(b, [10.0, 20.0, 20.0, 30.0], "columns 10…19 span [10, 20)");
+        let empty = Detection2D {
+            results: Vec::new(),
+            ..d
+        };
+        assert!(detection_box(&empty).is_none());
+    }
+
+    #[test]
+    fn depth_images_in_metres_and_millimetres() {
+        let d = depth_image(Header::default(), 2, 1, &[1.5, f32::INFINITY]).unwrap();
+        let (w, h, z) = image_to_depth(&d).unwrap();
+        assert_eq!((w, h, z[0]), (2, 1, 1.5));
+        assert!(z[1].is_nan(), "no return is NaN");
+        let mm = Image {
+            encoding: "16UC1".into(),
+            step: 4,
+            data: [1234u16.to_le_bytes(), 0u16.to_le_bytes()].concat(),
+            ..d.clone()
+        };
+        let (_, _, z) = image_to_depth(&mm).unwrap();
+        assert!((z[0] - 1.234).abs() < 1e-6 && z[1].is_nan());
+        let rgb = Image {
+            encoding: "rgb8".into(),
+            ..d.clone()
+        };
+        assert!(
+            image_to_depth(&rgb)
+                .unwrap_err()
+                .to_string()
+                .contains("rgb8")
+        );
+        let short = Image {
+            data: vec![0; 5],
+            ..d
+        };
+        assert!(image_to_depth(&short).is_err());
     }
 }

@@ -82,6 +82,12 @@ pub enum Error {
     /// A camera model is invalid.
     #[error(transparent)]
     Vision(#[from] vservo_vision::Error),
+    /// The servo loop (scenario, detector, predictor, law).
+    #[error(transparent)]
+    Run(#[from] vservo_run::Error),
+    /// The robot model.
+    #[error(transparent)]
+    Robot(#[from] vservo_robot::Error),
 }
 
 /// The crate's result type.

@@ -11,7 +11,9 @@
 //! - [`convert`]: vservo's camera model, frames, images and poses as ROS messages (REP 103 and
 //!   REP 118 conventions; the half-pixel shift of the principal point is documented there);
 //! - [`record`]: a [`record::Recorder`] writing ROS 2 bags in MCAP (profile `ros2`, schemas
-//!   `ros2msg`, messages `cdr`), deterministic for a given run.
+//!   `ros2msg`, messages `cdr`), deterministic for a given run;
+//! - [`live`]: `vservo ros sim`, the embedded world as a ROS 2 robot;
+//! - [`servo_node`]: `vservo ros servo`, `vservo run`'s controller on a robot over ROS 2.
 //!
 //! Times are simulation time: zero at the start of a run, in the message stamps and the MCAP
 //! log times alike.
@@ -25,6 +27,7 @@ pub mod msg;
 pub mod node;
 pub mod record;
 pub mod run_bag;
+pub mod servo_node;
 pub mod sim;
 
 pub use error::{Error, Result};

@@ -52,7 +52,7 @@ use crate::box_servo::{BoxServo, Hold, Measurement, back_project, median_depth_o
 pub use crate::box_servo::{DesiredView, box_corners, corner_rms};
 use crate::detector::{Detection, Detector, Observation, boxes_of_ids, iou};
 use crate::error::{Error, Result};
-use crate::predictor::{FittedBaselines, Predictor, PredictorChoice};
+use crate::predictor::{FittedBaselines, PredictorChoice};
 use crate::report::{Event, Phase, Report, StageTimes};
 use crate::scenario::Scenario;
 use rand::{Rng, SeedableRng};
@@ -346,8 +346,9 @@ fn joint_move(chain: &Chain, q: &JointVec, goal: &JointVec, frac: f64) -> (Joint
 }
 
 /// Picks the target among `dets`: its class, score ≥ `threshold`, valid; the one overlapping
-/// `prev` most, else the highest score.
-fn pick<'a>(
+/// `prev` most, else the highest score. Also returns how many detections were invalid
+/// (non-finite or empty).
+pub fn pick<'a>(
     dets: &'a [Detection],
     class: &str,
     threshold: f64,
@@ -511,21 +512,7 @@ pub fn run_observed(
     };
 
     // The predictor.
-    let fitted;
-    let predictor: Option<Box<dyn Predictor>> = match &spec.predictor {
-        PredictorChoice::None | PredictorChoice::Hold => None,
-        PredictorChoice::Model(dir) => Some(Box::new(crate::predictor::ModelPredictor::load(dir)?)),
-        other => {
-            let b = match baselines {
-                Some(b) => b,
-                None => {
-                    fitted = FittedBaselines::fit(60, 10, 10)?;
-                    &fitted
-                }
-            };
-            b.predictor(other)?
-        }
-    };
+    let predictor = spec.predictor.build(baselines)?;
     // The desired view, and the law.
     let desired = teach(&mut world, target, sc, &ik, &mut frame)?;
     world.set_joints(&q_start)?;

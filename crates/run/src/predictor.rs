@@ -114,6 +114,19 @@ impl PredictorChoice {
     pub fn compensates(&self) -> bool {
         !matches!(self, Self::None)
     }
+
+    /// The predictor of this choice: `None` for `none` and `hold` (no motion is predicted), a
+    /// loaded model for a folder, a classical one from `baselines` (fitted here when `None`).
+    pub fn build(&self, baselines: Option<&FittedBaselines>) -> Result<Option<Box<dyn Predictor>>> {
+        Ok(match self {
+            Self::None | Self::Hold => None,
+            Self::Model(dir) => Some(Box::new(ModelPredictor::load(dir)?)),
+            other => match baselines {
+                Some(b) => b.predictor(other)?,
+                None => FittedBaselines::fit(60, 10, 10)?.predictor(other)?,
+            },
+        })
+    }
 }
 
 /// A classical predictor of `crates/learn` on a fixed window.

@@ -466,6 +466,17 @@ impl Scenario {
             None => Ok(SceneConfig::default()),
         }
     }
+
+    /// The PASCAL VOC class of the target object of the scene.
+    pub fn target_class(&self) -> Result<String> {
+        let scene = self.scene()?;
+        scene
+            .objects
+            .iter()
+            .find(|o| o.name == self.target.name)
+            .map(|o| o.class.name().to_owned())
+            .ok_or_else(|| crate::error::Error::NoTarget(self.target.name.clone()))
+    }
 }
 
 #[cfg(test)]

@@ -1,0 +1,103 @@
+//! The servo node against a robot over DDS: `vservo ros sim`'s world (`live::run_sim`) is the
+//! robot, `servo_node::run_servo` drives it with velocity commands from the simulator's
+//! detections, both in this process but talking only through DDS.
+//!
+//! - `servo_centres_the_target_over_dds`: from the default scene's start (the bottle ~84 px RMS
+//!   off the centred box) the node brings the box to the centre to within 1.5 px (the
+//!   simulator's boxes are whole pixels) and reaches the track phase; every command was a law command or a hold, none dropped;
+//! - `servo_holds_then_stops_without_a_robot`: with nobody publishing, the node holds (zero
+//!   commands) and stops after `stop_after` with the reason, instead of hanging.
+//!
+//! DDS discovery needs multicast: ignored by default, run by `.ci/run` inside `unshare -n` (see
+//! `dds_interop.rs`) with `VSERVO_ROS_DOMAIN` set.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::sync::atomic::AtomicBool;
+use vservo_ros::config::RosConfig;
+use vservo_ros::live::{SimSpec, run_sim};
+use vservo_ros::servo_node::{ServoSpec, run_servo};
+use vservo_run::Scenario;
+use vservo_sim::World;
+
+fn config(offset: u16) -> RosConfig {
+    let domain: u16 = std::env::var("VSERVO_ROS_DOMAIN")
+        .ok()
+        .and_then(|d| d.parse().ok())
+        .unwrap_or(42);
+    RosConfig {
+        domain_id: domain + offset,
+        ..Default::default()
+    }
+}
+
+#[test]
+#[ignore = "needs DDS multicast: run inside `unshare -n` (see .ci/run)"]
+fn servo_centres_the_target_over_dds() {
+    let cfg = config(1);
+    let stop = AtomicBool::new(false);
+    let (sim, servo) = std::thread::scope(|scope| {
+        let sim = scope.spawn(|| {
+            let spec = SimSpec {
+                config: cfg.clone(),
+                seconds: Some(12.0),
+                command_timeout: 1.0,
+                ..Default::default()
+            };
+            run_sim(
+                World::default_world(None).unwrap(),
+                &spec,
+                &stop,
+                &mut |_| {},
+            )
+            .unwrap()
+        });
+        let servo = scope.spawn(|| {
+            let mut sc = Scenario::preset("static").unwrap();
+            // The simulator's boxes are whole pixels: the last pixel comes and goes.
+            sc.phases.converged_px = 1.5;
+            let mut spec = ServoSpec::new(sc);
+            spec.config = cfg.clone();
+            spec.seconds = Some(10.0);
+            run_servo(&spec, &stop).unwrap()
+        });
+        (sim.join().unwrap(), servo.join().unwrap())
+    });
+    eprintln!(
+        "servo: {}",
+        serde_json::to_string_pretty(&servo).unwrap_or_default()
+    );
+    eprintln!("sim: {} commands, {} holds", sim.commands, sim.holds);
+    assert!(servo.stopped.is_none(), "{:?}", servo.stopped);
+    assert!(servo.commands > 100, "{} commands", servo.commands);
+    assert!(
+        servo.first_error_px.unwrap() > 50.0,
+        "starts off centre: {:?}",
+        servo.first_error_px
+    );
+    let last = servo.final_error_px.unwrap();
+    assert!(last <= 1.5, "final error {last} px");
+    assert!(servo.converged_after_s.is_some(), "reached the track phase");
+    assert_eq!(servo.dropped, 0);
+    assert_eq!(sim.bad_commands, 0);
+    assert!(
+        sim.commands >= servo.commands / 2,
+        "{} applied",
+        sim.commands
+    );
+    assert!(servo.latency_ms.count as u64 == servo.commands);
+}
+
+#[test]
+#[ignore = "needs DDS multicast: run inside `unshare -n` (see .ci/run)"]
+fn servo_holds_then_stops_without_a_robot() {
+    let mut spec = ServoSpec::new(Scenario::preset("static").unwrap());
+    spec.config = config(2);
+    spec.hold_after = 0.2;
+    spec.stop_after = 1.0;
+    let s = run_servo(&spec, &AtomicBool::new(false)).unwrap();
+    let why = s.stopped.expect("stops");
+    assert!(why.contains("no joint states"), "{why}");
+    assert!(s.holds >= 5, "{} holds", s.holds);
+    assert_eq!(s.commands, 0);
+    assert!(s.wall_seconds < 3.0, "{} s", s.wall_seconds);
+}
