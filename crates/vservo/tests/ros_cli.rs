@@ -69,3 +69,20 @@ fn config_round_trip_and_bad_input() {
     assert_eq!(o.status.code(), Some(2));
     std::fs::remove_dir_all(&d).unwrap();
 }
+
+#[test]
+fn servo_refuses_bad_choices_before_touching_dds() {
+    let o = vservo(&["ros", "servo", "--detector", "oracle"]);
+    assert_eq!(o.status.code(), Some(2));
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(e.contains("ground truth") && e.contains("topic"), "{e}");
+    let o = vservo(&["ros", "servo", "--command", "effort"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("velocity, trajectory or twist"));
+    let o = vservo(&["ros", "servo", "--desired-scale=-1"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("scale"));
+    let o = vservo(&["ros", "servo", "--joint-topic", "joints"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("absolute"));
+}

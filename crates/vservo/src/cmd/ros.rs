@@ -7,6 +7,8 @@ use std::path::PathBuf;
 use std::sync::atomic::AtomicBool;
 use vservo_ros::config::RosConfig;
 use vservo_ros::live::{SimSpec, run_sim};
+use vservo_ros::servo_node::{CommandKind, DesiredChoice, NodeDetector, ServoSpec, run_servo};
+use vservo_run::{DetectorChoice, PredictorChoice, Scenario};
 use vservo_sim::{SceneConfig, World};
 
 /// `vservo ros` subcommands.
@@ -53,11 +55,199 @@ pub enum RosCommand {
         #[arg(long)]
         print_config: bool,
     },
+    /// Servoes a robot reached over ROS 2 (Gazebo, a real arm, `vservo ros sim`): the
+    /// controller of `vservo run` on its camera and joint states.
+    ///
+    /// In: the hand camera's camera_info and depth image, /joint_states, and the colour image
+    /// (for a DETR run here) or vision_msgs/Detection2DArray from a detector node (--detector
+    /// topic; `vservo ros sim` publishes its ground truth on /vservo/detections). Out: a command
+    /// per frame (--command velocity: std_msgs/Float64MultiArray for a ros2_control forward
+    /// velocity controller; trajectory: trajectory_msgs/JointTrajectory; twist:
+    /// geometry_msgs/TwistStamped for MoveIt Servo), /vservo/feature_error and
+    /// /vservo/camera_twist. The desired view: the first detection of the target, moved to the
+    /// image centre (--desired-scale times as large), or --desired-box at --desired-depth.
+    ///
+    /// Faults hold the arm (zero command) after --hold-after seconds without joint states or a
+    /// detection of the target, and stop the node after --stop-after (exit code 2).
+    ///
+    /// Examples:
+    ///   vservo ros sim --seconds 0 &                     # the simulated robot, live
+    ///   vservo ros servo --seconds 20                    # centre its target, then track it
+    ///   vservo ros servo --detector small-detr --predictor kalman --command trajectory
+    ///   vservo ros servo --image-topic /my_cam/color/image_raw --depth-topic /my_cam/depth/image_raw --joint-topic /my_arm/joint_states
+    #[command(verbatim_doc_comment)]
+    Servo {
+        /// Scenario (preset or TOML): target class, law, thresholds, control period.
+        #[arg(long, default_value = "static")]
+        scenario: String,
+        /// Detector: topic (Detection2DArray from a detector node), small-detr, or a DETR folder
+        /// in Hugging Face layout.
+        #[arg(long, default_value = "topic")]
+        detector: String,
+        /// Predictor: none, hold, const-vel, const-acc, kalman, ridge, bilstm-kan, a model folder.
+        #[arg(long, default_value = "none")]
+        predictor: String,
+        /// Folder of the committed models (for --predictor bilstm-kan).
+        #[arg(long, default_value = "models")]
+        models: PathBuf,
+        /// Command form: velocity, trajectory or twist.
+        #[arg(long, default_value = "velocity")]
+        command: String,
+        /// Desired box size relative to the first detection (centred).
+        #[arg(long, default_value_t = 1.0)]
+        desired_scale: f64,
+        /// Desired box u0,v0,u1,v1 (px) instead of the centred first detection.
+        #[arg(long, value_delimiter = ',', num_args = 4, requires = "desired_depth")]
+        desired_box: Option<Vec<f64>>,
+        /// Depth of the desired box (m).
+        #[arg(long)]
+        desired_depth: Option<f64>,
+        /// Colour image topic; camera_info and the depth image are looked for beside it when it
+        /// ends in /image_raw (NS/camera_info, NS/depth/image_raw).
+        #[arg(long)]
+        image_topic: Option<String>,
+        /// Depth image topic (32FC1 m or 16UC1 mm).
+        #[arg(long)]
+        depth_topic: Option<String>,
+        /// Camera info topic.
+        #[arg(long)]
+        camera_info_topic: Option<String>,
+        /// Joint state topic.
+        #[arg(long)]
+        joint_topic: Option<String>,
+        /// Detection topic (for --detector topic).
+        #[arg(long)]
+        detections_topic: Option<String>,
+        /// TOML file with a [ros] section (topics, qos, domain_id).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// DDS domain id (overrides the config; ROS_DOMAIN_ID).
+        #[arg(long)]
+        domain: Option<u16>,
+        /// Wall seconds to run; 0 runs until interrupted or stopped by a fault.
+        #[arg(long, default_value_t = 30.0)]
+        seconds: f64,
+        /// Seconds without fresh input before the arm is held.
+        #[arg(long, default_value_t = 0.5)]
+        hold_after: f64,
+        /// Seconds without fresh input before the node stops.
+        #[arg(long, default_value_t = 5.0)]
+        stop_after: f64,
+        /// Print the summary as JSON.
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 /// Runs the command.
 pub fn run(c: RosCommand) -> anyhow::Result<()> {
     match c {
+        RosCommand::Servo {
+            scenario,
+            detector,
+            predictor,
+            models,
+            command,
+            desired_scale,
+            desired_box,
+            desired_depth,
+            image_topic,
+            depth_topic,
+            camera_info_topic,
+            joint_topic,
+            detections_topic,
+            config,
+            domain,
+            seconds,
+            hold_after,
+            stop_after,
+            json,
+        } => {
+            let mut cfg = match &config {
+                Some(p) => RosConfig::from_file(p)?,
+                None => RosConfig::default(),
+            };
+            if let Some(d) = domain {
+                cfg.domain_id = d;
+            }
+            let t = &mut cfg.topics;
+            if let Some(img) = image_topic {
+                if let Some(ns) = img.strip_suffix("/image_raw") {
+                    t.hand_camera = vservo_ros::config::CameraTopics::under(ns);
+                }
+                t.hand_camera.image = img;
+            }
+            if let Some(d) = depth_topic {
+                t.hand_camera.depth = d;
+            }
+            if let Some(c) = camera_info_topic {
+                t.hand_camera.camera_info = c;
+            }
+            if let Some(j) = joint_topic {
+                t.joint_states = j;
+            }
+            if let Some(d) = detections_topic {
+                t.detections = d;
+            }
+            cfg.validate()?;
+            let detector = match detector.as_str() {
+                "topic" => NodeDetector::Topic,
+                other => match DetectorChoice::parse(other)? {
+                    DetectorChoice::Detr(dir) => NodeDetector::Detr(dir),
+                    DetectorChoice::Oracle => anyhow::bail!(
+                        "--detector oracle reads the simulator's ground truth, which a robot over ROS 2 does not have: use topic (a detector node's Detection2DArray; `vservo ros sim` publishes its ground truth there) or a DETR folder"
+                    ),
+                },
+            };
+            let desired = match (desired_box, desired_depth) {
+                (Some(b), Some(z)) => DesiredChoice::Box {
+                    box_px: [b[0], b[1], b[2], b[3]],
+                    z,
+                },
+                (None, Some(_)) => anyhow::bail!("--desired-depth needs --desired-box"),
+                _ => DesiredChoice::Centred {
+                    scale: desired_scale,
+                },
+            };
+            let spec = ServoSpec {
+                config: cfg,
+                scenario: Scenario::load(&scenario)?,
+                detector,
+                predictor: PredictorChoice::parse(&predictor, &models)?,
+                desired,
+                command: CommandKind::parse(&command)?,
+                seconds: (seconds > 0.0).then_some(seconds),
+                hold_after,
+                stop_after,
+            };
+            vservo_ros::live::log_to_stderr();
+            let s = run_servo(&spec, &AtomicBool::new(false))?;
+            if json {
+                out::json(&s)?;
+            } else {
+                let opt = |v: Option<f64>| v.map_or_else(|| "-".to_string(), |v| format!("{v:.2}"));
+                out::text(&format!(
+                    "{:.1} s: {} frames ({} skipped), target in {}; {} commands, {} holds, {} bad messages\n  corner error {} px → {} px; track phase after {} s\n  latency frame taken → command published: median {:.2} ms, p99 {:.2} ms ({} commands)\n",
+                    s.wall_seconds,
+                    s.frames,
+                    s.frames_skipped,
+                    s.detections,
+                    s.commands,
+                    s.holds,
+                    s.bad_messages,
+                    opt(s.first_error_px),
+                    opt(s.final_error_px),
+                    opt(s.converged_after_s),
+                    s.latency_ms.median_ms,
+                    s.latency_ms.p99_ms,
+                    s.latency_ms.count
+                ))?;
+            }
+            if let Some(why) = s.stopped {
+                anyhow::bail!("stopped: {why}; the arm was held");
+            }
+            Ok(())
+        }
         RosCommand::Sim {
             scene,
             config,
