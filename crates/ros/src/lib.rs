@@ -13,11 +13,13 @@
 //! - [`record`]: a [`record::Recorder`] writing ROS 2 bags in MCAP (profile `ros2`, schemas
 //!   `ros2msg`, messages `cdr`), deterministic for a given run;
 //! - [`live`]: `vservo ros sim`, the embedded world as a ROS 2 robot;
-//! - [`servo_node`]: `vservo ros servo`, `vservo run`'s controller on a robot over ROS 2.
+//! - [`servo_node`]: `vservo ros servo`, `vservo run`'s controller on a robot over ROS 2;
+//! - [`bench`]: its end-to-end latency over DDS (`vservo ros bench`).
 //!
 //! Times are simulation time: zero at the start of a run, in the message stamps and the MCAP
 //! log times alike.
 
+pub mod bench;
 pub mod cdr;
 pub mod config;
 pub mod convert;

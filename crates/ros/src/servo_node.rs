@@ -18,7 +18,9 @@
 //! `phases.converged_frames` frames, then *track*.
 //!
 //! Times: message stamps are the robot's clock (simulation time for `vservo ros sim`); "now" is
-//! the newest stamp received plus the wall time since it arrived. Timeouts are wall time.
+//! the newest stamp received plus the wall time since it arrived. Commands are stamped "now";
+//! the camera twist of a frame's command carries the frame's stamp (a hold's, "now"), so a
+//! subscriber can match outputs to frames ([`crate::bench`]). Timeouts are wall time.
 //!
 //! Faults, each a logged warning with a defined behaviour, never a panic or a hang:
 //! - a message that does not decode, a wrong encoding or size, a joint state without the arm's
@@ -309,8 +311,16 @@ impl Outputs<'_> {
         }
     }
 
-    /// Publishes the command `q_dot` (zero to hold) with the camera twist it gives.
-    fn command(&mut self, stamp: Time, q: &JointVec, q_dot: &JointVec, twist: &[f64; 6]) {
+    /// Publishes the command `q_dot` (zero to hold), stamped `stamp`, and the camera twist it
+    /// gives, stamped `source` (the frame it comes from).
+    fn command(
+        &mut self,
+        stamp: Time,
+        source: Time,
+        q: &JointVec,
+        q_dot: &JointVec,
+        twist: &[f64; 6],
+    ) {
         let t = &self.config.topics;
         match self.kind {
             CommandKind::Velocity => {
@@ -344,7 +354,7 @@ impl Outputs<'_> {
             }
         }
         let topic = t.camera_twist.clone();
-        self.send(&topic, TopicClass::State, &twist_stamped(stamp, twist));
+        self.send(&topic, TopicClass::State, &twist_stamped(source, twist));
     }
 }
 
@@ -557,6 +567,16 @@ pub fn run_servo(spec: &ServoSpec, stop: &AtomicBool) -> Result<ServoSummary> {
         if spec.seconds.is_some_and(|end| wall >= end) || stop.load(Ordering::Relaxed) {
             break;
         }
+        // The frame topic first, so that the latency counts the other inputs' decoding too.
+        let arrays = det_sub
+            .as_ref()
+            .map(|sub| drain(sub, &mut s.bad_messages))
+            .unwrap_or_default();
+        let imgs = images
+            .as_ref()
+            .map(|sub| drain(sub, &mut s.bad_messages))
+            .unwrap_or_default();
+        let taken = Instant::now();
         // Inputs.
         for js in drain(&joints, &mut s.bad_messages) {
             match joints_of(&chain, &js) {
@@ -591,9 +611,7 @@ pub fn run_servo(spec: &ServoSpec, stop: &AtomicBool) -> Result<ServoSummary> {
         }
         // The newest frame.
         let mut frame: Option<FrameIn> = None;
-        if let Some(sub) = &det_sub {
-            let arrays = drain(sub, &mut s.bad_messages);
-            let taken = Instant::now();
+        if det_sub.is_some() {
             s.frames += arrays.len() as u64;
             s.frames_skipped += arrays.len().saturating_sub(1) as u64;
             if let Some(a) = arrays.into_iter().last() {
@@ -615,8 +633,6 @@ pub fn run_servo(spec: &ServoSpec, stop: &AtomicBool) -> Result<ServoSummary> {
             }
         }
         if let (Some(sub), Some(det)) = (&images, detector.as_mut()) {
-            let imgs = drain(sub, &mut s.bad_messages);
-            let taken = Instant::now();
             s.frames += imgs.len() as u64;
             s.frames_skipped += imgs.len().saturating_sub(1) as u64;
             if let Some(img) = imgs.into_iter().last() {
@@ -716,7 +732,7 @@ pub fn run_servo(spec: &ServoSpec, stop: &AtomicBool) -> Result<ServoSummary> {
                             if let Some(h) = &step.hold {
                                 log::warn!("servo: {h:?}; holding");
                             }
-                            out.command(stamp, &qv, &q_dot, &step.camera_twist);
+                            out.command(stamp, f.stamp, &qv, &q_dot, &step.camera_twist);
                             let fe = Float64MultiArray {
                                 data: step.feature_error.clone(),
                                 ..Default::default()
@@ -770,12 +786,8 @@ pub fn run_servo(spec: &ServoSpec, stop: &AtomicBool) -> Result<ServoSummary> {
                 }
                 held = true;
                 let qh = q.map_or_else(JointVec::zeros, |(v, _)| v);
-                out.command(
-                    Time::from_seconds(now_stamp(&last_stamp)),
-                    &qh,
-                    &JointVec::zeros(),
-                    &[0.0; 6],
-                );
+                let now = Time::from_seconds(now_stamp(&last_stamp));
+                out.command(now, now, &qh, &JointVec::zeros(), &[0.0; 6]);
                 last_command = Instant::now();
                 s.holds += 1;
             }

@@ -101,3 +101,21 @@ fn servo_holds_then_stops_without_a_robot() {
     assert_eq!(s.commands, 0);
     assert!(s.wall_seconds < 3.0, "{} s", s.wall_seconds);
 }
+
+#[test]
+#[ignore = "needs DDS multicast: run inside `unshare -n` (see .ci/run)"]
+fn latency_bench_answers_every_frame() {
+    let mut spec = ServoSpec::new(Scenario::preset("static").unwrap());
+    spec.config = config(3);
+    let r = vservo_ros::bench::latency_bench(World::default_world(None).unwrap(), &spec, 60, 30.0)
+        .unwrap();
+    eprintln!("{}", serde_json::to_string_pretty(&r.end_to_end).unwrap());
+    assert_eq!(r.frames, 60);
+    assert!(r.answered >= 55, "{} of 60 frames answered", r.answered);
+    let l = r.end_to_end;
+    assert!(l.median_ms > 0.0 && l.median_ms <= l.p99_ms && l.p99_ms <= l.max_ms);
+    assert!(
+        r.in_node.median_ms <= l.median_ms,
+        "the node's share is part of the round trip"
+    );
+}

@@ -137,11 +137,89 @@ pub enum RosCommand {
         #[arg(long)]
         json: bool,
     },
+    /// Measures the servo node's latency over DDS: frame published → detection → command
+    /// published, median and p99.
+    ///
+    /// Two DDS participants in this process, talking only through DDS (loopback): a camera and
+    /// robot publishing the embedded world's frames at --rate (joint states, the hand camera's
+    /// camera_info, depth and image or ground-truth detections, rendered beforehand) and the
+    /// servo node. Each frame's latency runs from publishing the message the detector starts
+    /// from (the image for a DETR, the Detection2DArray for topic) to receiving the node's
+    /// /vservo/camera_twist stamped with that frame.
+    ///
+    /// Examples:
+    ///   vservo ros bench                                 # 300 frames at 30 Hz, detections in
+    ///   vservo ros bench --detector small-detr --frames 100
+    #[command(verbatim_doc_comment)]
+    Bench {
+        /// Scenario (preset or TOML) of the servo node.
+        #[arg(long, default_value = "static")]
+        scenario: String,
+        /// Detector of the node: topic, small-detr, or a DETR folder.
+        #[arg(long, default_value = "topic")]
+        detector: String,
+        /// Score threshold of the node's detections (overrides the scenario).
+        #[arg(long)]
+        threshold: Option<f64>,
+        /// Frames measured.
+        #[arg(long, default_value_t = 300)]
+        frames: u64,
+        /// Frames per second.
+        #[arg(long, default_value_t = 30.0)]
+        rate: f64,
+        /// DDS domain id.
+        #[arg(long, default_value_t = 0)]
+        domain: u16,
+        /// Print the report as JSON.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+/// The node's detector from the command line's name.
+fn node_detector(name: &str) -> anyhow::Result<NodeDetector> {
+    Ok(match name {
+        "topic" => NodeDetector::Topic,
+        other => match DetectorChoice::parse(other)? {
+            DetectorChoice::Detr(dir) => NodeDetector::Detr(dir),
+            DetectorChoice::Oracle => anyhow::bail!(
+                "--detector oracle reads the simulator's ground truth, which a robot over ROS 2 does not have: use topic (a detector node's Detection2DArray; `vservo ros sim` publishes its ground truth there) or a DETR folder"
+            ),
+        },
+    })
 }
 
 /// Runs the command.
 pub fn run(c: RosCommand) -> anyhow::Result<()> {
     match c {
+        RosCommand::Bench {
+            scenario,
+            detector,
+            threshold,
+            frames,
+            rate,
+            domain,
+            json,
+        } => {
+            let mut sc = Scenario::load(&scenario)?;
+            if let Some(t) = threshold {
+                sc.detection.threshold = t;
+            }
+            let mut spec = ServoSpec::new(sc);
+            spec.config.domain_id = domain;
+            spec.detector = node_detector(&detector)?;
+            vservo_ros::live::log_to_stderr();
+            let world = World::default_world(Some(&crate::cmd::plan_source()))?;
+            let r = vservo_ros::bench::latency_bench(world, &spec, frames, rate)?;
+            if json {
+                return out::json(&r);
+            }
+            let (e, n) = (&r.end_to_end, &r.in_node);
+            out::text(&format!(
+                "{} frames at {rate} Hz, {} answered (detector {detector})\n  frame published → command published: median {:.2} ms, p99 {:.2} ms, max {:.2} ms\n  of which in the node (taken → published): median {:.2} ms, p99 {:.2} ms\n",
+                r.frames, r.answered, e.median_ms, e.p99_ms, e.max_ms, n.median_ms, n.p99_ms
+            ))
+        }
         RosCommand::Servo {
             scenario,
             detector,
@@ -190,15 +268,7 @@ pub fn run(c: RosCommand) -> anyhow::Result<()> {
                 t.detections = d;
             }
             cfg.validate()?;
-            let detector = match detector.as_str() {
-                "topic" => NodeDetector::Topic,
-                other => match DetectorChoice::parse(other)? {
-                    DetectorChoice::Detr(dir) => NodeDetector::Detr(dir),
-                    DetectorChoice::Oracle => anyhow::bail!(
-                        "--detector oracle reads the simulator's ground truth, which a robot over ROS 2 does not have: use topic (a detector node's Detection2DArray; `vservo ros sim` publishes its ground truth there) or a DETR folder"
-                    ),
-                },
-            };
+            let detector = node_detector(&detector)?;
             let desired = match (desired_box, desired_depth) {
                 (Some(b), Some(z)) => DesiredChoice::Box {
                     box_px: [b[0], b[1], b[2], b[3]],
