@@ -12,7 +12,8 @@
 //! go out until the node first answers (discovery), then `frames` are measured.
 //!
 //! What the figure includes: CDR encoding, DDS over loopback both ways (with fragmentation of
-//! the 0.9 MB image), the node's polling (1 ms), decoding, detection, the law. What it does not:
+//! the 1.2 MB depth image, and of the 0.9 MB colour image for a DETR), the node's polling (1 ms),
+//! decoding, detection, the law. What it does not:
 //! rendering (done before the publish instant).
 
 use crate::error::{Error, Result};

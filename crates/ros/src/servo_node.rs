@@ -499,12 +499,12 @@ pub fn run_servo(spec: &ServoSpec, stop: &AtomicBool) -> Result<ServoSummary> {
     node.advertise(command_topic, command_def, TopicClass::Command)?;
     node.advertise(
         &t.feature_error,
-        &<Float64MultiArray as crate::msg::Message>::DEF,
+        <Float64MultiArray as crate::msg::Message>::DEF,
         TopicClass::State,
     )?;
     node.advertise(
         &t.camera_twist,
-        &<TwistStamped as crate::msg::Message>::DEF,
+        <TwistStamped as crate::msg::Message>::DEF,
         TopicClass::State,
     )?;
     let period = sc.clocks.control_period;
@@ -703,16 +703,10 @@ pub fn run_servo(spec: &ServoSpec, stop: &AtomicBool) -> Result<ServoSummary> {
                 let ts = f.stamp.seconds();
                 if servo.is_none() {
                     let desired = desired_view(spec.desired, &intr, &d.box_px, z);
-                    let mut bs = BoxServo::new(
-                        chain.clone(),
-                        intr,
-                        desired,
-                        &sc.control,
-                        period,
-                        predictor.take().flatten(),
-                        spec.predictor.compensates(),
-                        sc.units(),
-                    )?;
+                    let mut bs = BoxServo::new(chain.clone(), intr, desired, &sc.control, period)?;
+                    if spec.predictor.compensates() {
+                        bs = bs.with_prediction(predictor.take().flatten(), sc.units());
+                    }
                     bs.start_servo(ts);
                     s.desired = Some(desired);
                     servo = Some(bs);
@@ -721,47 +715,44 @@ pub fn run_servo(spec: &ServoSpec, stop: &AtomicBool) -> Result<ServoSummary> {
                     let w_m_c = chain.fk_frame(&qv, Frame::Camera);
                     bs.push(Measurement::new(&intr, ts, d.box_px, z, w_m_c));
                     let now = now_stamp(&last_stamp);
-                    match bs.step(now, &qv, track, &mut times)? {
-                        Some(step) => {
-                            let stamp = Time::from_seconds(now);
-                            let q_dot = if step.hold.is_none() {
-                                step.q_dot
+                    if let Some(step) = bs.step(now, &qv, track, &mut times)? {
+                        let stamp = Time::from_seconds(now);
+                        let q_dot = if step.hold.is_none() {
+                            step.q_dot
+                        } else {
+                            JointVec::zeros()
+                        };
+                        if let Some(h) = &step.hold {
+                            log::warn!("servo: {h:?}; holding");
+                        }
+                        out.command(stamp, f.stamp, &qv, &q_dot, &step.camera_twist);
+                        let fe = Float64MultiArray {
+                            data: step.feature_error.clone(),
+                            ..Default::default()
+                        };
+                        let topic = cfg.topics.feature_error.clone();
+                        out.send(&topic, TopicClass::State, &fe);
+                        latencies.push(f.taken.elapsed().as_secs_f64() * 1e3);
+                        last_command = Instant::now();
+                        s.commands += 1;
+                        held = false;
+                        s.first_error_px.get_or_insert(step.error_px);
+                        s.final_error_px = Some(step.error_px);
+                        if let Some(e) = &step.predictor_error {
+                            log::warn!("predictor: {e}");
+                        }
+                        if !track {
+                            below = if step.error_px < sc.phases.converged_px {
+                                below + 1
                             } else {
-                                JointVec::zeros()
+                                0
                             };
-                            if let Some(h) = &step.hold {
-                                log::warn!("servo: {h:?}; holding");
-                            }
-                            out.command(stamp, f.stamp, &qv, &q_dot, &step.camera_twist);
-                            let fe = Float64MultiArray {
-                                data: step.feature_error.clone(),
-                                ..Default::default()
-                            };
-                            let topic = cfg.topics.feature_error.clone();
-                            out.send(&topic, TopicClass::State, &fe);
-                            latencies.push(f.taken.elapsed().as_secs_f64() * 1e3);
-                            last_command = Instant::now();
-                            s.commands += 1;
-                            held = false;
-                            s.first_error_px.get_or_insert(step.error_px);
-                            s.final_error_px = Some(step.error_px);
-                            if let Some(e) = &step.predictor_error {
-                                log::warn!("predictor: {e}");
-                            }
-                            if !track {
-                                below = if step.error_px < sc.phases.converged_px {
-                                    below + 1
-                                } else {
-                                    0
-                                };
-                                if below >= sc.phases.converged_frames {
-                                    track = true;
-                                    bs.start_track();
-                                    s.converged_after_s = Some(start.elapsed().as_secs_f64());
-                                }
+                            if below >= sc.phases.converged_frames {
+                                track = true;
+                                bs.start_track();
+                                s.converged_after_s = Some(start.elapsed().as_secs_f64());
                             }
                         }
-                        None => {}
                     }
                 }
             }

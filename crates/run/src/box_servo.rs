@@ -207,17 +207,14 @@ pub struct BoxServo {
 
 impl BoxServo {
     /// A controller servoing the hand camera of `chain` (intrinsics `intrinsics`) onto
-    /// `desired`, at control period `control_dt` (s). `compensates`: move the measurement to the
-    /// present (every predictor choice but `none`); `predictor`: the motion predictor, if any.
+    /// `desired`, at control period `control_dt` (s), on the box as measured (no latency
+    /// compensation; see [`Self::with_prediction`]).
     pub fn new(
         chain: Chain,
         intrinsics: Intrinsics,
         desired: DesiredView,
         control: &ControlConfig,
         control_dt: f64,
-        predictor: Option<Box<dyn Predictor>>,
-        compensates: bool,
-        units: PredictorUnits,
     ) -> Result<Self> {
         let camera = Camera::pinhole(intrinsics);
         let desired_bb = BoundingBox::from_pixels(&camera, desired.box_px, desired.z)?;
@@ -245,14 +242,28 @@ impl BoxServo {
             task,
             ws,
             controller,
-            predictor,
-            compensates,
-            units,
+            predictor: None,
+            compensates: false,
+            units: PredictorUnits::default(),
             history: Vec::new(),
             latest: None,
             servo_start: 0.0,
             e1_at_start: None,
         })
+    }
+
+    /// Moves each measurement to the present before the law uses it (module doc): by the motion
+    /// `predictor` predicts (in `units`), by none without one (`hold`).
+    #[must_use]
+    pub fn with_prediction(
+        mut self,
+        predictor: Option<Box<dyn Predictor>>,
+        units: PredictorUnits,
+    ) -> Self {
+        self.predictor = predictor;
+        self.compensates = true;
+        self.units = units;
+        self
     }
 
     /// The desired view.

@@ -516,16 +516,10 @@ pub fn run_observed(
     // The desired view, and the law.
     let desired = teach(&mut world, target, sc, &ik, &mut frame)?;
     world.set_joints(&q_start)?;
-    let mut servo = BoxServo::new(
-        chain.clone(),
-        hand,
-        desired,
-        &sc.control,
-        control_dt,
-        predictor,
-        spec.predictor.compensates(),
-        sc.units(),
-    )?;
+    let mut servo = BoxServo::new(chain.clone(), hand, desired, &sc.control, control_dt)?;
+    if spec.predictor.compensates() {
+        servo = servo.with_prediction(predictor, sc.units());
+    }
     let integrator = JointIntegrator::new(&chain, dt_phys)?;
 
     // State.

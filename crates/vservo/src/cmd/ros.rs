@@ -74,69 +74,10 @@ pub enum RosCommand {
     ///   vservo ros sim --seconds 0 &                     # the simulated robot, live
     ///   vservo ros servo --seconds 20                    # centre its target, then track it
     ///   vservo ros servo --detector small-detr --predictor kalman --command trajectory
-    ///   vservo ros servo --image-topic /my_cam/color/image_raw --depth-topic /my_cam/depth/image_raw --joint-topic /my_arm/joint_states
+    ///   vservo ros servo --image-topic /cam/color/image_raw \
+    ///       --depth-topic /cam/depth/image_raw --joint-topic /arm/joint_states
     #[command(verbatim_doc_comment)]
-    Servo {
-        /// Scenario (preset or TOML): target class, law, thresholds, control period.
-        #[arg(long, default_value = "static")]
-        scenario: String,
-        /// Detector: topic (Detection2DArray from a detector node), small-detr, or a DETR folder
-        /// in Hugging Face layout.
-        #[arg(long, default_value = "topic")]
-        detector: String,
-        /// Predictor: none, hold, const-vel, const-acc, kalman, ridge, bilstm-kan, a model folder.
-        #[arg(long, default_value = "none")]
-        predictor: String,
-        /// Folder of the committed models (for --predictor bilstm-kan).
-        #[arg(long, default_value = "models")]
-        models: PathBuf,
-        /// Command form: velocity, trajectory or twist.
-        #[arg(long, default_value = "velocity")]
-        command: String,
-        /// Desired box size relative to the first detection (centred).
-        #[arg(long, default_value_t = 1.0)]
-        desired_scale: f64,
-        /// Desired box u0,v0,u1,v1 (px) instead of the centred first detection.
-        #[arg(long, value_delimiter = ',', num_args = 4, requires = "desired_depth")]
-        desired_box: Option<Vec<f64>>,
-        /// Depth of the desired box (m).
-        #[arg(long)]
-        desired_depth: Option<f64>,
-        /// Colour image topic; camera_info and the depth image are looked for beside it when it
-        /// ends in /image_raw (NS/camera_info, NS/depth/image_raw).
-        #[arg(long)]
-        image_topic: Option<String>,
-        /// Depth image topic (32FC1 m or 16UC1 mm).
-        #[arg(long)]
-        depth_topic: Option<String>,
-        /// Camera info topic.
-        #[arg(long)]
-        camera_info_topic: Option<String>,
-        /// Joint state topic.
-        #[arg(long)]
-        joint_topic: Option<String>,
-        /// Detection topic (for --detector topic).
-        #[arg(long)]
-        detections_topic: Option<String>,
-        /// TOML file with a [ros] section (topics, qos, domain_id).
-        #[arg(long)]
-        config: Option<PathBuf>,
-        /// DDS domain id (overrides the config; ROS_DOMAIN_ID).
-        #[arg(long)]
-        domain: Option<u16>,
-        /// Wall seconds to run; 0 runs until interrupted or stopped by a fault.
-        #[arg(long, default_value_t = 30.0)]
-        seconds: f64,
-        /// Seconds without fresh input before the arm is held.
-        #[arg(long, default_value_t = 0.5)]
-        hold_after: f64,
-        /// Seconds without fresh input before the node stops.
-        #[arg(long, default_value_t = 5.0)]
-        stop_after: f64,
-        /// Print the summary as JSON.
-        #[arg(long)]
-        json: bool,
-    },
+    Servo(Box<ServoArgs>),
     /// Measures the servo node's latency over DDS: frame published → detection → command
     /// published, median and p99.
     ///
@@ -174,6 +115,70 @@ pub enum RosCommand {
         #[arg(long)]
         json: bool,
     },
+}
+
+/// Arguments of `vservo ros servo`.
+#[derive(clap::Args)]
+pub struct ServoArgs {
+    /// Scenario (preset or TOML): target class, law, thresholds, control period.
+    #[arg(long, default_value = "static")]
+    scenario: String,
+    /// Detector: topic (Detection2DArray from a detector node), small-detr, or a DETR folder
+    /// in Hugging Face layout.
+    #[arg(long, default_value = "topic")]
+    detector: String,
+    /// Predictor: none, hold, const-vel, const-acc, kalman, ridge, bilstm-kan, a model folder.
+    #[arg(long, default_value = "none")]
+    predictor: String,
+    /// Folder of the committed models (for --predictor bilstm-kan).
+    #[arg(long, default_value = "models")]
+    models: PathBuf,
+    /// Command form: velocity, trajectory or twist.
+    #[arg(long, default_value = "velocity")]
+    command: String,
+    /// Desired box size relative to the first detection (centred).
+    #[arg(long, default_value_t = 1.0)]
+    desired_scale: f64,
+    /// Desired box u0,v0,u1,v1 (px) instead of the centred first detection.
+    #[arg(long, value_delimiter = ',', num_args = 4, requires = "desired_depth")]
+    desired_box: Option<Vec<f64>>,
+    /// Depth of the desired box (m).
+    #[arg(long)]
+    desired_depth: Option<f64>,
+    /// Colour image topic; camera_info and the depth image are looked for beside it when it
+    /// ends in /image_raw (NS/camera_info, NS/depth/image_raw).
+    #[arg(long)]
+    image_topic: Option<String>,
+    /// Depth image topic (32FC1 m or 16UC1 mm).
+    #[arg(long)]
+    depth_topic: Option<String>,
+    /// Camera info topic.
+    #[arg(long)]
+    camera_info_topic: Option<String>,
+    /// Joint state topic.
+    #[arg(long)]
+    joint_topic: Option<String>,
+    /// Detection topic (for --detector topic).
+    #[arg(long)]
+    detections_topic: Option<String>,
+    /// TOML file with a [ros] section (topics, qos, domain_id).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// DDS domain id (overrides the config; ROS_DOMAIN_ID).
+    #[arg(long)]
+    domain: Option<u16>,
+    /// Wall seconds to run; 0 runs until interrupted or stopped by a fault.
+    #[arg(long, default_value_t = 30.0)]
+    seconds: f64,
+    /// Seconds without fresh input before the arm is held.
+    #[arg(long, default_value_t = 0.5)]
+    hold_after: f64,
+    /// Seconds without fresh input before the node stops.
+    #[arg(long, default_value_t = 5.0)]
+    stop_after: f64,
+    /// Print the summary as JSON.
+    #[arg(long)]
+    json: bool,
 }
 
 /// The node's detector from the command line's name.
@@ -220,27 +225,28 @@ pub fn run(c: RosCommand) -> anyhow::Result<()> {
                 r.frames, r.answered, e.median_ms, e.p99_ms, e.max_ms, n.median_ms, n.p99_ms
             ))
         }
-        RosCommand::Servo {
-            scenario,
-            detector,
-            predictor,
-            models,
-            command,
-            desired_scale,
-            desired_box,
-            desired_depth,
-            image_topic,
-            depth_topic,
-            camera_info_topic,
-            joint_topic,
-            detections_topic,
-            config,
-            domain,
-            seconds,
-            hold_after,
-            stop_after,
-            json,
-        } => {
+        RosCommand::Servo(a) => {
+            let ServoArgs {
+                scenario,
+                detector,
+                predictor,
+                models,
+                command,
+                desired_scale,
+                desired_box,
+                desired_depth,
+                image_topic,
+                depth_topic,
+                camera_info_topic,
+                joint_topic,
+                detections_topic,
+                config,
+                domain,
+                seconds,
+                hold_after,
+                stop_after,
+                json,
+            } = *a;
             let mut cfg = match &config {
                 Some(p) => RosConfig::from_file(p)?,
                 None => RosConfig::default(),
