@@ -8,9 +8,11 @@
 //! `[i, i + 1) × [j, j + 1)`) and are stored over the inclusive pixel indices they touch,
 //! clamped to the image, as [`convert::detection`] expects.
 //!
-//! [`BagFrame`] mirrors `vservo_run::FrameView` field by field on purpose: this crate does not
-//! depend on `vservo-run` (which would pull burn in through the detector and predictors), so the
-//! CLI maps one onto the other.
+//! The feature error `s − s*` of each servo command goes to `/vservo/feature_error`
+//! (std_msgs/Float64MultiArray) and its camera twist to `/vservo/camera_twist`
+//! (geometry_msgs/TwistStamped, hand camera optical frame), stamped with the control step's time.
+//!
+//! [`RunBag`] is a `vservo_run::Observer`: `vservo_run::run_observed(…, &mut bag)` records a run.
 
 use std::path::Path;
 
@@ -18,32 +20,11 @@ use crate::config::Topics;
 use crate::convert::{self, HAND_CAMERA_FRAME};
 use crate::error::Result;
 use crate::msg::builtin_interfaces::Time;
-use crate::msg::std_msgs::Header;
+use crate::msg::std_msgs::{Float64MultiArray, Header};
 use crate::record::{RecordSummary, Recorder};
-use vservo_robot::Chain;
 use vservo_robot::math::JointVec;
-use vservo_vision::{Camera, Intrinsics};
-
-/// One frame to record.
-#[derive(Debug, Clone, Copy)]
-pub struct BagFrame<'a> {
-    /// Capture time (s of simulation).
-    pub t: f64,
-    /// Joint angles (rad).
-    pub q: [f64; 6],
-    /// Joint velocities (rad/s).
-    pub q_dot: [f64; 6],
-    /// The arm (joint names, link frames, camera mount).
-    pub chain: &'a Chain,
-    /// The hand camera.
-    pub intrinsics: &'a Intrinsics,
-    /// RGB8, row-major.
-    pub rgb: &'a [u8],
-    /// Depth (m).
-    pub depth: &'a [f32],
-    /// `(class, score, [u0, v0, u1, v1])`, continuous pixels.
-    pub detections: &'a [(String, f64, [f64; 4])],
-}
+use vservo_run::{ControlView, FrameView, Observer};
+use vservo_vision::Camera;
 
 /// Writes the frames of a run into an MCAP bag.
 pub struct RunBag {
@@ -61,7 +42,7 @@ impl RunBag {
     }
 
     /// Records one frame.
-    pub fn frame(&mut self, f: &BagFrame<'_>) -> Result<()> {
+    pub fn record_frame(&mut self, f: &FrameView<'_>) -> Result<()> {
         let stamp = Time::from_seconds(f.t);
         let q = JointVec::from(f.q);
         let q_dot = JointVec::from(f.q_dot);
@@ -85,9 +66,9 @@ impl RunBag {
         let dets = f
             .detections
             .iter()
-            .filter_map(|(class, score, b)| {
-                pixel_indices(b, w, h)
-                    .map(|px| convert::detection(header.clone(), class, *score, px))
+            .filter_map(|d| {
+                pixel_indices(&d.box_px, w, h)
+                    .map(|px| convert::detection(header.clone(), &d.class, d.score, px))
             })
             .collect();
         self.recorder.write(
@@ -98,9 +79,38 @@ impl RunBag {
         Ok(())
     }
 
+    /// Records one servo command: its feature error and camera twist.
+    pub fn record_control(&mut self, c: &ControlView<'_>) -> Result<()> {
+        let stamp = Time::from_seconds(c.t);
+        let e = Float64MultiArray {
+            data: c.feature_error.to_vec(),
+            ..Default::default()
+        };
+        self.recorder.write(&self.topics.feature_error, stamp, &e)?;
+        let twist = convert::twist_stamped(stamp, HAND_CAMERA_FRAME, &c.camera_twist);
+        self.recorder
+            .write(&self.topics.camera_twist, stamp, &twist)
+    }
+
     /// Closes the bag (summary, index) and moves it into place.
     pub fn finish(self) -> Result<RecordSummary> {
         self.recorder.finish()
+    }
+}
+
+fn observer_error(e: crate::Error) -> vservo_run::Error {
+    vservo_run::Error::Observer {
+        message: e.to_string(),
+    }
+}
+
+impl Observer for RunBag {
+    fn frame(&mut self, view: &FrameView<'_>) -> vservo_run::Result<()> {
+        self.record_frame(view).map_err(observer_error)
+    }
+
+    fn control(&mut self, view: &ControlView<'_>) -> vservo_run::Result<()> {
+        self.record_control(view).map_err(observer_error)
     }
 }
 
@@ -120,8 +130,28 @@ fn pixel_indices(b: &[f64; 4], w: usize, h: usize) -> Option<[usize; 4]> {
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn servo_commands_go_to_the_feature_error_and_twist_topics() {
+        let dir = std::env::temp_dir().join(format!("vservo-runbag-{}", std::process::id()));
+        let path = dir.join("c.mcap");
+        let mut bag = RunBag::create(&path, Topics::default()).unwrap();
+        for k in 0..3 {
+            let view = ControlView {
+                t: 0.05 * f64::from(k),
+                feature_error: &[0.1, -0.2, 0.3, 0.0, 0.0, 0.1, -0.1, 0.2],
+                camera_twist: [0.01, 0.0, -0.02, 0.0, 0.1, 0.0],
+            };
+            Observer::control(&mut bag, &view).unwrap();
+        }
+        let s = bag.finish().unwrap();
+        assert_eq!(s.messages["/vservo/feature_error"], 3);
+        assert_eq!(s.messages["/vservo/camera_twist"], 3);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 
     #[test]
     fn continuous_boxes_become_the_pixels_they_touch() {

@@ -34,10 +34,12 @@
 //! (median and p99 in [`ServoSummary::latency_ms`]); topics are polled every millisecond.
 
 use crate::config::RosConfig;
-use crate::convert::{HAND_CAMERA_FRAME, camera_from_info, detection_box, image_to_depth};
+use crate::convert::{
+    HAND_CAMERA_FRAME, camera_from_info, detection_box, image_to_depth, twist_stamped,
+};
 use crate::error::{Error, Result};
 use crate::msg::builtin_interfaces::{Duration as RosDuration, Time};
-use crate::msg::geometry_msgs::{Twist, TwistStamped, Vector3};
+use crate::msg::geometry_msgs::TwistStamped;
 use crate::msg::sensor_msgs::{CameraInfo, Image, JointState};
 use crate::msg::std_msgs::{Float64MultiArray, Header};
 use crate::msg::trajectory_msgs::{JointTrajectory, JointTrajectoryPoint};
@@ -348,31 +350,17 @@ impl Outputs<'_> {
                 self.send(&topic, TopicClass::Command, &m);
             }
             CommandKind::Twist => {
-                let m = twist_stamped(stamp, twist);
+                let m = twist_stamped(stamp, HAND_CAMERA_FRAME, twist);
                 let topic = t.twist_command.clone();
                 self.send(&topic, TopicClass::Command, &m);
             }
         }
         let topic = t.camera_twist.clone();
-        self.send(&topic, TopicClass::State, &twist_stamped(source, twist));
-    }
-}
-
-fn twist_stamped(stamp: Time, v: &[f64; 6]) -> TwistStamped {
-    TwistStamped {
-        header: Header::new(stamp, HAND_CAMERA_FRAME),
-        twist: Twist {
-            linear: Vector3 {
-                x: v[0],
-                y: v[1],
-                z: v[2],
-            },
-            angular: Vector3 {
-                x: v[3],
-                y: v[4],
-                z: v[5],
-            },
-        },
+        self.send(
+            &topic,
+            TopicClass::State,
+            &twist_stamped(source, HAND_CAMERA_FRAME, twist),
+        );
     }
 }
 

@@ -810,6 +810,11 @@ pub fn run_observed(
                                 }
                             }
                             None => {
+                                observer.control(&crate::observer::ControlView {
+                                    t,
+                                    feature_error: &step.feature_error,
+                                    camera_twist: step.camera_twist,
+                                })?;
                                 cmd = step.q_dot;
                                 rec.camera_twist = step.camera_twist;
                                 rec.lambda = step.lambda;

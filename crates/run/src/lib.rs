@@ -37,7 +37,7 @@ pub use closed_loop::{DetectorChoice, RunOutput, RunSpec, run, run_observed};
 pub use detector::{Detection, Detector, Observation, OracleDetector};
 pub use error::{Error, Result};
 pub use figures::{run_to_folder, run_to_folder_observed};
-pub use observer::{FrameView, NoObserver, Observer};
+pub use observer::{ControlView, FrameView, NoObserver, Observer};
 pub use predictor::{FittedBaselines, Predictor, PredictorChoice};
 pub use report::Report;
 pub use scenario::Scenario;

@@ -1,6 +1,7 @@
 //! Watching a run from outside: an [`Observer`] sees every hand-camera frame of the loop as the
-//! law will (image, depth, the detector's boxes, the arm's state), e.g. to record it as a ROS 2
-//! bag (`vservo run --record FILE.mcap`, through `crates/ros`).
+//! law will (image, depth, the detector's boxes, the arm's state) and every command of the servo
+//! law (feature error, camera twist), e.g. to record it as a ROS 2 bag (`vservo run --record
+//! FILE.mcap`, `vservo_ros::run_bag`).
 //!
 //! Conventions: `t` is simulation time (s) at the frame's capture; `q`, `q_dot` the arm's
 //! joint angles (rad) and velocities (rad/s) then; boxes `[u0, v0, u1, v1]` in continuous pixel
@@ -34,10 +35,26 @@ pub struct FrameView<'a> {
     pub phase: &'a str,
 }
 
-/// Sees every hand-camera frame of a run.
+/// One command of the servo law (servo and track phases).
+#[derive(Debug, Clone, Copy)]
+pub struct ControlView<'a> {
+    /// Time of the control step (s).
+    pub t: f64,
+    /// The feature error `s − s*` the law used (normalised image coordinates).
+    pub feature_error: &'a [f64],
+    /// The commanded camera twist `c_J q̇` (m/s, rad/s, camera frame).
+    pub camera_twist: [f64; 6],
+}
+
+/// Sees every hand-camera frame and every servo command of a run.
 pub trait Observer {
     /// Called once per camera frame, after detection.
     fn frame(&mut self, view: &FrameView<'_>) -> Result<()>;
+
+    /// Called once per command of the servo law (not for holds). Default: nothing.
+    fn control(&mut self, _view: &ControlView<'_>) -> Result<()> {
+        Ok(())
+    }
 }
 
 /// The observer that does nothing.

@@ -275,6 +275,10 @@ pub struct Scenario {
     pub predictor_units: Option<PredictorUnits>,
     /// Output.
     pub output: OutputConfig,
+    /// The ROS 2 bridge's `[ros]` section (topics, QoS, domain id, rates), read by `vservo-ros`
+    /// (`vservo ros servo --scenario FILE`); kept here unparsed so one file can hold both.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub ros: Option<toml::Table>,
 }
 
 impl Default for Scenario {
@@ -290,6 +294,7 @@ impl Default for Scenario {
             detection: DetectionConfig::default(),
             predictor_units: None,
             output: OutputConfig::default(),
+            ros: None,
         }
     }
 }

@@ -85,4 +85,13 @@ fn servo_refuses_bad_choices_before_touching_dds() {
     let o = vservo(&["ros", "servo", "--joint-topic", "joints"]);
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("absolute"));
+    // The scenario file's own [ros] section is read (here: an invalid domain id).
+    let d = tmp("servo-scenario");
+    let f = d.join("s.toml");
+    std::fs::write(&f, "name = \"mine\"\n[ros]\ndomain_id = 300\n").unwrap();
+    let o = vservo(&["ros", "servo", "--scenario", f.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(e.contains("domain_id") && e.contains("300"), "{e}");
+    std::fs::remove_dir_all(&d).unwrap();
 }

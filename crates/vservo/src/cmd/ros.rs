@@ -161,7 +161,8 @@ pub struct ServoArgs {
     /// Detection topic (for --detector topic).
     #[arg(long)]
     detections_topic: Option<String>,
-    /// TOML file with a [ros] section (topics, qos, domain_id).
+    /// TOML file with a [ros] section (topics, qos, domain_id); default: the scenario file's
+    /// own [ros] section, if it has one.
     #[arg(long)]
     config: Option<PathBuf>,
     /// DDS domain id (overrides the config; ROS_DOMAIN_ID).
@@ -247,9 +248,11 @@ pub fn run(c: RosCommand) -> anyhow::Result<()> {
                 stop_after,
                 json,
             } = *a;
-            let mut cfg = match &config {
-                Some(p) => RosConfig::from_file(p)?,
-                None => RosConfig::default(),
+            let sc = Scenario::load(&scenario)?;
+            let mut cfg = match (&config, &sc.ros) {
+                (Some(p), _) => RosConfig::from_file(p)?,
+                (None, Some(_)) => RosConfig::from_file(std::path::Path::new(&scenario))?,
+                (None, None) => RosConfig::default(),
             };
             if let Some(d) = domain {
                 cfg.domain_id = d;
@@ -287,7 +290,7 @@ pub fn run(c: RosCommand) -> anyhow::Result<()> {
             };
             let spec = ServoSpec {
                 config: cfg,
-                scenario: Scenario::load(&scenario)?,
+                scenario: sc,
                 detector,
                 predictor: PredictorChoice::parse(&predictor, &models)?,
                 desired,

@@ -4,7 +4,7 @@ use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::PathBuf;
 use vservo_run::suite::{Shard, SuiteConfig};
-use vservo_run::{DetectorChoice, FrameView, Observer, PredictorChoice, RunSpec, Scenario};
+use vservo_run::{DetectorChoice, Observer, PredictorChoice, RunSpec, Scenario};
 
 /// The closed loop: camera → detector → box features → IBVS law → joints, with prediction.
 ///
@@ -178,7 +178,13 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
         (spec.scenario.seconds * 10.0).round() as u64,
         "× 0.1 s simulated",
     );
-    let mut bag = a.record.as_ref().map(|p| Bag::create(p)).transpose()?;
+    let mut bag = a
+        .record
+        .as_ref()
+        .map(|p| {
+            vservo_ros::run_bag::RunBag::create(p, vservo_ros::config::RosConfig::default().topics)
+        })
+        .transpose()?;
     let mut none = vservo_run::NoObserver;
     let observer: &mut dyn Observer = match bag.as_mut() {
         Some(b) => b,
@@ -193,7 +199,7 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
         observer,
     )?;
     pb.finish_and_clear();
-    let recorded = bag.map(|b| b.bag.finish()).transpose()?;
+    let recorded = bag.map(|b| b.finish()).transpose()?;
     if a.json {
         return crate::out::json(&report);
     }
@@ -213,42 +219,4 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
         ));
     }
     crate::out::text(&text)
-}
-
-/// `--record`: the loop's frames into a ROS 2 bag (`vservo_ros::run_bag`).
-struct Bag {
-    bag: vservo_ros::run_bag::RunBag,
-}
-
-impl Bag {
-    fn create(path: &std::path::Path) -> anyhow::Result<Self> {
-        let topics = vservo_ros::config::RosConfig::default().topics;
-        Ok(Self {
-            bag: vservo_ros::run_bag::RunBag::create(path, topics)?,
-        })
-    }
-}
-
-impl Observer for Bag {
-    fn frame(&mut self, v: &FrameView<'_>) -> vservo_run::Result<()> {
-        let dets: Vec<(String, f64, [f64; 4])> = v
-            .detections
-            .iter()
-            .map(|d| (d.class.clone(), d.score, d.box_px))
-            .collect();
-        self.bag
-            .frame(&vservo_ros::run_bag::BagFrame {
-                t: v.t,
-                q: v.q,
-                q_dot: v.q_dot,
-                chain: v.chain,
-                intrinsics: v.intrinsics,
-                rgb: v.rgb,
-                depth: v.depth,
-                detections: &dets,
-            })
-            .map_err(|e| vservo_run::Error::Observer {
-                message: e.to_string(),
-            })
-    }
 }
