@@ -120,3 +120,91 @@ fn latency_bench_answers_every_frame() {
         "the node's share is part of the round trip"
     );
 }
+
+#[test]
+#[ignore = "needs DDS multicast: run inside `unshare -n` (see .ci/run)"]
+fn trajectory_commands_and_servo_outputs_reach_a_subscriber() {
+    use vservo_ros::msg::geometry_msgs::TwistStamped;
+    use vservo_ros::msg::std_msgs::Float64MultiArray;
+    use vservo_ros::msg::trajectory_msgs::JointTrajectory;
+    use vservo_ros::node::DdsNode;
+    use vservo_ros::servo_node::CommandKind;
+    use vservo_ros::sim::TopicClass;
+    let cfg = config(4);
+    let stop = AtomicBool::new(false);
+    let mut node = DdsNode::new("vservo_test_listener", &cfg).unwrap();
+    let t = cfg.topics.clone();
+    let traj = node
+        .subscribe::<JointTrajectory>(&t.trajectory_command, TopicClass::Command)
+        .unwrap();
+    let twist = node
+        .subscribe::<TwistStamped>(&t.camera_twist, TopicClass::State)
+        .unwrap();
+    let error = node
+        .subscribe::<Float64MultiArray>(&t.feature_error, TopicClass::State)
+        .unwrap();
+    let (mut trajs, mut twists, mut errors) = (Vec::new(), 0, Vec::new());
+    std::thread::scope(|scope| {
+        scope.spawn(|| {
+            let spec = SimSpec {
+                config: cfg.clone(),
+                seconds: Some(6.0),
+                ..Default::default()
+            };
+            run_sim(
+                World::default_world(None).unwrap(),
+                &spec,
+                &stop,
+                &mut |_| {},
+            )
+            .unwrap()
+        });
+        scope.spawn(|| {
+            let mut spec = ServoSpec::new(Scenario::preset("static").unwrap());
+            spec.config = cfg.clone();
+            spec.command = CommandKind::Trajectory;
+            spec.seconds = Some(5.0);
+            run_servo(&spec, &stop).unwrap()
+        });
+        let t0 = std::time::Instant::now();
+        while t0.elapsed().as_secs_f64() < 5.5 {
+            while let Ok(Some(m)) = traj.try_take() {
+                trajs.push(m);
+            }
+            while let Ok(Some(_)) = twist.try_take() {
+                twists += 1;
+            }
+            while let Ok(Some(m)) = error.try_take() {
+                errors.push(m);
+            }
+            std::thread::sleep(std::time::Duration::from_millis(5));
+        }
+    });
+    assert!(trajs.len() > 10, "{} trajectories", trajs.len());
+    let chain = vservo_robot::Chain::er20_1780(0.104).unwrap();
+    let names: Vec<String> = chain.joints().iter().map(|j| j.name.clone()).collect();
+    for m in &trajs {
+        assert_eq!(m.joint_names, names);
+        assert_eq!(m.points.len(), 1);
+        let p = &m.points[0];
+        assert_eq!((p.positions.len(), p.velocities.len()), (6, 6));
+        assert!(
+            p.positions
+                .iter()
+                .chain(&p.velocities)
+                .all(|v| v.is_finite())
+        );
+        assert_eq!(
+            p.time_from_start.seconds(),
+            0.05,
+            "one control period ahead"
+        );
+    }
+    assert!(
+        trajs
+            .iter()
+            .any(|m| m.points[0].velocities.iter().any(|v| *v != 0.0))
+    );
+    assert!(twists >= trajs.len() / 2, "{twists} twists");
+    assert!(!errors.is_empty() && errors.iter().all(|e| e.data.len() == 8));
+}
