@@ -30,10 +30,13 @@ fn bench_task(c: &mut Criterion) {
         ("desired", InteractionKind::Desired),
         ("mean", InteractionKind::Mean),
     ] {
+        // The same features every call: warm-started from its own decomposition, the SVD would
+        // converge in one sweep, so the fixed-pose figures are cold (as ViSP computes them).
         let task = Task::new(
             desired.clone(),
             LawConfig {
                 interaction,
+                warm_start: false,
                 ..LawConfig::default()
             },
         )
@@ -51,7 +54,14 @@ fn bench_task(c: &mut Criterion) {
     let chain = vservo_robot::Chain::er20_1780(0.104).unwrap();
     let q = vservo_robot::math::JointVec::new(0.1, -0.3, 0.4, 0.2, 0.9, -0.1);
     let c_j = chain.jacobian_local(&q, vservo_robot::Frame::Camera);
-    let task = Task::new(desired.clone(), LawConfig::default()).unwrap();
+    let task = Task::new(
+        desired.clone(),
+        LawConfig {
+            warm_start: false,
+            ..LawConfig::default()
+        },
+    )
+    .unwrap();
     let mut ws = task.workspace();
     let input = LawInput {
         c_j: Some(&c_j),
@@ -115,5 +125,60 @@ fn bench_svd(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, bench_task, bench_svd);
+/// The task update along a servo run, as a loop calls it: the features of the 700 iterations of
+/// ViSP's tutorial-ibvs-4pts (L(s), λ = 0.5, dt = 0.04 s, from the pose above), replayed in
+/// order, with each SVD warm-started from the previous step's (the default) and cold. One
+/// iteration of the bench is one update; the sequence wraps around.
+fn bench_sequence(c: &mut Criterion) {
+    use vservo_servo::camera_robot::exp_map;
+    let desired = features(&Pose::translation(0.0, 0.0, 0.75));
+    let mut c_m_o = pose_from_tu(
+        Vec3::new(0.15, -0.1, 1.0),
+        Vec3::new(10f64.to_radians(), -10f64.to_radians(), 50f64.to_radians()),
+    );
+    let config = LawConfig {
+        interaction: InteractionKind::Current,
+        ..LawConfig::default()
+    };
+    let task = Task::new(desired.clone(), config).unwrap();
+    let mut ws = task.workspace();
+    let mut sequence = Vec::with_capacity(700);
+    for _ in 0..700 {
+        let f = features(&c_m_o);
+        let out = task.compute(&f, &LawInput::default(), &mut ws).unwrap();
+        sequence.push(f);
+        // The camera moves by the twist in its own frame: c_M_o ← exp(v dt)⁻¹ c_M_o.
+        c_m_o = exp_map(&out.v, 0.04).inverse() * c_m_o;
+    }
+    for (name, warm_start) in [("warm", true), ("cold", false)] {
+        let task = Task::new(
+            desired.clone(),
+            LawConfig {
+                warm_start,
+                ..config
+            },
+        )
+        .unwrap();
+        let mut ws = task.workspace();
+        let mut k = 0;
+        c.bench_function(
+            &format!("task_update/8_features/current_servo_run/{name}"),
+            |b| {
+                b.iter(|| {
+                    let out = task
+                        .compute(
+                            black_box(&sequence[k]),
+                            black_box(&LawInput::default()),
+                            &mut ws,
+                        )
+                        .unwrap();
+                    k = (k + 1) % sequence.len();
+                    out
+                })
+            },
+        );
+    }
+}
+
+criterion_group!(benches, bench_task, bench_svd, bench_sequence);
 criterion_main!(benches);

@@ -6,9 +6,10 @@
 //! `α = ‖a_p‖²`, `β = ‖a_q‖²`, `γ = a_pᵀ a_q`, the rotation of angle `θ` with
 //! `ζ = (β − α)/(2γ)`, `t = tan θ = sign(ζ) / (|ζ| + √(1 + ζ²))` zeroes `γ`, and the norms become
 //! `α − tγ`, `β + tγ`. Sweeps over the 15 pairs stop when every pair satisfies
-//! `|γ| ≤ ε √(αβ)` (ε = [`JACOBI_EPS`]); singular values are the column norms, computed to high
+//! `|γ| ≤ ε √(αβ)` (ε = [`JACOBI_EPS`]) or one of the two columns is numerically zero
+//! (`‖a‖² ≤ ε² ‖A‖²_F`); singular values are the column norms, computed to high
 //! relative accuracy, so thresholds on small ones are meaningful. It works for any `m`, also
-//! `m < 6` (surplus columns converge to zero, σ = 0).
+//! `m < 6` (surplus columns fall to rounding level, σ ≤ ε‖A‖_F, and stop rotating).
 //!
 //! Pseudo-inverse (ViSP's `vpMatrix::pseudoInverse`): with `σ_0` the largest singular value,
 //! keep `σ_k > σ_0 · threshold` (the rank), `A⁺ = Σ_k v_k u_kᵀ / σ_k`. Damped least squares
@@ -58,10 +59,37 @@ impl Svd6 {
 /// Decomposes `a` (`m × 6`, overwritten by `A V = U Σ` with columns in original order).
 #[must_use]
 pub fn jacobi_svd(a: &mut DMatrix<f64>) -> Svd6 {
+    jacobi_from(a, Matrix6::identity())
+}
+
+/// [`jacobi_svd`] warm-started from an orthogonal `v0`, typically the right singular vectors of
+/// the previous, nearby matrix (a servo loop's Jacobian changes little between steps): the
+/// sweeps run on `A V₀`, whose columns are then already nearly orthogonal, and `V = V₀ V'`.
+/// Jacobi converges from any orthogonal start, so a poor `v0` costs sweeps, not accuracy.
+/// `a` is overwritten by `A V = U Σ`.
+#[must_use]
+pub fn jacobi_svd_warm(a: &mut DMatrix<f64>, v0: &Matrix6<f64>) -> Svd6 {
     let m = a.nrows();
     debug_assert_eq!(a.ncols(), 6);
     let data = a.as_mut_slice();
-    let mut v = Matrix6::<f64>::identity();
+    // A ← A V₀, row by row (column-major storage).
+    for i in 0..m {
+        let row: [f64; 6] = std::array::from_fn(|j| data[j * m + i]);
+        for j in 0..6 {
+            let col = v0.column(j);
+            data[j * m + i] = (row[0] * col[0] + row[1] * col[1])
+                + (row[2] * col[2] + row[3] * col[3])
+                + (row[4] * col[4] + row[5] * col[5]);
+        }
+    }
+    jacobi_from(a, *v0)
+}
+
+/// The sweeps on `a` (already `A V₀`), accumulating the rotations into `v` (starting at `V₀`).
+fn jacobi_from(a: &mut DMatrix<f64>, mut v: Matrix6<f64>) -> Svd6 {
+    let m = a.nrows();
+    debug_assert_eq!(a.ncols(), 6);
+    let data = a.as_mut_slice();
     let mut norms = [0.0; 6];
     let mut sweeps = 0;
     while sweeps < JACOBI_MAX_SWEEPS {
@@ -70,10 +98,13 @@ pub fn jacobi_svd(a: &mut DMatrix<f64>) -> Svd6 {
             let col = &data[j * m..(j + 1) * m];
             *n = dot(col, col);
         }
+        // Columns below ε‖A‖_F are numerically zero (rank-deficient A, or m < 6): rotating
+        // them only shuffles rounding noise and would never meet the orthogonality test.
+        let floor = JACOBI_EPS * JACOBI_EPS * norms.iter().sum::<f64>();
         let mut rotated = false;
         for round in &ROUND_ROBIN {
             for &(p, q) in round {
-                rotated |= rotate_pair(data, m, &mut v, &mut norms, p, q);
+                rotated |= rotate_pair(data, m, &mut v, &mut norms, floor, p, q);
             }
         }
         if !rotated {
@@ -134,18 +165,22 @@ fn dot(x: &[f64], y: &[f64]) -> f64 {
     (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
 }
 
-/// One Jacobi rotation of columns `p < q` of `data` (`m` rows, column-major) and of `v`;
-/// returns whether it rotated.
+/// One Jacobi rotation of columns `p < q` of `data` (`m` rows, column-major) and of `v`
+/// (none if either column's squared norm is at most `floor`); returns whether it rotated.
 #[inline]
 fn rotate_pair(
     data: &mut [f64],
     m: usize,
     v: &mut Matrix6<f64>,
     norms: &mut [f64; 6],
+    floor: f64,
     p: usize,
     q: usize,
 ) -> bool {
     let (alpha, beta) = (norms[p], norms[q]);
+    if alpha <= floor || beta <= floor {
+        return false;
+    }
     let (head, tail) = data.split_at_mut(q * m);
     let ap = &mut head[p * m..(p + 1) * m];
     let aq = &mut tail[..m];
@@ -243,6 +278,64 @@ mod tests {
         DMatrix::from_fn(m, 6, |i, j| {
             ((i as f64 + 1.3) * (j as f64 + 0.7) * seed).sin() + 0.1 * (i + j) as f64
         })
+    }
+
+    #[test]
+    fn warm_start_gives_the_same_decomposition_in_fewer_sweeps() {
+        for (m, seed) in [(8, 1.0), (6, 0.3), (12, 2.1), (4, 1.7)] {
+            let a = sample(m, seed);
+            let mut w = a.clone();
+            let cold = jacobi_svd(&mut w);
+            // A nearby matrix, started from the first one's V.
+            let b = &a + DMatrix::from_fn(m, 6, |i, j| 1e-3 * ((i * 7 + j) as f64).cos());
+            let mut wb = b.clone();
+            let cold_b = jacobi_svd(&mut wb);
+            let mut ww = b.clone();
+            let warm_b = jacobi_svd_warm(&mut ww, &cold.v);
+            // Zero singular values (m < 6) agree at the rounding level of σ₀.
+            assert_relative_eq!(
+                warm_b.singular_values,
+                cold_b.singular_values,
+                epsilon = 1e-14 * cold_b.singular_values[0],
+                max_relative = 1e-13
+            );
+            assert!(
+                warm_b.sweeps < cold_b.sweeps,
+                "{} vs {}",
+                warm_b.sweeps,
+                cold_b.sweeps
+            );
+            // V orthogonal and A V = U Σ.
+            assert_relative_eq!(
+                warm_b.v.transpose() * warm_b.v,
+                Matrix6::identity(),
+                epsilon = 1e-13
+            );
+            let mut sorted = DMatrix::zeros(m, 6);
+            for k in 0..6 {
+                sorted.set_column(k, &ww.column(warm_b.order[k]));
+            }
+            let bv = &b * DMatrix::from_column_slice(6, 6, warm_b.v.as_slice());
+            assert_relative_eq!(bv, sorted, epsilon = 1e-12);
+            // The same pseudo-inverse.
+            let reg = Regularization::Truncated { threshold: 1e-6 };
+            let (mut p_cold, mut p_warm) = (DMatrix::zeros(6, m), DMatrix::zeros(6, m));
+            pseudo_inverse(&wb, &cold_b, reg, &mut p_cold);
+            pseudo_inverse(&ww, &warm_b, reg, &mut p_warm);
+            assert_relative_eq!(p_cold, p_warm, epsilon = 1e-11);
+        }
+        // Any orthogonal start works, even a bad one.
+        let a = sample(8, 1.0);
+        let mut w = a.clone();
+        let cold = jacobi_svd(&mut w);
+        let flip = Matrix6::from_fn(|i, j| if i + j == 5 { 1.0 } else { 0.0 });
+        let mut w2 = a.clone();
+        let warm = jacobi_svd_warm(&mut w2, &flip);
+        assert_relative_eq!(
+            warm.singular_values,
+            cold.singular_values,
+            max_relative = 1e-13
+        );
     }
 
     #[test]

@@ -27,7 +27,7 @@
 use crate::error::{Error, Result, check_finite};
 use crate::features::Feature;
 use crate::gain::Gain;
-use crate::linalg::{Regularization, Svd6, jacobi_svd, pseudo_inverse};
+use crate::linalg::{Regularization, Svd6, jacobi_svd, jacobi_svd_warm, pseudo_inverse};
 use nalgebra::{DMatrix, DVector, Matrix6, Vector6};
 use serde::{Deserialize, Serialize};
 use vservo_robot::math::{Jacobian, Twist};
@@ -74,6 +74,11 @@ pub struct LawConfig {
     pub threshold: f64,
     /// `μ` (1/s) of the continuous start, `> 0`; `None` (default) for the classic law.
     pub continuous_mu: Option<f64>,
+    /// Start each SVD from the previous step's right singular vectors (kept in the
+    /// [`Workspace`]): in a loop `J` changes little per step, so fewer Jacobi sweeps converge
+    /// (`crate::linalg::jacobi_svd_warm`); the result is the same decomposition to rounding.
+    /// Default true.
+    pub warm_start: bool,
 }
 
 impl Default for LawConfig {
@@ -84,6 +89,7 @@ impl Default for LawConfig {
             inversion: Inversion::PseudoInverse,
             threshold: 1e-6,
             continuous_mu: None,
+            warm_start: true,
         }
     }
 }
@@ -325,7 +331,10 @@ impl Task {
             }
         }
         // Stage 4: SVD and pseudo-inverse.
-        let svd = jacobi_svd(&mut ws.j);
+        let svd = match (&ws.svd, self.config.warm_start) {
+            (Some(prev), true) => jacobi_svd_warm(&mut ws.j, &prev.v),
+            _ => jacobi_svd(&mut ws.j),
+        };
         let rank = svd.rank(self.config.threshold);
         let reg = match self.config.inversion {
             Inversion::PseudoInverse => Regularization::Truncated {

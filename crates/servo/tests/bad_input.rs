@@ -118,7 +118,8 @@ fn too_few_features_is_a_reported_rank_drop() {
         .unwrap();
     assert_eq!(out.rank, 2);
     assert!(out.v.iter().all(|x| x.is_finite()));
-    assert_eq!(out.singular_values[2], 0.0);
+    // The surplus singular values are zero to rounding (the sweeps stop at ε‖A‖_F).
+    assert!(out.singular_values[2] <= 1e-15 * out.singular_values[0]);
     let p = ws.null_space_projector();
     assert!((p.trace() - 4.0).abs() < 1e-12);
     // The command lies in the row space: the projector removes it entirely.
