@@ -16,6 +16,7 @@ pub mod ik_numeric;
 pub mod io;
 pub mod kinematics;
 pub mod math;
+pub mod solve;
 pub mod urdf;
 pub mod workspace;
 
@@ -24,3 +25,4 @@ pub use error::{Error, Result, Unreachable};
 pub use ik::{AnalyticIk, Branch, IkSolution, IkSolutions};
 pub use ik_numeric::{NumericIk, NumericSolution};
 pub use kinematics::Frame;
+pub use solve::{PoseSolution, Solver, solve_pose};

@@ -208,3 +208,45 @@ fn trajectory_commands_and_servo_outputs_reach_a_subscriber() {
     assert!(twists >= trajs.len() / 2, "{twists} twists");
     assert!(!errors.is_empty() && errors.iter().all(|e| e.data.len() == 8));
 }
+
+#[test]
+#[ignore = "needs DDS multicast: run inside `unshare -n` (see .ci/run)"]
+fn a_detr_node_takes_the_fragmented_images() {
+    // The parity fixture's random-weight DETR: it runs on every image it takes but does not find
+    // the target, so the node holds, then stops, and says why.
+    use vservo_ros::servo_node::NodeDetector;
+    let cfg = config(5);
+    let stop = AtomicBool::new(false);
+    let fixture = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../detect/tests/fixtures/basic_resize");
+    let s = std::thread::scope(|scope| {
+        scope.spawn(|| {
+            let spec = SimSpec {
+                config: cfg.clone(),
+                seconds: Some(4.0),
+                ..Default::default()
+            };
+            run_sim(
+                World::default_world(None).unwrap(),
+                &spec,
+                &stop,
+                &mut |_| {},
+            )
+            .unwrap()
+        });
+        let servo = scope.spawn(|| {
+            let mut spec = ServoSpec::new(Scenario::preset("static").unwrap());
+            spec.config = cfg.clone();
+            spec.detector = NodeDetector::Detr(fixture.clone());
+            spec.stop_after = 2.5;
+            run_servo(&spec, &stop).unwrap()
+        });
+        servo.join().unwrap()
+    });
+    assert!(s.frames > 5, "{} images taken", s.frames);
+    assert_eq!(s.bad_messages, 0);
+    assert_eq!(s.commands, 0);
+    assert!(s.holds > 0);
+    let why = s.stopped.expect("stops without the target");
+    assert!(why.contains("detections of the target"), "{why}");
+}

@@ -6,8 +6,8 @@ use anyhow::{Context, bail};
 use clap::{Args, Subcommand, ValueEnum};
 use serde::Serialize;
 use std::path::PathBuf;
-use vservo_robot::math::{JointVec, Pose, Vec3, pose_error, pose_from_tu, pose_rows, tu_of};
-use vservo_robot::{Chain, Frame, NumericIk, workspace};
+use vservo_robot::math::{JointVec, Pose, Vec3, pose_from_tu, pose_rows, tu_of};
+use vservo_robot::{Chain, Frame, workspace};
 
 /// Which robot, and what hangs on its flange.
 #[derive(Args, Debug, Clone)]
@@ -464,41 +464,18 @@ fn ik(
         position_residual: f64,
         orientation_residual: f64,
     }
-    let sol = |q: &JointVec, branch, within_limits| {
-        let e = pose_error(&chain.fk(q), &target);
-        Sol {
-            q: vec6(q, k),
-            branch,
-            within_limits,
-            position_residual: e.fixed_rows::<3>(0).norm(),
-            orientation_residual: e.fixed_rows::<3>(3).norm(),
-        }
-    };
-    let analytic = if numeric {
-        None
-    } else {
-        chain.analytic_ik().ok()
-    };
-    let (solver, sols): (&str, Vec<Sol>) = match analytic {
-        Some(ik) if all => (
-            "analytic",
-            ik.solve_all(&target, &seed)?
-                .iter()
-                .map(|s| sol(&s.q, Some(s.branch), s.within_limits))
-                .collect(),
-        ),
-        Some(ik) => {
-            let s = ik.solve_nearest(&target, &seed)?;
-            ("analytic", vec![sol(&s.q, Some(s.branch), true)])
-        }
-        None => {
-            let s = NumericIk::default().solve(&chain, &target, &seed)?;
-            (
-                "levenberg-marquardt",
-                vec![sol(&s.q, None, chain.check_configuration(&s.q).is_ok())],
-            )
-        }
-    };
+    let (solver, found) = vservo_robot::solve_pose(&chain, &target, &seed, all, numeric)?;
+    let solver = solver.name();
+    let sols: Vec<Sol> = found
+        .iter()
+        .map(|s| Sol {
+            q: vec6(&s.q, k),
+            branch: s.branch,
+            within_limits: s.within_limits,
+            position_residual: s.position_residual,
+            orientation_residual: s.orientation_residual,
+        })
+        .collect();
     if json {
         #[derive(Serialize)]
         struct Ik {
