@@ -8,7 +8,9 @@
 //! - without a predictor the box is used as measured, `s = s(box, Z)`;
 //! - with one, the box's corners, back-projected at `Z` in the capture pose `w_m_c`, are moved by
 //!   the predicted target motion `p̂(t) − p̂(t_capture)` (zero while `track` is false, i.e. in the
-//!   servo phase, and for `hold`) and projected into the current camera pose `w_m_c(q)`: latency
+//!   servo phase, for `hold`, and while the measured positions over the predictor's window stay
+//!   within `control.still_within` of the latest: a still target's measurement noise is not
+//!   extrapolated) and projected into the current camera pose `w_m_c(q)`: latency
 //!   compensation; the predicted velocity `v̂` gives the feed-forward `∂e/∂t = L_v (−ᶜR_w v̂)`;
 //! - the IBVS law `q̇ = −λ J⁺ e − J⁺ ∂e/∂t`, `J = L̂ c_J(q)` (`vservo_servo::arm::ArmController`,
 //!   with its singularity and joint-limit stages).
@@ -146,6 +148,24 @@ pub fn median_depth_of(
     Some(f64::from(d[k]))
 }
 
+/// Whether the positions of `history` (`(t, p)`, increasing `t`) in the last `span` seconds stay
+/// within `radius` (m) of the latest one; false for an empty history or `radius ≤ 0`.
+#[must_use]
+pub fn still(history: &[(f64, [f64; 3])], span: f64, radius: f64) -> bool {
+    let Some(&(t1, p1)) = history.last() else {
+        return false;
+    };
+    radius > 0.0
+        && history
+            .iter()
+            .rev()
+            .take_while(|(t, _)| *t >= t1 - span - 1e-9)
+            .all(|(_, p)| {
+                let d: f64 = (0..3).map(|i| (p[i] - p1[i]).powi(2)).sum();
+                d.sqrt() <= radius
+            })
+}
+
 /// What one control step of a [`BoxServo`] decided.
 #[derive(Debug, Clone)]
 pub struct ServoStep {
@@ -193,6 +213,7 @@ pub struct BoxServo {
     desired_corners: [[f64; 2]; 4],
     features: BoxFeatures,
     feed_forward: bool,
+    still_within: f64,
     task: Task,
     ws: Workspace,
     controller: ArmController,
@@ -239,6 +260,7 @@ impl BoxServo {
             desired_corners: box_corners(&desired.box_px),
             features: control.features,
             feed_forward: control.feed_forward,
+            still_within: control.still_within,
             task,
             ws,
             controller,
@@ -344,6 +366,11 @@ impl BoxServo {
         if self.compensates
             && track
             && let Some(p) = self.predictor.as_mut()
+            && !still(
+                &self.history,
+                (p.window() - 1) as f64 * p.period() * self.units.time_scale,
+                self.still_within,
+            )
         {
             match MotionEstimate::from_history(p.as_mut(), &self.history, self.units) {
                 Ok(Some(est)) => {
@@ -477,6 +504,23 @@ mod tests {
         let a = box_corners(&[10.0, 10.0, 20.0, 30.0]);
         let b = box_corners(&[13.0, 14.0, 23.0, 34.0]);
         assert!((corner_rms(&a, &b) - 5.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn still_targets_stay_within_the_radius_over_the_span() {
+        let h: Vec<(f64, [f64; 3])> = (0..10)
+            .map(|k| (f64::from(k) * 0.1, [0.001 * f64::from(k % 2), 0.0, 1.0]))
+            .collect();
+        assert!(still(&h, 0.5, 0.005), "1 mm jitter is still");
+        let mut moving = h.clone();
+        moving.push((1.0, [0.02, 0.0, 1.0]));
+        assert!(!still(&moving, 0.5, 0.005));
+        // Only the span counts: an old jump is forgotten.
+        let mut old = vec![(-1.0, [0.5, 0.0, 1.0])];
+        old.extend(h);
+        assert!(still(&old, 0.5, 0.005));
+        assert!(!still(&old, 0.5, 0.0), "radius 0 turns the gate off");
+        assert!(!still(&[], 0.5, 0.005));
     }
 
     #[test]

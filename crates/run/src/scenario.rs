@@ -196,6 +196,12 @@ pub struct ControlConfig {
     pub arm: ArmConfig,
     /// Use the predicted target velocity as the feed-forward term `−J⁺ ∂e/∂t`. Default true.
     pub feed_forward: bool,
+    /// A target whose measured positions over the predictor's window stay within this distance
+    /// (m) of the latest one is treated as still: no predicted motion is applied (as `hold`), so
+    /// measurement noise is not extrapolated into camera motion. 0 turns the gate off.
+    /// Default 0.001 (a still target's measured position jitters by ~0.3 mm; a planner
+    /// trajectory leaves 1 mm within a few frames of starting).
+    pub still_within: f64,
 }
 
 impl Default for ControlConfig {
@@ -209,6 +215,7 @@ impl Default for ControlConfig {
             },
             arm: ArmConfig::default(),
             feed_forward: true,
+            still_within: 0.001,
         }
     }
 }
@@ -410,6 +417,11 @@ impl Scenario {
                 p.desired_distance > 0.1,
             ),
             ("phases.converged_px", p.converged_px, p.converged_px > 0.0),
+            (
+                "control.still_within",
+                self.control.still_within,
+                self.control.still_within >= 0.0 && self.control.still_within.is_finite(),
+            ),
             (
                 "phases.servo_timeout",
                 p.servo_timeout,
