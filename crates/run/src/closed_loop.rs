@@ -24,7 +24,8 @@
 //!    approach pose to the desired view the back-projected box centre slides over the object's
 //!    surface, an apparent motion a predictor would feed forward into the very swing causing it):
 //!    its corners, back-projected at `Z` in the capture pose, are displaced by the predicted
-//!    target motion `p̂(t) − p̂(t_capture)` (zero for `hold`) and projected into the current camera
+//!    target motion `p̂(t) − p̂(t_capture)` (zero for `hold`, and while the target is still,
+//!    `control.still_within`) and projected into the current camera
 //!    pose; the predicted velocity `v̂` gives the feed-forward `∂e/∂t = L_v (−ᶜR_w v̂)` (the
 //!    features move as if the camera moved with `−v̂`; `L_v` the translational columns of the
 //!    interaction matrix).
