@@ -29,7 +29,7 @@
 
 use crate::error::{Error, Result};
 use crate::msg::builtin_interfaces::Time;
-use crate::msg::geometry_msgs::{Transform, TransformStamped, Twist, TwistStamped, Vector3};
+use crate::msg::geometry_msgs::{Transform, TransformStamped, Twist, TwistStamped};
 use crate::msg::sensor_msgs::{CameraInfo, Image, JointState, RegionOfInterest};
 use crate::msg::std_msgs::Header;
 use crate::msg::tf2_msgs::TFMessage;
@@ -437,18 +437,7 @@ pub fn detection_box(d: &Detection2D) -> Option<(String, f64, [f64; 4])> {
 pub fn twist_stamped(stamp: Time, frame: &str, v: &[f64; 6]) -> TwistStamped {
     TwistStamped {
         header: Header::new(stamp, frame),
-        twist: Twist {
-            linear: Vector3 {
-                x: v[0],
-                y: v[1],
-                z: v[2],
-            },
-            angular: Vector3 {
-                x: v[3],
-                y: v[4],
-                z: v[5],
-            },
-        },
+        twist: Twist::from_vector(&nalgebra::Vector6::from(*v)),
     }
 }
 

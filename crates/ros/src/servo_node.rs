@@ -194,7 +194,7 @@ impl Latency {
 }
 
 /// What a [`run_servo`] did.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Default, Serialize)]
 pub struct ServoSummary {
     /// Wall time (s).
     pub wall_seconds: f64,
@@ -445,21 +445,11 @@ pub fn run_servo(spec: &ServoSpec, stop: &AtomicBool) -> Result<ServoSummary> {
     let mut detector: Option<Box<dyn Detector>> = match &spec.detector {
         NodeDetector::Topic => None,
         NodeDetector::Detr(dir) => {
-            let d = DetrDetector::load(dir, sc.detection.threshold)?;
-            if !d.classes().contains(&class) {
-                return Err(Error::Config {
-                    field: "detector".into(),
-                    reason: format!(
-                        "{} does not know the target's class {class:?} (it knows {:?})",
-                        dir.display(),
-                        d.classes()
-                    ),
-                });
-            }
+            let d = DetrDetector::load_for_class(dir, sc.detection.threshold, &class)?;
             Some(Box::new(d))
         }
     };
-    let mut predictor = Some(spec.predictor.build(None)?);
+    let mut predictor = spec.predictor.build(None)?;
     let cfg = &spec.config;
     let t = &cfg.topics;
     let mut node = DdsNode::new("vservo_servo", cfg)?;
@@ -505,22 +495,7 @@ pub fn run_servo(spec: &ServoSpec, stop: &AtomicBool) -> Result<ServoSummary> {
         dropped: 0,
     };
 
-    let mut s = ServoSummary {
-        wall_seconds: 0.0,
-        frames: 0,
-        frames_skipped: 0,
-        detections: 0,
-        commands: 0,
-        holds: 0,
-        bad_messages: 0,
-        dropped: 0,
-        desired: None,
-        first_error_px: None,
-        final_error_px: None,
-        converged_after_s: None,
-        latency_ms: Latency::default(),
-        stopped: None,
-    };
+    let mut s = ServoSummary::default();
     let start = Instant::now();
     let mut q: Option<(JointVec, Instant)> = None;
     let mut intr: Option<Intrinsics> = None;
@@ -693,7 +668,7 @@ pub fn run_servo(spec: &ServoSpec, stop: &AtomicBool) -> Result<ServoSummary> {
                     let desired = desired_view(spec.desired, &intr, &d.box_px, z);
                     let mut bs = BoxServo::new(chain.clone(), intr, desired, &sc.control, period)?;
                     if spec.predictor.compensates() {
-                        bs = bs.with_prediction(predictor.take().flatten(), sc.units());
+                        bs = bs.with_prediction(predictor.take(), sc.units());
                     }
                     bs.start_servo(ts);
                     s.desired = Some(desired);

@@ -31,27 +31,30 @@ fn config(offset: u16) -> RosConfig {
     }
 }
 
+/// The simulated robot on DDS for `seconds` of simulation (real time).
+fn robot(cfg: &RosConfig, seconds: f64, stop: &AtomicBool) -> vservo_ros::live::SimSummary {
+    let spec = SimSpec {
+        config: cfg.clone(),
+        seconds: Some(seconds),
+        command_timeout: 1.0,
+        ..Default::default()
+    };
+    run_sim(
+        World::default_world(None).unwrap(),
+        &spec,
+        stop,
+        &mut |_| {},
+    )
+    .unwrap()
+}
+
 #[test]
 #[ignore = "needs DDS multicast: run inside `unshare -n` (see .ci/run)"]
 fn servo_centres_the_target_over_dds() {
     let cfg = config(1);
     let stop = AtomicBool::new(false);
     let (sim, servo) = std::thread::scope(|scope| {
-        let sim = scope.spawn(|| {
-            let spec = SimSpec {
-                config: cfg.clone(),
-                seconds: Some(12.0),
-                command_timeout: 1.0,
-                ..Default::default()
-            };
-            run_sim(
-                World::default_world(None).unwrap(),
-                &spec,
-                &stop,
-                &mut |_| {},
-            )
-            .unwrap()
-        });
+        let sim = scope.spawn(|| robot(&cfg, 12.0, &stop));
         let servo = scope.spawn(|| {
             let mut sc = Scenario::preset("static").unwrap();
             // The simulator's boxes are whole pixels: the last pixel comes and goes.
@@ -145,20 +148,7 @@ fn trajectory_commands_and_servo_outputs_reach_a_subscriber() {
         .unwrap();
     let (mut trajs, mut twists, mut errors) = (Vec::new(), 0, Vec::new());
     std::thread::scope(|scope| {
-        scope.spawn(|| {
-            let spec = SimSpec {
-                config: cfg.clone(),
-                seconds: Some(6.0),
-                ..Default::default()
-            };
-            run_sim(
-                World::default_world(None).unwrap(),
-                &spec,
-                &stop,
-                &mut |_| {},
-            )
-            .unwrap()
-        });
+        scope.spawn(|| robot(&cfg, 6.0, &stop));
         scope.spawn(|| {
             let mut spec = ServoSpec::new(Scenario::preset("static").unwrap());
             spec.config = cfg.clone();
@@ -220,20 +210,7 @@ fn a_detr_node_takes_the_fragmented_images() {
     let fixture = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"))
         .join("../detect/tests/fixtures/basic_resize");
     let s = std::thread::scope(|scope| {
-        scope.spawn(|| {
-            let spec = SimSpec {
-                config: cfg.clone(),
-                seconds: Some(4.0),
-                ..Default::default()
-            };
-            run_sim(
-                World::default_world(None).unwrap(),
-                &spec,
-                &stop,
-                &mut |_| {},
-            )
-            .unwrap()
-        });
+        scope.spawn(|| robot(&cfg, 4.0, &stop));
         let servo = scope.spawn(|| {
             let mut spec = ServoSpec::new(Scenario::preset("static").unwrap());
             spec.config = cfg.clone();

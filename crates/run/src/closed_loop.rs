@@ -498,16 +498,11 @@ pub fn run_observed(
             Box::new(crate::detector::OracleDetector::new(classes, cfg)?)
         }
         DetectorChoice::Detr(dir) => {
-            let d = crate::detector::DetrDetector::load(dir, sc.detection.threshold)?;
-            if !d.classes().contains(&target_class) {
-                return Err(Error::Detector {
-                    name: spec.detector.label(),
-                    message: format!(
-                        "the model does not know the target's class {target_class:?} (it knows {:?})",
-                        d.classes()
-                    ),
-                });
-            }
+            let d = crate::detector::DetrDetector::load_for_class(
+                dir,
+                sc.detection.threshold,
+                &target_class,
+            )?;
             Box::new(d)
         }
     };

@@ -260,6 +260,22 @@ impl DetrDetector {
         })
     }
 
+    /// [`Self::load`], refusing a model that does not know `class` (the target's): an error
+    /// naming the folder and the classes it knows.
+    pub fn load_for_class(dir: &std::path::Path, threshold: f64, class: &str) -> Result<Self> {
+        let d = Self::load(dir, threshold)?;
+        let classes = d.classes();
+        if !classes.iter().any(|c| c == class) {
+            return Err(crate::error::Error::Detector {
+                name: d.name.clone(),
+                message: format!(
+                    "the model does not know the target's class {class:?} (it knows {classes:?})"
+                ),
+            });
+        }
+        Ok(d)
+    }
+
     /// The class names the model knows (`id2label` in id order).
     #[must_use]
     pub fn classes(&self) -> Vec<String> {
