@@ -319,9 +319,15 @@ impl Loader<'_> {
     }
 }
 
+/// Put `t` in `p`, keeping the parameter's id and, on an autodiff device, whether it trains
+/// (a loaded checkpoint must train on; frozen batch-norm statistics must stay frozen).
 fn replace<const D: usize>(p: &mut Param<Tensor<D>>, t: Tensor<D>) {
     let old = std::mem::replace(p, Param::from_tensor(t.clone()));
-    *p = old.map(|_| t);
+    *p = if t.device().is_autodiff() {
+        old.map(|o| t.set_require_grad(o.is_require_grad()))
+    } else {
+        old.map(|_| t)
+    };
 }
 
 impl Visitor for Loader<'_> {
@@ -438,6 +444,47 @@ pub fn named_tensors(
     let mut saver = Saver { out: Vec::new() };
     visit_model(&mut saver, &mut m, layout)?;
     Ok(saver.out)
+}
+
+fn visit_extras(v: &mut dyn Visitor, x: &mut crate::train::Extras) -> Result<()> {
+    if let Some(head) = x.dense.as_mut() {
+        visit_linear(v, "dense.hidden", &mut head.hidden)?;
+        visit_linear(v, "dense.out", &mut head.out)?;
+    }
+    if let Some(g) = x.groups.as_mut() {
+        v.t2("groups.query_position_embeddings", g, false)?;
+    }
+    Ok(())
+}
+
+/// Save the training-only modules ([`crate::train::Extras`]) as a safetensors file.
+pub(crate) fn save_extras(x: &crate::train::Extras, path: &Path) -> Result<()> {
+    let mut x = x.clone();
+    let mut saver = Saver { out: Vec::new() };
+    visit_extras(&mut saver, &mut x)?;
+    write_atomic(path, &safetensors_bytes(&saver.out, path)?)
+}
+
+/// Load what [`save_extras`] wrote; every tensor must fit.
+pub(crate) fn load_extras(
+    x: &mut crate::train::Extras,
+    path: &Path,
+    device: &Device,
+) -> Result<()> {
+    let mut loader = Loader {
+        path,
+        map: read_safetensors(path)?,
+        device: device.clone(),
+    };
+    visit_extras(&mut loader, x)?;
+    if let Some((_, (stored, _))) = loader.map.iter().next() {
+        return Err(Error::UnexpectedTensor {
+            path: path.to_path_buf(),
+            name: stored.clone(),
+            more: String::new(),
+        });
+    }
+    Ok(())
 }
 
 /// Serialise tensors as a safetensors file (F32, `{"format": "pt"}` metadata as HF writes).

@@ -34,6 +34,7 @@
 #![warn(missing_docs)]
 
 pub mod boxes;
+pub mod dense;
 pub mod error;
 pub mod eval;
 pub mod hf;
@@ -43,6 +44,7 @@ pub mod matcher;
 pub mod model;
 pub mod postprocess;
 pub mod preprocess;
+pub mod speed;
 pub mod train;
 pub mod voc;
 

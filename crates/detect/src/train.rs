@@ -37,6 +37,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+use crate::dense::{DenseHead, DenseImage, DenseWeights, dense_loss};
 use crate::error::{Error, Result};
 use crate::infer::read_rgb;
 use crate::matcher::{MatcherConfig, Predictions as MPred, Targets, match_image, softmax_rows};
@@ -123,6 +124,14 @@ pub struct TrainConfig {
     pub matcher: MatcherConfig,
     /// Auxiliary losses on every decoder layer.
     pub aux_loss: bool,
+    /// Weight of the training-only dense head on the encoder tokens ([`crate::dense`]);
+    /// 0 = off (DETR as published).
+    pub dense_aux: f64,
+    /// Query groups during training (Group DETR, Chen et al., ICCV 2023): groups 2… are
+    /// training-only copies of the queries, each matched one-to-one on its own and decoded
+    /// without seeing the others, so every ground-truth box trains several queries per step;
+    /// the saved detector keeps group 1 alone. 1 = off.
+    pub query_groups: usize,
     /// Horizontal-flip probability.
     pub hflip: f64,
     /// Short sides to draw from (scale augmentation), px.
@@ -157,6 +166,8 @@ impl Default for TrainConfig {
             loss_giou: 2.0,
             matcher: MatcherConfig::default(),
             aux_loss: true,
+            dense_aux: 0.0,
+            query_groups: 1,
             hflip: 0.5,
             scales: vec![208, 224, 240, 256, 272],
             max_size: 427,
@@ -191,10 +202,10 @@ impl TrainConfig {
                 expected: expected.into(),
             })
         };
-        if self.epochs == 0 || self.batch_size == 0 {
+        if self.epochs == 0 || self.batch_size == 0 || self.query_groups == 0 {
             return bad(
-                "epochs/batch_size",
-                format!("{}/{}", self.epochs, self.batch_size),
+                "epochs/batch_size/query_groups",
+                format!("{}/{}/{}", self.epochs, self.batch_size, self.query_groups),
                 "positive",
             );
         }
@@ -203,6 +214,7 @@ impl TrainConfig {
             ("lr_backbone", self.lr_backbone),
             ("weight_decay", self.weight_decay),
             ("clip_max_norm", self.clip_max_norm),
+            ("dense_aux", self.dense_aux),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return bad(n, v.to_string(), "finite and ≥ 0");
@@ -318,6 +330,31 @@ pub struct TrainReport {
     pub seconds: f64,
 }
 
+/// Training-only modules, saved in the checkpoint (`extras.safetensors`), never in the
+/// detector.
+#[derive(Module, Debug)]
+pub struct Extras {
+    /// The dense head on the encoder tokens (`dense_aux > 0`).
+    pub dense: Option<DenseHead>,
+    /// Query positions of groups 2… (`query_groups > 1`), `[(G − 1)·Q, d]`.
+    pub groups: Option<Param<Tensor<2>>>,
+}
+
+impl Extras {
+    fn new(cfg: &TrainConfig, d: usize, queries: usize, classes: usize, device: &Device) -> Self {
+        Self {
+            dense: (cfg.dense_aux > 0.0).then(|| DenseHead::new(d, classes, device)),
+            groups: (cfg.query_groups > 1).then(|| {
+                Param::from_tensor(Tensor::random(
+                    [(cfg.query_groups - 1) * queries, d],
+                    burn::tensor::Distribution::Normal(0.0, 1.0),
+                    device,
+                ))
+            }),
+        }
+    }
+}
+
 struct Sample {
     rgb: Vec<u8>,
     width: usize,
@@ -389,7 +426,7 @@ fn hflip(s: &Sample) -> (Vec<u8>, Vec<[f32; 4]>) {
 }
 
 /// GIoU of matched box pairs `[N, 4]` cxcywh → `[N]`.
-fn giou_pairs(a: Tensor<2>, b: Tensor<2>) -> Tensor<1> {
+pub(crate) fn giou_pairs(a: Tensor<2>, b: Tensor<2>) -> Tensor<1> {
     let xyxy = |t: Tensor<2>| {
         let c = t.clone().slice([0..t.dims()[0], 0..2]);
         let wh = t.clone().slice([0..t.dims()[0], 2..4]);
@@ -500,6 +537,7 @@ fn set_loss(
 
 fn batch_loss(
     model: &DetrModel,
+    extras: &Extras,
     samples: &[&Sample],
     cfg: &TrainConfig,
     rng: &mut ChaCha8Rng,
@@ -543,18 +581,92 @@ fn batch_loss(
         data: batch.pixel_mask,
     };
     let any_pad = mask.data.iter().any(|&m| !m);
-    let out = model.forward(x, any_pad.then_some(&mask), cfg.aux_loss)?;
+    let enc = model.encode(x, any_pad.then_some(&mask))?;
+    let nb = samples.len();
+    let q = model.query_position_embeddings.val();
+    let (last, aux) = model.decode(&enc, q.unsqueeze::<3>().repeat_dim(0, nb), cfg.aux_loss);
     let num_boxes = (targets.iter().map(|t| t.0.len()).sum::<usize>()).max(1) as f32;
-    let (mut total, parts) = set_loss(&out.last, &targets, cfg, num_boxes, device)?;
-    for a in &out.aux {
+    let (mut total, parts) = set_loss(&last, &targets, cfg, num_boxes, device)?;
+    for a in &aux {
         let (t, _) = set_loss(a, &targets, cfg, num_boxes, device)?;
         total = total + t;
+    }
+    if let Some(gq) = &extras.groups {
+        // groups stacked along the batch, group-major; the loss is the sum over groups
+        let g = cfg.query_groups - 1;
+        let [n, d] = gq.dims();
+        let nq = n / g;
+        let qp = gq
+            .val()
+            .reshape([g, 1, nq, d])
+            .repeat_dim(1, nb)
+            .reshape([g * nb, nq, d]);
+        let (glast, gaux) = model.decode(&enc.repeat(g), qp, cfg.aux_loss);
+        let gt: Vec<_> = (0..g).flat_map(|_| targets.iter().cloned()).collect();
+        let gn = num_boxes * g as f32;
+        for p in std::iter::once(&glast).chain(&gaux) {
+            let (t, _) = set_loss(p, &gt, cfg, gn, device)?;
+            total = total + t.mul_scalar(g as f32);
+        }
+    }
+    if let Some(head) = &extras.dense {
+        let images: Vec<_> = processed
+            .iter()
+            .zip(&targets)
+            .map(|(p, t)| DenseImage {
+                size: (p.width, p.height),
+                labels: &t.0,
+                boxes: &t.1,
+            })
+            .collect();
+        let w = DenseWeights {
+            eos_coef: cfg.eos_coef as f32,
+            ce: cfg.loss_ce as f32,
+            l1: cfg.loss_bbox as f32,
+            giou: cfg.loss_giou as f32,
+        };
+        let d = dense_loss(head, enc.memory, enc.grid, &images, w, device);
+        total = total + d.mul_scalar(cfg.dense_aux as f32);
     }
     Ok(LossParts {
         total,
         ce: parts[0],
         bbox: parts[1],
         giou: parts[2],
+    })
+}
+
+/// One step's loss and its gradients, split into the backbone group, the training-only
+/// modules and the rest of the detector.
+struct StepGrads {
+    loss: f64,
+    parts: [f64; 3],
+    g_bb: GradientsParams,
+    g_extra: GradientsParams,
+    g_rest: GradientsParams,
+}
+
+fn step_grads(
+    model: &DetrModel,
+    extras: &Extras,
+    bb_ids: &[ParamId],
+    samples: &[&Sample],
+    cfg: &TrainConfig,
+    rng: &mut ChaCha8Rng,
+    device: &Device,
+) -> Result<StepGrads> {
+    let parts = batch_loss(model, extras, samples, cfg, rng, device)?;
+    let loss = f64::from(parts.total.clone().detach().into_scalar::<f32>());
+    let mut grads = parts.total.backward();
+    let g_bb = GradientsParams::from_params(&mut grads, model, bb_ids);
+    let g_extra = GradientsParams::from_module(&mut grads, extras);
+    let g_rest = GradientsParams::from_grads(grads, model);
+    Ok(StepGrads {
+        loss,
+        parts: [parts.ce, parts.bbox, parts.giou],
+        g_bb,
+        g_extra,
+        g_rest,
     })
 }
 
@@ -589,22 +701,15 @@ impl ModuleVisitor for Scale<'_> {
     }
 }
 
-/// Clip both gradient groups by their joint global L2 norm; returns the norm before clipping.
-fn clip_global<M: Module>(model: &M, groups: &mut [&mut GradientsParams], max_norm: f64) -> f64 {
+/// The L2 norm of the gradient groups of `model`, over all their tensors together.
+fn grad_norm<M: Module>(model: &M, groups: &[&GradientsParams]) -> f64 {
     let mut sum = 0.0;
-    for g in groups.iter() {
+    for g in groups {
         let mut v = SqNorm { grads: g, sum: 0.0 };
         model.visit(&mut v);
         sum += v.sum;
     }
-    let norm = sum.sqrt();
-    if max_norm > 0.0 && norm > max_norm {
-        let factor = (max_norm / (norm + 1e-6)) as f32;
-        for g in groups.iter_mut() {
-            model.visit(&mut Scale { grads: g, factor });
-        }
-    }
-    norm
+    sum.sqrt()
 }
 
 #[derive(Serialize, Deserialize)]
@@ -614,6 +719,28 @@ struct State {
     seconds: f64,
     fingerprint: serde_json::Value,
     classes: Vec<String>,
+    /// Parameter ids of the detector then the training-only modules, in visiting order: the
+    /// optimizer's state is keyed by them, so a resumed run gives its fresh modules these ids.
+    #[serde(default)]
+    param_ids: Vec<u64>,
+}
+
+/// Gives the float parameters of a module the ids `ids` in visiting order.
+struct SetIds<'a>(std::slice::Iter<'a, u64>);
+impl burn::module::ModuleMapper for SetIds<'_> {
+    fn map_float<const D: usize>(&mut self, mut param: Param<Tensor<D>>) -> Param<Tensor<D>> {
+        if let Some(&id) = self.0.next() {
+            param.id = ParamId::from(id);
+        }
+        param
+    }
+}
+
+fn param_ids(model: &DetrModel, extras: &Extras) -> Vec<u64> {
+    let mut ids = ParamIds(Vec::new());
+    model.visit(&mut ids);
+    extras.visit(&mut ids);
+    ids.0.iter().map(ParamId::val).collect()
 }
 
 fn fingerprint(cfg: &TrainConfig, data: &Path, from: Option<&Path>) -> serde_json::Value {
@@ -676,12 +803,16 @@ pub fn train(
         .init();
     let ck = out.join("checkpoint");
     let fp = fingerprint(cfg, data, from);
+    let mut extras = Extras::new(cfg, dcfg.d_model, dcfg.num_queries, classes.len(), &ad);
+    let xpath = ck.join("extras.safetensors");
+    let has_extras = extras.dense.is_some() || extras.groups.is_some();
     let mut state = State {
         epoch: 0,
         history: Vec::new(),
         seconds: 0.0,
         fingerprint: fp.clone(),
         classes: classes.clone(),
+        param_ids: param_ids(&model, &extras),
     };
     let spath = ck.join("state.json");
     if spath.exists() {
@@ -696,12 +827,20 @@ pub fn train(
                 msg: "written for another configuration, data or --from (delete the checkpoint folder to start over)".into(),
             });
         }
+        if st.param_ids.len() == state.param_ids.len() {
+            let mut ids = SetIds(st.param_ids.iter());
+            model = model.map(&mut ids);
+            extras = extras.map(&mut ids);
+        }
         crate::hf::load_weights(
             &mut model,
             dcfg.backbone.layout,
             &ck.join("model.safetensors"),
             &ad,
         )?;
+        if has_extras {
+            crate::hf::load_extras(&mut extras, &xpath, &ad)?;
+        }
         let opath = ck.join("optimizer.bin");
         let bytes = std::fs::read(&opath).map_err(Error::io(&opath))?;
         optim = optim
@@ -734,8 +873,14 @@ pub fn train(
         let mut done = 0;
         for chunk in perm.chunks(cfg.batch_size) {
             let refs: Vec<&Sample> = chunk.iter().map(|&i| &samples[i]).collect();
-            let parts = batch_loss(&model, &refs, cfg, &mut rng, &ad)?;
-            let loss = f64::from(parts.total.clone().detach().into_scalar::<f32>());
+            let step = step_grads(&model, &extras, &bb_ids.0, &refs, cfg, &mut rng, &ad)?;
+            let StepGrads {
+                loss,
+                parts,
+                mut g_bb,
+                mut g_extra,
+                mut g_rest,
+            } = step;
             if !loss.is_finite() {
                 return Err(Error::Invalid {
                     what: format!("loss at epoch {epoch}, image {done}"),
@@ -743,18 +888,29 @@ pub fn train(
                     expected: "finite (training diverged)".into(),
                 });
             }
-            let mut grads = parts.total.backward();
-            let mut g_bb = GradientsParams::from_params(&mut grads, &model, &bb_ids.0);
-            let mut g_rest = GradientsParams::from_grads(grads, &model);
-            clip_global(&model, &mut [&mut g_bb, &mut g_rest], cfg.clip_max_norm);
+            // clip by one global norm over the detector and the training-only modules
+            let norm = grad_norm(&model, &[&g_bb, &g_rest]).hypot(grad_norm(&extras, &[&g_extra]));
+            if cfg.clip_max_norm > 0.0 && norm > cfg.clip_max_norm {
+                let factor = (cfg.clip_max_norm / (norm + 1e-6)) as f32;
+                for g in [&mut g_bb, &mut g_rest] {
+                    model.visit(&mut Scale { grads: g, factor });
+                }
+                extras.visit(&mut Scale {
+                    grads: &mut g_extra,
+                    factor,
+                });
+            }
             model = optim.step(cfg.lr * drop, model, g_rest);
+            if has_extras {
+                extras = optim.step(cfg.lr * drop, extras, g_extra);
+            }
             if cfg.lr_backbone > 0.0 {
                 model = optim.step(cfg.lr_backbone * drop, model, g_bb);
             }
             sum += loss;
-            ce += parts.ce;
-            l1 += parts.bbox;
-            gi += parts.giou;
+            ce += parts[0];
+            l1 += parts[1];
+            gi += parts[2];
             batches += 1;
             done += chunk.len();
             if hook(&Progress::Batch {
@@ -788,6 +944,9 @@ pub fn train(
         std::fs::create_dir_all(&ck).map_err(Error::io(&ck))?;
         // The weights as a whole DETR folder, so any checkpoint also loads as a detector.
         crate::hf::save_folder(&ck, &dcfg, &model.valid(), &cfg.processor())?;
+        if has_extras {
+            crate::hf::save_extras(&extras, &xpath)?;
+        }
         let opath = ck.join("optimizer.bin");
         let ob = optim.into_bytes().map_err(|e| Error::Checkpoint {
             path: opath.clone(),

@@ -8,6 +8,10 @@ use std::path::{Path, PathBuf};
 
 use vservo_detect::train::{ModelSpec, Progress, TrainConfig, train};
 
+/// The backend's random generator (seeded by `train`) is global: tests that train run one at a
+/// time so each sees only its own draws.
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 fn tmp(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("vservo-detect-train-{}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
@@ -79,6 +83,9 @@ fn tiny() -> TrainConfig {
 
 #[test]
 fn trains_checkpoints_resumes_and_loads() {
+    let _serial = SERIAL
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner);
     let root = tmp("voc");
     write_voc(&root, 4);
     let out = tmp("out");
@@ -134,4 +141,63 @@ fn trains_checkpoints_resumes_and_loads() {
     assert_eq!(dets.len(), 5);
     std::fs::remove_dir_all(&root).unwrap();
     std::fs::remove_dir_all(&out).unwrap();
+}
+
+#[test]
+fn training_only_modules_checkpoint_and_resume_like_an_uninterrupted_run() {
+    let _serial = SERIAL
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner);
+    let root = tmp("voc-dense");
+    write_voc(&root, 4);
+    let dev = vservo_detect::default_device();
+    let mut cfg = tiny();
+    cfg.dense_aux = 1.0;
+    cfg.query_groups = 3;
+    cfg.model.dropout = 0.0;
+    // uninterrupted
+    let a = tmp("dense-a");
+    let ra = train(&root, &a, None, &cfg, &dev, &mut |_| {
+        ControlFlow::Continue(())
+    })
+    .unwrap();
+    assert!(a.join("checkpoint/extras.safetensors").exists());
+    // the dense head and the extra query groups are training-only: the saved detector has
+    // DETR's tensors alone, with one group of queries
+    let names = vservo_detect::hf::read_safetensors(&a.join("model.safetensors")).unwrap();
+    assert!(
+        names
+            .keys()
+            .all(|n| !n.starts_with("dense.") && !n.starts_with("groups."))
+    );
+    let extras =
+        vservo_detect::hf::read_safetensors(&a.join("checkpoint/extras.safetensors")).unwrap();
+    assert_eq!(
+        extras["groups.query_position_embeddings"].1.shape,
+        vec![2 * 5, 16]
+    );
+    // interrupted in the second epoch, then resumed from the first epoch's checkpoint
+    let b = tmp("dense-b");
+    let mut hook = |p: &Progress| match p {
+        Progress::Batch { epoch: 1, .. } => ControlFlow::Break(()),
+        _ => ControlFlow::Continue(()),
+    };
+    train(&root, &b, None, &cfg, &dev, &mut hook).unwrap();
+    let rb = train(&root, &b, None, &cfg, &dev, &mut |_| {
+        ControlFlow::Continue(())
+    })
+    .unwrap();
+    let strip = |h: &[vservo_detect::train::EpochStats]| -> Vec<f64> {
+        h.iter()
+            .flat_map(|s| [s.loss, s.loss_ce, s.loss_bbox, s.loss_giou])
+            .collect()
+    };
+    assert_eq!(strip(&ra.history), strip(&rb.history));
+    assert_eq!(
+        std::fs::read(a.join("model.safetensors")).unwrap(),
+        std::fs::read(b.join("model.safetensors")).unwrap()
+    );
+    for d in [root, a, b] {
+        std::fs::remove_dir_all(d).unwrap();
+    }
 }

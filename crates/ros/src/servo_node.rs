@@ -208,6 +208,11 @@ pub struct ServoSummary {
     pub commands: u64,
     /// Zero commands published to hold the arm.
     pub holds: u64,
+    /// Control steps in which the law itself held (lost features, singular or
+    /// ill-conditioned interaction, joint limit): zero joint velocities published.
+    pub law_holds: u64,
+    /// Control steps whose predictor failed (the law then ran without feed-forward).
+    pub predictor_errors: u64,
     /// Messages ignored (malformed, wrong encoding or size, unusable).
     pub bad_messages: u64,
     /// Samples the DDS layer refused.
@@ -240,12 +245,17 @@ struct DepthIn {
     depth: Vec<f32>,
 }
 
-/// Warns about a bad message (the first few, then every hundredth) and counts it.
-fn bad(count: &mut u64, what: &str, e: &dyn std::fmt::Display) {
+/// Counts a repeated fault and warns about the first few, then every hundredth.
+fn throttled(count: &mut u64, message: impl FnOnce() -> String) {
     *count += 1;
     if *count <= 5 || count.is_multiple_of(100) {
-        log::warn!("{what}: {e}; ignored");
+        log::warn!("{} (#{count})", message());
     }
+}
+
+/// Warns about a bad message (throttled) and counts it.
+fn bad(count: &mut u64, what: &str, e: &dyn std::fmt::Display) {
+    throttled(count, || format!("{what}: {e}; ignored"));
 }
 
 /// Drains `sub`, counting what does not decode; the messages in arrival order.
@@ -686,7 +696,7 @@ pub fn run_servo(spec: &ServoSpec, stop: &AtomicBool) -> Result<ServoSummary> {
                             JointVec::zeros()
                         };
                         if let Some(h) = &step.hold {
-                            log::warn!("servo: {h:?}; holding");
+                            throttled(&mut s.law_holds, || format!("servo: {h:?}; holding"));
                         }
                         out.command(stamp, f.stamp, &qv, &q_dot, &step.camera_twist);
                         let fe = Float64MultiArray {
@@ -702,7 +712,9 @@ pub fn run_servo(spec: &ServoSpec, stop: &AtomicBool) -> Result<ServoSummary> {
                         s.first_error_px.get_or_insert(step.error_px);
                         s.final_error_px = Some(step.error_px);
                         if let Some(e) = &step.predictor_error {
-                            log::warn!("predictor: {e}");
+                            throttled(&mut s.predictor_errors, || {
+                                format!("predictor: {e}; no feed-forward")
+                            });
                         }
                         if !track {
                             below = if step.error_px < sc.phases.converged_px {

@@ -86,6 +86,46 @@ impl BackboneConfig {
         })
     }
 
+    /// Multiply-adds of the convolutions on a `height × width` input, with the output grid
+    /// `[h, w]` and its channels (every stride-2 step rounds up, as a padded 3×3 or 7×7 does).
+    #[must_use]
+    pub fn macs(&self, height: usize, width: usize) -> (f64, [usize; 2], usize) {
+        let half = |n: usize| n.div_ceil(2);
+        let conv = |cin: usize, cout: usize, k: usize, h: usize, w: usize| {
+            (cin * cout * k * k * h * w) as f64
+        };
+        // stem (stride 2), then max-pool (stride 2)
+        let (mut h, mut w) = (half(height), half(width));
+        let mut f = conv(3, self.embedding_size, 7, h, w);
+        (h, w) = (half(h), half(w));
+        let mut cin = self.embedding_size;
+        for (s, (&cout, &depth)) in self.hidden_sizes.iter().zip(&self.depths).enumerate() {
+            for l in 0..depth {
+                let stride2 = l == 0 && (s > 0 || self.downsample_in_first_stage);
+                let (ho, wo) = if stride2 { (half(h), half(w)) } else { (h, w) };
+                if stride2 || cin != cout {
+                    f += conv(cin, cout, 1, ho, wo);
+                }
+                f += match self.block {
+                    BlockKind::Basic => conv(cin, cout, 3, ho, wo) + conv(cout, cout, 3, ho, wo),
+                    BlockKind::Bottleneck => {
+                        let red = cout / 4;
+                        let (h1, w1) = if self.downsample_in_bottleneck {
+                            (ho, wo)
+                        } else {
+                            (h, w)
+                        };
+                        conv(cin, red, 1, h1, w1)
+                            + conv(red, red, 3, ho, wo)
+                            + conv(red, cout, 1, ho, wo)
+                    }
+                };
+                (h, w, cin) = (ho, wo, cout);
+            }
+        }
+        (f, [h, w], cin)
+    }
+
     /// Channels of the output feature map.
     #[must_use]
     pub fn out_channels(&self) -> usize {
@@ -290,5 +330,24 @@ impl ResNet {
             }
         }
         x
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn multiply_adds_match_torchvisions_resnet_figures() {
+        // torchvision's model cards: resnet18 1.81, resnet50 4.09 GFLOPS (multiply-adds) at
+        // 224 × 224, their 1000-way fc (0.5 M, 2 M) included.
+        for (depth, expected, fc) in [(18, 1.814e9, 0.512e6), (50, 4.089e9, 2.048e6)] {
+            let cfg = BackboneConfig::resnet(depth, BackboneLayout::Hf).unwrap();
+            let (macs, grid, c) = cfg.macs(224, 224);
+            assert_eq!(grid, [7, 7]);
+            assert_eq!(c, if depth == 18 { 512 } else { 2048 });
+            let rel = (macs + fc - expected).abs() / expected;
+            assert!(rel < 0.005, "resnet{depth}: {macs} (+fc) vs {expected}");
+        }
     }
 }

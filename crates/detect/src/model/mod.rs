@@ -86,6 +86,25 @@ impl DetrConfig {
         }
     }
 
+    /// Multiply-adds of one forward pass on a `height × width` input, counted analytically:
+    /// convolutions, linear layers and the two attention products (normalisations,
+    /// activations, softmax and pooling left out). This is what DETR's paper and fvcore
+    /// report as "GFLOPs" (one multiply-add counted once).
+    #[must_use]
+    pub fn macs(&self, height: usize, width: usize) -> f64 {
+        let (mut f, [h, w], c) = self.backbone.macs(height, width);
+        let (s, d, q) = ((h * w) as f64, self.d_model as f64, self.num_queries as f64);
+        let lin = |n: f64, i: f64, o: f64| n * i * o;
+        f += lin(s, c as f64, d);
+        // attention: q, k, v and out projections, and the two products QKᵀ and AV
+        let attn = |nq: f64, nk: f64| 2.0 * lin(nq, d, d) + 2.0 * lin(nk, d, d) + 2.0 * nq * nk * d;
+        let enc_ffn = self.encoder_ffn_dim as f64;
+        let dec_ffn = self.decoder_ffn_dim as f64;
+        f += self.encoder_layers as f64 * (attn(s, s) + 2.0 * lin(s, d, enc_ffn));
+        f += self.decoder_layers as f64 * (attn(q, q) + attn(q, s) + 2.0 * lin(q, d, dec_ffn));
+        f + lin(q, d, (self.num_labels + 1) as f64) + 2.0 * lin(q, d, d) + lin(q, d, 4.0)
+    }
+
     /// Check that the shape is buildable.
     pub fn validate(&self) -> Result<()> {
         let bad = |field: &str, value: String, expected: &str| {
@@ -245,6 +264,38 @@ pub struct DetrOutput {
     pub last: Predictions,
     /// Predictions of decoder layers `0 … L−2` (empty unless asked for).
     pub aux: Vec<Predictions>,
+    /// The encoder's output `[B, h·w, d]`, row-major over the feature grid (what training's
+    /// dense auxiliary head reads).
+    pub memory: Tensor<3>,
+    /// The feature grid `[h, w]` (stride 32).
+    pub grid: [usize; 2],
+}
+
+/// What the encoder hands the decoder.
+#[derive(Debug, Clone)]
+pub struct Encoded {
+    /// Encoder output `[B, h·w, d]`, row-major over the feature grid.
+    pub memory: Tensor<3>,
+    /// Sine positions `[B, h·w, d]`.
+    pub pos: Tensor<3>,
+    /// Padding tokens `[B, h·w]` (true = padding), `None` when there are none.
+    pub pad: Option<Tensor<2, Bool>>,
+    /// Feature grid `[h, w]` (stride 32).
+    pub grid: [usize; 2],
+}
+
+impl Encoded {
+    /// The same memory repeated `n` times along the batch (`[n·B, …]`, copy-major), for
+    /// decoding several query groups at once.
+    #[must_use]
+    pub fn repeat(&self, n: usize) -> Self {
+        Self {
+            memory: self.memory.clone().repeat_dim(0, n),
+            pos: self.pos.clone().repeat_dim(0, n),
+            pad: self.pad.clone().map(|p| p.repeat_dim(0, n)),
+            grid: self.grid,
+        }
+    }
 }
 
 /// A DETR (module tree mirrors HF's `DetrForObjectDetection`).
@@ -298,6 +349,21 @@ impl DetrModel {
         mask: Option<&PixelMask>,
         aux: bool,
     ) -> Result<DetrOutput> {
+        let enc = self.encode(pixel_values, mask)?;
+        let [b, _, _] = enc.memory.dims();
+        let q = self.query_position_embeddings.val();
+        let query_pos: Tensor<3> = q.unsqueeze::<3>().repeat_dim(0, b);
+        let (last, aux_out) = self.decode(&enc, query_pos, aux);
+        Ok(DetrOutput {
+            last,
+            aux: aux_out,
+            memory: enc.memory,
+            grid: enc.grid,
+        })
+    }
+
+    /// Backbone, projection and encoder: the memory the decoder reads.
+    pub fn encode(&self, pixel_values: Tensor<4>, mask: Option<&PixelMask>) -> Result<Encoded> {
         let device = pixel_values.device();
         let [b, _, hh, ww] = pixel_values.dims();
         if let Some(m) = mask
@@ -343,14 +409,28 @@ impl DetrModel {
         for l in &self.encoder {
             x = l.forward(x, &pos, pad.as_ref());
         }
-        let q = self.query_position_embeddings.val();
-        let [nq, _] = q.dims();
-        let query_pos: Tensor<3> = q.unsqueeze::<3>().repeat_dim(0, b);
-        let mut t: Tensor<3> = Tensor::zeros([b, nq, d], &device);
+        Ok(Encoded {
+            memory: x,
+            pos,
+            pad,
+            grid: [h, w],
+        })
+    }
+
+    /// The decoder on queries at `query_pos` `[B, Q, d]` (input zeros) reading `enc`: the
+    /// last layer's predictions and, with `aux`, every earlier layer's.
+    pub fn decode(
+        &self,
+        enc: &Encoded,
+        query_pos: Tensor<3>,
+        aux: bool,
+    ) -> (Predictions, Vec<Predictions>) {
+        let [b, nq, d] = query_pos.dims();
+        let mut t: Tensor<3> = Tensor::zeros([b, nq, d], &query_pos.device());
         let mut aux_out = Vec::new();
         let nl = self.decoder.len();
         for (i, l) in self.decoder.iter().enumerate() {
-            t = l.forward(t, &query_pos, &x, &pos, pad.as_ref());
+            t = l.forward(t, &query_pos, &enc.memory, &enc.pos, enc.pad.as_ref());
             if self.hf_aux_chain {
                 t = self.decoder_layernorm.forward(t);
                 if aux && i + 1 < nl {
@@ -360,7 +440,6 @@ impl DetrModel {
                 aux_out.push(self.heads(self.decoder_layernorm.forward(t.clone())));
             }
         }
-        let last = self.heads(self.decoder_layernorm.forward(t));
-        Ok(DetrOutput { last, aux: aux_out })
+        (self.heads(self.decoder_layernorm.forward(t)), aux_out)
     }
 }

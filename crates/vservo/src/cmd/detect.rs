@@ -96,11 +96,64 @@ pub enum DetectCommand {
         #[arg(long)]
         json: bool,
     },
+    /// Measures single-image detection speed (pre-processing, forward, post-processing) on
+    /// the first images of a VOC split: median and p90 per image, images/s, and the model's
+    /// multiply-adds at its input size. Threads: RAYON_NUM_THREADS (default: all cores).
+    ///
+    /// Example: RAYON_NUM_THREADS=2 vservo detect bench --weights small-detr --data data/voc
+    Bench {
+        /// DETR folder or committed model name.
+        #[arg(long)]
+        weights: String,
+        /// VOC folder whose images are timed.
+        #[arg(long)]
+        data: PathBuf,
+        /// The image set: ImageSets/Main/<SPLIT>.txt.
+        #[arg(long, default_value = "test")]
+        split: String,
+        /// Images to time.
+        #[arg(long, default_value_t = 20)]
+        images: usize,
+        /// Timed rounds over them (after one warm-up round).
+        #[arg(long, default_value_t = 5)]
+        rounds: usize,
+        /// One JSON object: {"images", "runs", "input", "gmacs", "median_ms", "p90_ms", "images_per_s", "threads"}.
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 /// Runs one `vservo detect` subcommand.
 pub fn run(cmd: DetectCommand) -> anyhow::Result<()> {
     match cmd {
+        DetectCommand::Bench {
+            weights,
+            data,
+            split,
+            images,
+            rounds,
+            json,
+        } => {
+            let detr = vservo_detect::Detr::load(vservo_detect::resolve_weights(&weights))?;
+            let s = vservo_detect::speed::measure_split(&detr, &data, &split, images, rounds)?;
+            if json {
+                out::json(&s)?;
+            } else {
+                out::text(&format!(
+                    "{} runs on {} images at {}×{} ({:.2} GMACs, {} threads): median {:.1} ms, p90 {:.1} ms, {:.1} images/s\n",
+                    s.runs,
+                    s.images,
+                    s.input[1],
+                    s.input[0],
+                    s.gmacs,
+                    s.threads,
+                    s.median_ms,
+                    s.p90_ms,
+                    s.images_per_s
+                ))?;
+            }
+            Ok(())
+        }
         DetectCommand::Train {
             data,
             out: dir,

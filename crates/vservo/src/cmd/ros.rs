@@ -306,12 +306,14 @@ pub fn run(c: RosCommand) -> anyhow::Result<()> {
             } else {
                 let opt = |v: Option<f64>| v.map_or_else(|| "-".to_string(), |v| format!("{v:.2}"));
                 out::text(&format!(
-                    "{:.1} s: {} frames ({} skipped), target in {}; {} commands, {} holds, {} bad messages\n  corner error {} px → {} px; track phase after {} s\n  latency frame taken → command published: median {:.2} ms, p99 {:.2} ms ({} commands)\n",
+                    "{:.1} s: {} frames ({} skipped), target in {}; {} commands ({} held by the law, {} without feed-forward), {} holds, {} bad messages\n  corner error {} px → {} px; track phase after {} s\n  latency frame taken → command published: median {:.2} ms, p99 {:.2} ms ({} commands)\n",
                     s.wall_seconds,
                     s.frames,
                     s.frames_skipped,
                     s.detections,
                     s.commands,
+                    s.law_holds,
+                    s.predictor_errors,
                     s.holds,
                     s.bad_messages,
                     opt(s.first_error_px),

@@ -1,0 +1,224 @@
+//! A dense auxiliary head for training DETR from scratch: every encoder token classifies and
+//! boxes the object it sits on, one-stage style, as an extra loss during training only.
+//!
+//! DETR's set loss gives the backbone and encoder a few matched queries per image to learn
+//! from, which is why it converges slowly, and slower still without a pretrained backbone.
+//! Co-DETR (Zong et al., *DETRs with Collaborative Hybrid Assignments Training*, ICCV 2023)
+//! adds one-to-many auxiliary heads on the encoder's output for that reason; this is the
+//! smallest such head. It is *not* part of the detector: inference, the saved Hugging Face
+//! folder and parity with transformers are unchanged, and the head's weights live only in the
+//! training checkpoint (`extras.safetensors`).
+//!
+//! Assignment, per image, on the stride-32 feature grid `h × w` (cell `(i, j)` centred at
+//! pixel `((j + ½)·32, (i + ½)·32)` of the resized, unpadded image): a cell is positive for
+//! the smallest box that contains its centre or whose centre lies in the cell; other cells
+//! are background, cells whose centre lies in the padding are ignored.
+//!
+//! Head: `Linear(d, d) → ReLU → Linear(d, C + 1 + 4)` on the encoder output `[B, h·w, d]`.
+//! Boxes relative to the cell: `cx = (j + ½ + oₓ)·32 / W`, `cy = (i + ½ + o_y)·32 / H`,
+//! `w = σ(o_w)`, `h = σ(o_h)` (normalised by the image size `W × H`, as DETR's boxes).
+//! Loss: DETR's, `λ_ce·CE + λ_L1·L1 + λ_giou·(1 − GIoU)`, cross-entropy weighted 1 for
+//! positives and `eos_coef` for background, box terms averaged over the positive cells.
+
+use burn::module::Module;
+use burn::nn::{Linear, LinearConfig};
+use burn::tensor::activation::{log_softmax, relu, sigmoid};
+use burn::tensor::{Device, Int, Tensor, TensorData};
+
+/// The feature stride of DETR's ResNet backbone.
+const STRIDE: f32 = 32.0;
+
+/// The training-only dense head (see the module doc).
+#[derive(Module, Debug)]
+pub struct DenseHead {
+    /// `d → d`.
+    pub hidden: Linear,
+    /// `d → C + 1 + 4`: class logits (last = background), then the box offsets.
+    pub out: Linear,
+    /// Real classes `C`.
+    pub classes: usize,
+}
+
+impl DenseHead {
+    /// A fresh head for `d`-wide tokens and `classes` real classes.
+    #[must_use]
+    pub fn new(d: usize, classes: usize, device: &Device) -> Self {
+        Self {
+            hidden: LinearConfig::new(d, d).init(device),
+            out: LinearConfig::new(d, classes + 5).init(device),
+            classes,
+        }
+    }
+}
+
+/// The positives of one image: `(cell index, label, normalised cxcywh)`, and the cells to
+/// ignore.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Assignment {
+    /// Positive cells `(i·w + j, label, box)`.
+    pub positives: Vec<(usize, usize, [f32; 4])>,
+    /// Cells whose centre lies in the padding.
+    pub ignored: Vec<usize>,
+}
+
+/// Assign the boxes of one image (size `width × height` px, boxes normalised cxcywh) to the
+/// cells of an `h × w` grid (see the module doc).
+#[must_use]
+pub fn assign(
+    grid: [usize; 2],
+    width: usize,
+    height: usize,
+    labels: &[usize],
+    boxes: &[[f32; 4]],
+) -> Assignment {
+    let [gh, gw] = grid;
+    let (fw, fh) = (width as f32, height as f32);
+    let mut positives = Vec::new();
+    let mut ignored = Vec::new();
+    for i in 0..gh {
+        for j in 0..gw {
+            let px = (j as f32 + 0.5) * STRIDE;
+            let py = (i as f32 + 0.5) * STRIDE;
+            if px >= fw || py >= fh {
+                ignored.push(i * gw + j);
+                continue;
+            }
+            let (x0, x1) = (j as f32 * STRIDE, (j as f32 + 1.0) * STRIDE);
+            let (y0, y1) = (i as f32 * STRIDE, (i as f32 + 1.0) * STRIDE);
+            let mut best: Option<(f32, usize)> = None;
+            for (k, b) in boxes.iter().enumerate() {
+                let (cx, cy) = (b[0] * fw, b[1] * fh);
+                let (hw, hh) = (b[2] * fw / 2.0, b[3] * fh / 2.0);
+                let contains = (px - cx).abs() <= hw && (py - cy).abs() <= hh;
+                let centre_in = cx >= x0 && cx < x1 && cy >= y0 && cy < y1;
+                if contains || centre_in {
+                    let area = b[2] * b[3];
+                    if best.is_none_or(|(a, _)| area < a) {
+                        best = Some((area, k));
+                    }
+                }
+            }
+            if let Some((_, k)) = best {
+                positives.push((i * gw + j, labels[k], boxes[k]));
+            }
+        }
+    }
+    Assignment { positives, ignored }
+}
+
+/// Loss weights of the dense head.
+#[derive(Debug, Clone, Copy)]
+pub struct DenseWeights {
+    /// Background weight in the cross-entropy.
+    pub eos_coef: f32,
+    /// Cross-entropy weight.
+    pub ce: f32,
+    /// L1 weight.
+    pub l1: f32,
+    /// GIoU weight.
+    pub giou: f32,
+}
+
+/// One image of a batch as the dense loss sees it.
+#[derive(Debug, Clone, Copy)]
+pub struct DenseImage<'a> {
+    /// Resized, unpadded size `(width, height)`, px.
+    pub size: (usize, usize),
+    /// Class of each box.
+    pub labels: &'a [usize],
+    /// Normalised `(cx, cy, w, h)`.
+    pub boxes: &'a [[f32; 4]],
+}
+
+/// The dense loss of a batch: `memory` `[B, h·w, d]` on the grid `[h, w]`, and its images.
+pub fn dense_loss(
+    head: &DenseHead,
+    memory: Tensor<3>,
+    grid: [usize; 2],
+    images: &[DenseImage<'_>],
+    weights: DenseWeights,
+    device: &Device,
+) -> Tensor<1> {
+    let [b, s, _] = memory.dims();
+    let c1 = head.classes + 1;
+    let y = head.out.forward(relu(head.hidden.forward(memory)));
+    let y = y.reshape([b * s, c1 + 4]);
+    let mut target = vec![head.classes as i64; b * s];
+    let mut w = vec![weights.eos_coef; b * s];
+    let mut idx = Vec::new();
+    let mut base = Vec::new();
+    let mut scale = Vec::new();
+    let mut tboxes = Vec::new();
+    for (n, im) in images.iter().enumerate() {
+        let (iw, ih) = im.size;
+        let a = assign(grid, iw, ih, im.labels, im.boxes);
+        for &cell in &a.ignored {
+            w[n * s + cell] = 0.0;
+        }
+        let (sx, sy) = (STRIDE / iw as f32, STRIDE / ih as f32);
+        for &(cell, label, bx) in &a.positives {
+            let k = n * s + cell;
+            target[k] = label as i64;
+            w[k] = 1.0;
+            idx.push(k as i64);
+            let (i, j) = (cell / grid[1], cell % grid[1]);
+            base.extend_from_slice(&[(j as f32 + 0.5) * sx, (i as f32 + 0.5) * sy]);
+            scale.extend_from_slice(&[sx, sy]);
+            tboxes.extend_from_slice(&bx);
+        }
+    }
+    let logits = y.clone().slice([0..b * s, 0..c1]);
+    let logp = log_softmax(logits, 1);
+    let tc: Tensor<2, Int> = Tensor::from_data(TensorData::new(target, [b * s, 1]), device);
+    let nll = logp.gather(1, tc).reshape([b * s]).neg();
+    let wsum: f32 = w.iter().sum::<f32>().max(1e-6);
+    let wt: Tensor<1> = Tensor::from_data(TensorData::new(w, [b * s]), device);
+    let mut total = (nll * wt).sum().div_scalar(wsum).mul_scalar(weights.ce);
+    let n = idx.len();
+    if n > 0 {
+        let it: Tensor<1, Int> = Tensor::from_data(TensorData::new(idx, [n]), device);
+        let o = y.slice([0..b * s, c1..c1 + 4]).select(0, it);
+        let base: Tensor<2> = Tensor::from_data(TensorData::new(base, [n, 2]), device);
+        let scale: Tensor<2> = Tensor::from_data(TensorData::new(scale, [n, 2]), device);
+        let centre = base + o.clone().slice([0..n, 0..2]) * scale;
+        let size = sigmoid(o.slice([0..n, 2..4]));
+        let pred = Tensor::cat(vec![centre, size], 1);
+        let tgt: Tensor<2> = Tensor::from_data(TensorData::new(tboxes, [n, 4]), device);
+        let l1 = (pred.clone() - tgt.clone())
+            .abs()
+            .sum()
+            .div_scalar(n as f32);
+        let gl = crate::train::giou_pairs(pred, tgt)
+            .neg()
+            .add_scalar(1.0)
+            .sum()
+            .div_scalar(n as f32);
+        total = total + l1.mul_scalar(weights.l1) + gl.mul_scalar(weights.giou);
+    }
+    total
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_cell_takes_the_smallest_box_over_its_centre_and_padding_is_ignored() {
+        // 80 × 64 px image on a 3 × 3 grid: column 2 and row 2 centre at 80 px, past the image.
+        let big = [0.5, 0.5, 1.0, 1.0];
+        // 16 × 16 px box centred at (40, 40): inside cell (1, 1) only.
+        let small = [0.5, 40.0 / 64.0, 0.2, 0.25];
+        let a = assign([3, 3], 80, 64, &[0, 1], &[big, small]);
+        assert_eq!(a.ignored, vec![2, 5, 6, 7, 8]);
+        // cell (1,1): centre (48, 48) is outside the small box (32..48 edge), but the small
+        // box's centre (40, 40) lies in the cell, and it is the smaller one.
+        let labels: Vec<(usize, usize)> = a.positives.iter().map(|p| (p.0, p.1)).collect();
+        assert_eq!(labels, vec![(0, 0), (1, 0), (3, 0), (4, 1)]);
+    }
+
+    #[test]
+    fn no_boxes_means_all_background() {
+        let a = assign([2, 2], 64, 64, &[], &[]);
+        assert!(a.positives.is_empty() && a.ignored.is_empty());
+    }
+}
