@@ -8,9 +8,11 @@
 use std::hint::black_box;
 use std::time::Duration;
 
+use burn::nn::BiLstmConfig;
 use burn::optim::{AdamWConfig, GradientsParams};
 use burn::tensor::{Device, Distribution, Tensor};
 use criterion::{Criterion, criterion_group, criterion_main};
+use vservo_learn::fused;
 use vservo_learn::models::{EncoderKind, HeadKind, ModelConfig};
 
 const BATCH: usize = 256;
@@ -76,5 +78,47 @@ fn inference(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, train_step, inference);
+/// burn's `nn::BiLstm` against the fused pass on the same parameters (`vservo_learn::fused`):
+/// forward + backward at batch 256, and forward alone on one window.
+fn fused_encoder(c: &mut Criterion) {
+    let mut group = c.benchmark_group("bilstm_encoder_w10_h64");
+    group
+        .sample_size(10)
+        .warm_up_time(Duration::from_secs(1))
+        .measurement_time(Duration::from_secs(4));
+    for (dev, batch, what) in [
+        (Device::default().autodiff(), BATCH, "train_b256"),
+        (Device::default(), 1, "infer_b1"),
+    ] {
+        let l = BiLstmConfig::new(6, HIDDEN, true).init(&dev);
+        let x = Tensor::<3>::random([batch, WINDOW, 6], Distribution::Normal(0.0, 1.0), &dev);
+        let train = batch > 1;
+        let run = |h: Tensor<2>| {
+            if train {
+                let g = h.powi_scalar(2).sum().backward();
+                black_box(l.forward.input_gate.input_transform.weight.grad(&g));
+            } else {
+                black_box(h.into_data());
+            }
+        };
+        group.bench_function(format!("{what}/burn_nn"), |b| {
+            b.iter(|| {
+                let hid = l.forward(x.clone(), None).1.hidden;
+                run(hid.swap_dims(0, 1).reshape([batch, 2 * HIDDEN]));
+            });
+        });
+        group.bench_function(format!("{what}/fused"), |b| {
+            b.iter(|| {
+                run(fused::final_hidden(
+                    &[&l.forward, &l.reverse],
+                    &[false, true],
+                    x.clone(),
+                ));
+            });
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, train_step, inference, fused_encoder);
 criterion_main!(benches);

@@ -32,6 +32,7 @@ pub mod data;
 pub mod error;
 pub mod eval;
 pub mod folder;
+pub mod fused;
 pub mod kan;
 pub mod metrics;
 pub mod models;

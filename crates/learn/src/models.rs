@@ -40,6 +40,7 @@ use burn::tensor::activation::{gelu, relu};
 use burn::tensor::{Device, Tensor};
 
 use crate::error::{Error, Result};
+use crate::fused;
 use crate::kan::{Kan, KanConfig};
 
 /// Sequence encoder family.
@@ -409,7 +410,12 @@ impl Encoder {
     pub fn forward(&self, x: Tensor<3>) -> Tensor<2> {
         let [b, w, _] = x.dims();
         match self {
+            // the fused pass (crate::fused) on burn's own parameters, when they allow it
+            Self::Lstm(l) if fused::fusable(l) => fused::final_hidden(&[l], &[l.reverse], x),
             Self::Lstm(l) => l.forward(x, None).1.hidden,
+            Self::BiLstm(l) if fused::fusable(&l.forward) && fused::fusable(&l.reverse) => {
+                fused::final_hidden(&[&l.forward, &l.reverse], &[false, true], x)
+            }
             Self::BiLstm(l) => {
                 let hid = l.forward(x, None).1.hidden; // [2, b, h]
                 let h = hid.dims()[2];
