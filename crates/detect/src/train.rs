@@ -17,11 +17,20 @@
 //! `scales` (long side bounded by `max_size`). Boxes are normalised by the image size, so a
 //! resize leaves the targets unchanged.
 //!
+//! Training from scratch converges slowly in DETR (its set loss trains a few matched queries per
+//! image), so two training-only aids can be turned on; both are off by default (DETR as
+//! published) and neither changes the saved model: `dense_aux`, a one-stage head on the encoder
+//! tokens with its own loss ([`crate::dense`]), and `query_groups` (Group DETR, Chen et al.
+//! 2023): `G − 1` extra groups of learned queries, decoded on the same memory without seeing
+//! each other, each matched one-to-one and its set loss added, so each box trains `G` queries.
+//!
 //! Checkpoints (every epoch, in `OUT/checkpoint/`): a whole Hugging Face DETR folder
 //! (`model.safetensors`, `config.json`, `preprocessor_config.json`, so `--weights
 //! OUT/checkpoint` evaluates or detects with the last epoch), `optimizer.bin` (burn's optimizer record) and `state.json` (epoch, history, config
 //! fingerprint), each written atomically, `state.json` last. Rerunning the same command
-//! resumes; a checkpoint of another configuration is refused.
+//! resumes, and with more `epochs` it extends the run; a checkpoint of another configuration
+//! (any other setting) is refused. A resumed run gives its parameters their saved ids (the
+//! optimizer state is keyed by them) and continues exactly as an uninterrupted one.
 
 use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
@@ -743,7 +752,13 @@ fn param_ids(model: &DetrModel, extras: &Extras) -> Vec<u64> {
     ids.0.iter().map(ParamId::val).collect()
 }
 
+/// What a checkpoint must share with the run that resumes it: everything but the number of
+/// epochs, so a finished run can be extended by asking for more.
 fn fingerprint(cfg: &TrainConfig, data: &Path, from: Option<&Path>) -> serde_json::Value {
+    let cfg = TrainConfig {
+        epochs: 0,
+        ..cfg.clone()
+    };
     serde_json::json!({"config": cfg, "data": data, "from": from})
 }
 

@@ -1,5 +1,6 @@
 //! Training end to end on a tiny VOC folder written here: the loss is finite and falls,
-//! checkpoints are written and resumed, a checkpoint of another configuration is refused, and
+//! checkpoints are written and resumed (and extended by more epochs), a checkpoint of another
+//! configuration is refused, and
 //! the saved model loads back as a detector.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -120,17 +121,25 @@ fn trains_checkpoints_resumes_and_loads() {
         }
         ControlFlow::Continue(())
     };
-    let cfg4 = TrainConfig {
-        epochs: 4,
-        ..tiny()
-    };
+    let other = TrainConfig { lr: 5e-4, ..tiny() };
     // another configuration is refused...
-    let err = train(&root, &out, None, &cfg4, &dev, &mut hook).unwrap_err();
+    let err = train(&root, &out, None, &other, &dev, &mut hook).unwrap_err();
     assert!(err.to_string().contains("another configuration"), "{err}");
     // ...the same one resumes (nothing left to do)
     let rep2 = train(&root, &out, None, &tiny(), &dev, &mut hook).unwrap();
     assert_eq!(resumed, Some(2));
     assert_eq!(rep2.history, rep.history);
+    // more epochs extend the run: the first two stay, one more is trained
+    let more = TrainConfig {
+        epochs: 3,
+        ..tiny()
+    };
+    let rep3 = train(&root, &out, None, &more, &dev, &mut |_| {
+        ControlFlow::Continue(())
+    })
+    .unwrap();
+    assert_eq!(rep3.history.len(), 3);
+    assert_eq!(rep3.history[..2], rep.history[..]);
     // the saved model is a loadable detector with the data's classes
     let detr = vservo_detect::Detr::load(&out).unwrap();
     assert_eq!(detr.config.id2label, vec!["box".to_owned()]);
