@@ -16,7 +16,8 @@
 //!
 //! Head: `Linear(d, d) → ReLU → Linear(d, C + 1 + 4)` on the encoder output `[B, h·w, d]`.
 //! Boxes relative to the cell: `cx = (j + ½ + oₓ)·32 / W`, `cy = (i + ½ + o_y)·32 / H`,
-//! `w = σ(o_w)`, `h = σ(o_h)` (normalised by the image size `W × H`, as DETR's boxes).
+//! `w = σ(o_w)`, `h = σ(o_h)` (normalised by the image size `W × H`, as DETR's boxes); or,
+//! with `absolute`, `(cx, cy) = σ(oₓ, o_y)` as DETR's own head predicts them.
 //! Loss: DETR's, `λ_ce·CE + λ_L1·L1 + λ_giou·(1 − GIoU)`, cross-entropy weighted 1 for
 //! positives and `eos_coef` for background, box terms averaged over the positive cells.
 
@@ -117,6 +118,10 @@ pub struct DenseWeights {
     pub l1: f32,
     /// GIoU weight.
     pub giou: f32,
+    /// Box centres absolute, `σ(o)` as DETR's, instead of relative to the cell: the token must
+    /// then know where it is, which is what DETR's decoder needs of the encoder's memory (its
+    /// values carry no position).
+    pub absolute: bool,
 }
 
 /// One image of a batch as the dense loss sees it.
@@ -180,7 +185,12 @@ pub fn dense_loss(
         let o = y.slice([0..b * s, c1..c1 + 4]).select(0, it);
         let base: Tensor<2> = Tensor::from_data(TensorData::new(base, [n, 2]), device);
         let scale: Tensor<2> = Tensor::from_data(TensorData::new(scale, [n, 2]), device);
-        let centre = base + o.clone().slice([0..n, 0..2]) * scale;
+        let oc = o.clone().slice([0..n, 0..2]);
+        let centre = if weights.absolute {
+            sigmoid(oc)
+        } else {
+            base + oc * scale
+        };
         let size = sigmoid(o.slice([0..n, 2..4]));
         let pred = Tensor::cat(vec![centre, size], 1);
         let tgt: Tensor<2> = Tensor::from_data(TensorData::new(tboxes, [n, 4]), device);
@@ -214,6 +224,38 @@ mod tests {
         // box's centre (40, 40) lies in the cell, and it is the smaller one.
         let labels: Vec<(usize, usize)> = a.positives.iter().map(|p| (p.0, p.1)).collect();
         assert_eq!(labels, vec![(0, 0), (1, 0), (3, 0), (4, 1)]);
+    }
+
+    #[test]
+    fn the_loss_is_finite_positive_and_trains_the_head_in_both_parametrisations() {
+        let dev = Device::default().autodiff();
+        let head = DenseHead::new(8, 3, &dev);
+        let memory: Tensor<3> = Tensor::random(
+            [1, 6, 8],
+            burn::tensor::Distribution::Normal(0.0, 1.0),
+            &dev,
+        );
+        let boxes = [[0.3, 0.4, 0.2, 0.3]];
+        let im = DenseImage {
+            size: (96, 64),
+            labels: &[2],
+            boxes: &boxes,
+        };
+        for absolute in [false, true] {
+            let w = DenseWeights {
+                eos_coef: 0.1,
+                ce: 1.0,
+                l1: 5.0,
+                giou: 2.0,
+                absolute,
+            };
+            let l = dense_loss(&head, memory.clone(), [2, 3], &[im], w, &dev);
+            let v: f32 = l.clone().into_scalar();
+            assert!(v.is_finite() && v > 0.0, "{v}");
+            let g = l.backward();
+            let gw = head.out.weight.grad(&g).unwrap();
+            assert!(gw.abs().sum().into_scalar::<f32>() > 0.0);
+        }
     }
 
     #[test]

@@ -136,6 +136,9 @@ pub struct TrainConfig {
     /// Weight of the training-only dense head on the encoder tokens ([`crate::dense`]);
     /// 0 = off (DETR as published).
     pub dense_aux: f64,
+    /// The dense head predicts absolute box centres (as DETR's head) rather than offsets
+    /// from its cell ([`crate::dense`]).
+    pub dense_absolute: bool,
     /// Query groups during training (Group DETR, Chen et al., ICCV 2023): groups 2… are
     /// training-only copies of the queries, each matched one-to-one on its own and decoded
     /// without seeing the others, so every ground-truth box trains several queries per step;
@@ -176,6 +179,7 @@ impl Default for TrainConfig {
             matcher: MatcherConfig::default(),
             aux_loss: true,
             dense_aux: 0.0,
+            dense_absolute: false,
             query_groups: 1,
             hflip: 0.5,
             scales: vec![208, 224, 240, 256, 272],
@@ -633,6 +637,7 @@ fn batch_loss(
             ce: cfg.loss_ce as f32,
             l1: cfg.loss_bbox as f32,
             giou: cfg.loss_giou as f32,
+            absolute: cfg.dense_absolute,
         };
         let d = dense_loss(head, enc.memory, enc.grid, &images, w, device);
         total = total + d.mul_scalar(cfg.dense_aux as f32);
