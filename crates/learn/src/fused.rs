@@ -7,12 +7,18 @@
 //! `[i, f, o, g]` and directions stacked on a leading axis (`k = 0` forward, `k = 1` reverse):
 //!
 //! ```text
-//! X = x · [W_ih⁰ | W_ih¹] + b            one matmul for all steps and directions, [B, T, K·4H]
-//! for t in 0..T:                          (the reverse direction reads X at T − 1 − t)
-//!     z = X_t + h · W_hh                  one batched matmul for both directions, [K, B, 4H]
-//!     (i, f, o) = σ(z[.., 0..3H]),  g = tanh(z[.., 3H..4H])
+//! for t in 0..T:                          (the reverse direction reads x at T − 1 − t)
+//!     u = [x_t | h]                       [K, B, d + H]
+//!     i, f, o = σ(u · [W_ih; W_hh]_{i,f,o} + b_{i,f,o}),  g = tanh(u · [W_ih; W_hh]_g + b_g)
+//!                                         one batched matmul per gate for both directions
 //!     c = f ⊙ c + i ⊙ g,  h = o ⊙ tanh(c)
 //! ```
+//! PyTorch projects the inputs of all steps in one matmul first; here that is slower in
+//! training, because burn's autodiff takes the gradient of a slice by writing it into a zero
+//! tensor of the sliced tensor's full size: one step's view of an all-steps projection
+//! `[K, B, T, 4H]` would cost a full-size tensor per step in the backward pass, while the
+//! slice of the raw input `[K, B, T, d]` (d = 6 here) costs little. For the same reason the
+//! four gates are four matmuls rather than one `[.., 4H]` product sliced four ways.
 //! and only the final `h` is returned, `[B, K·H]` (forward then reverse, as the BiLSTM
 //! encoder concatenates them). `b` is the sum of each gate's input and hidden biases. Equal
 //! to `nn::Lstm` / `nn::BiLstm` to float rounding (a test checks 1e-5); LSTMs with a coupled
@@ -43,15 +49,12 @@ pub fn final_hidden(dirs: &[&Lstm], reverse: &[bool], x: Tensor<3>) -> Tensor<2>
     let k = dirs.len();
     let h = dirs[0].d_hidden;
     let mut w_ih = Vec::with_capacity(4 * k);
-    let mut w_hh = Vec::with_capacity(k);
+    let mut w_hh = Vec::with_capacity(4 * k);
     let mut bias = Vec::with_capacity(4 * k);
     for l in dirs {
         let g = gates(l);
         w_ih.extend(g.iter().map(|g| g.input_transform.weight.val()));
-        w_hh.push(Tensor::cat(
-            g.iter().map(|g| g.hidden_transform.weight.val()).collect(),
-            1,
-        ));
+        w_hh.extend(g.iter().map(|g| g.hidden_transform.weight.val()));
         for g in g {
             let bi = g.input_transform.bias.as_ref().map(|p| p.val());
             let bh = g.hidden_transform.bias.as_ref().map(|p| p.val());
@@ -62,28 +65,47 @@ pub fn final_hidden(dirs: &[&Lstm], reverse: &[bool], x: Tensor<3>) -> Tensor<2>
             });
         }
     }
-    let w_ih = Tensor::cat(w_ih, 1); // [d, K·4H]
-    let w_hh: Tensor<3> = Tensor::stack(w_hh, 0); // [K, H, 4H]
-    let bias = Tensor::cat(bias, 0); // [K·4H]
-    let xp = x.matmul(w_ih.unsqueeze()) + bias.unsqueeze::<3>(); // [B, T, K·4H]
-    // [K, B, T, 4H], each direction's steps in its own order
-    let per_dir: Vec<Tensor<3>> = (0..k)
-        .map(|d| {
-            let s = xp.clone().narrow(2, d * 4 * h, 4 * h);
-            if reverse[d] { s.flip([1]) } else { s }
-        })
-        .collect();
-    let xs: Tensor<4> = Tensor::stack(per_dir, 0);
+    // per gate, [W_ih; W_hh] of each direction stacked: [K, d + H, H]; biases [K, 1, H]
+    let per_gate = |gate: usize| -> (Tensor<3>, Tensor<3>) {
+        let w = (0..k)
+            .map(|d| {
+                Tensor::cat(
+                    vec![w_ih[4 * d + gate].clone(), w_hh[4 * d + gate].clone()],
+                    0,
+                )
+            })
+            .collect();
+        let bb = (0..k).map(|d| bias[4 * d + gate].clone()).collect();
+        (
+            Tensor::stack(w, 0),
+            Tensor::stack::<2>(bb, 0).reshape([k, 1, h]),
+        )
+    };
+    let [(wi, bi), (wf, bf), (wo, bo), (wg, bg)] = [0, 1, 2, 3].map(per_gate);
+    // [K, B, T, d], each direction's steps in its own order
+    let xs: Tensor<4> = Tensor::stack(
+        (0..k)
+            .map(|d| {
+                if reverse[d] {
+                    x.clone().flip([1])
+                } else {
+                    x.clone()
+                }
+            })
+            .collect(),
+        0,
+    );
+    let d_in = xs.dims()[3];
     let device = xs.device();
     let mut hs: Tensor<3> = Tensor::zeros([k, b, h], &device);
     let mut cs: Tensor<3> = Tensor::zeros([k, b, h], &device);
     for step in 0..t {
-        let z = xs.clone().narrow(2, step, 1).reshape([k, b, 4 * h]) + hs.matmul(w_hh.clone());
-        let s = sigmoid(z.clone().narrow(2, 0, 3 * h));
-        let g = tanh(z.narrow(2, 3 * h, h));
-        let i = s.clone().narrow(2, 0, h);
-        let f = s.clone().narrow(2, h, h);
-        let o = s.narrow(2, 2 * h, h);
+        let xt = xs.clone().narrow(2, step, 1).reshape([k, b, d_in]);
+        let u = Tensor::cat(vec![xt, hs], 2);
+        let i = sigmoid(u.clone().matmul(wi.clone()) + bi.clone());
+        let f = sigmoid(u.clone().matmul(wf.clone()) + bf.clone());
+        let o = sigmoid(u.clone().matmul(wo.clone()) + bo.clone());
+        let g = tanh(u.matmul(wg.clone()) + bg.clone());
         cs = f * cs + i * g;
         hs = o * tanh(cs.clone());
     }
