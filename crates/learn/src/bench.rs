@@ -525,7 +525,7 @@ pub fn markdown(r: &BenchReport) -> String {
 /// Write `bench.md` and `bench.json` into `dir` atomically.
 pub fn write_bench(r: &BenchReport, dir: &Path) -> Result<()> {
     std::fs::create_dir_all(dir).map_err(crate::error::io_err(dir))?;
-    vservo_robot::io::write_atomic(&dir.join("bench.md"), markdown(r).as_bytes())?;
-    vservo_robot::io::write_atomic(&dir.join("bench.json"), &serde_json::to_vec_pretty(r)?)?;
+    vservo_io::write_atomic(&dir.join("bench.md"), markdown(r).as_bytes())?;
+    vservo_io::write_atomic(&dir.join("bench.json"), &serde_json::to_vec_pretty(r)?)?;
     Ok(())
 }

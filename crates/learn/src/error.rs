@@ -14,9 +14,9 @@ pub enum Error {
         /// Underlying error.
         source: std::io::Error,
     },
-    /// Atomic write through `vservo_robot::io` failed.
+    /// An atomic file write (`vservo_io::write_atomic`) failed.
     #[error(transparent)]
-    Robot(#[from] vservo_robot::Error),
+    File(#[from] vservo_io::Error),
     /// The dataset file breaks the plan crate's schema (file, line, column named).
     #[error(transparent)]
     Plan(#[from] vservo_plan::Error),

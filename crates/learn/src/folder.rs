@@ -44,11 +44,11 @@ pub fn train_folder(
         model: report,
         baselines,
     };
-    vservo_robot::io::write_atomic(
+    vservo_io::write_atomic(
         &dir.join("history.json"),
         serde_json::to_string_pretty(&tm.history)?.as_bytes(),
     )?;
-    vservo_robot::io::write_atomic(
+    vservo_io::write_atomic(
         &dir.join("eval.json"),
         serde_json::to_string_pretty(&ev)?.as_bytes(),
     )?;

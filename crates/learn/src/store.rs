@@ -5,7 +5,7 @@
 //! count, then per blob `u64` length + bytes, and a trailing `u64` FNV-1a checksum of all
 //! preceding bytes. Blobs are burn `ModuleRecord`/`ModuleOptimizer` bytes (burnpack format,
 //! burn's own recorder in 0.22); the JSON header holds configs, standardiser, split and
-//! history. Files are written with `vservo_robot::io::write_atomic`, so a crash leaves the
+//! history. Files are written with `vservo_io::write_atomic`, so a crash leaves the
 //! previous file intact; a truncated or altered file fails the checksum with a clear error.
 
 use std::path::Path;
@@ -107,10 +107,7 @@ pub fn read(path: &Path) -> Result<(serde_json::Value, Vec<Vec<u8>>)> {
 
 /// Encode and write atomically.
 pub fn write(path: &Path, header: &serde_json::Value, blobs: &[&[u8]]) -> Result<()> {
-    Ok(vservo_robot::io::write_atomic(
-        path,
-        &encode(header, blobs),
-    )?)
+    Ok(vservo_io::write_atomic(path, &encode(header, blobs))?)
 }
 
 #[cfg(test)]

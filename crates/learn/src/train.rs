@@ -877,8 +877,8 @@ pub fn save_model(tm: &TrainedModel, dir: &Path) -> Result<()> {
         "train_seconds": tm.train_seconds,
         "params": tm.params,
     });
-    vservo_robot::io::write_atomic(&dir.join(WEIGHTS_FILE), &weights)?;
-    vservo_robot::io::write_atomic(
+    vservo_io::write_atomic(&dir.join(WEIGHTS_FILE), &weights)?;
+    vservo_io::write_atomic(
         &dir.join(CONFIG_FILE),
         serde_json::to_string_pretty(&h)?.as_bytes(),
     )?;

@@ -425,9 +425,9 @@ impl Dataset {
 
     /// Writes the CSV and its sidecar `F.csv.json` (pretty metadata JSON), each atomically.
     pub fn write_csv(&self, path: &Path) -> Result<()> {
-        vservo_robot::io::write_atomic(path, self.to_csv()?.as_bytes())?;
+        vservo_io::write_atomic(path, self.to_csv()?.as_bytes())?;
         let meta = serde_json::to_string_pretty(&self.meta)?;
-        Ok(vservo_robot::io::write_atomic(
+        Ok(vservo_io::write_atomic(
             &sidecar_path(path),
             meta.as_bytes(),
         )?)
@@ -435,7 +435,7 @@ impl Dataset {
 
     /// Writes the Parquet file atomically.
     pub fn write_parquet(&self, path: &Path) -> Result<()> {
-        Ok(vservo_robot::io::write_atomic(path, &self.to_parquet()?)?)
+        Ok(vservo_io::write_atomic(path, &self.to_parquet()?)?)
     }
 
     /// Writes by extension: `.parquet` (or `.pq`) as Parquet, anything else as CSV.

@@ -149,9 +149,12 @@ pub enum Error {
     /// Serialising the metadata failed.
     #[error("metadata: {0}")]
     Json(#[from] serde_json::Error),
-    /// An error of the robot crate (kinematics, file output).
+    /// An error of the robot crate (kinematics).
     #[error(transparent)]
     Robot(#[from] vservo_robot::Error),
+    /// An atomic file write (`vservo_io::write_atomic`) failed.
+    #[error(transparent)]
+    File(#[from] vservo_io::Error),
 }
 
 /// The plan crate's result type.

@@ -13,7 +13,6 @@ pub mod chain;
 pub mod error;
 pub mod ik;
 pub mod ik_numeric;
-pub mod io;
 pub mod kinematics;
 pub mod math;
 pub mod solve;
