@@ -12,3 +12,13 @@ include_directories(${VISP_INCLUDE_DIRS})
 
 add_executable(ibvs_4pts ibvs_4pts.cpp)
 target_link_libraries(ibvs_4pts ${VISP_LIBRARIES})
+
+# Timing reference for the task update (see README.md, "task_timing").
+add_executable(task_timing task_timing.cpp)
+target_link_libraries(task_timing ${VISP_LIBRARIES})
+# -O2 for this target whatever CMake's Release default (-O3); GCC takes the last -O.
+target_compile_options(task_timing PRIVATE -O2)
+string(TOUPPER "${CMAKE_BUILD_TYPE}" TT_CONFIG)
+target_compile_definitions(task_timing PRIVATE
+  TT_BUILD_TYPE=${CMAKE_BUILD_TYPE}
+  "TT_CXX_FLAGS=${CMAKE_CXX_FLAGS} ${CMAKE_CXX_FLAGS_${TT_CONFIG}} -O2")
