@@ -1,0 +1,55 @@
+#!/usr/bin/env bash
+# DETR-R50 CPU speed, Rust (`vservo detect bench`) beside PyTorch + transformers
+# (tools/detect/torch_speed.py), on the same random-weight folders and the same images, at 1 and
+# 2 threads, 800x1333 and 480x640 pre-processing. Run on an otherwise idle machine.
+# Needs ./target/release/vservo (cargo build --release) and the venv tools/.venv-torch
+# (made here from requirements-torch.txt if missing, ~5 GB once).
+# Writes JSON Lines to tools/detect/torch_speed.json: one {"impl", "size", "threads", "result"}
+# per run (result: the JSON line that side printed).
+# Env: IMAGES (3), ROUNDS (3), THREADS ("1 2"), SIZES ("480 800").
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+VENV=tools/.venv-torch
+PY="$VENV/bin/python"
+VSERVO=./target/release/vservo
+IMAGES=${IMAGES:-3}
+ROUNDS=${ROUNDS:-3}
+THREADS=${THREADS:-1 2}
+SIZES=${SIZES:-480 800}
+OUT=tools/detect/torch_speed.json
+DATA=out/voc-speed
+
+if [ ! -x "$PY" ]; then
+  python3 -m venv "$VENV"
+  "$VENV/bin/pip" install -q -r tools/detect/requirements-torch.txt
+fi
+[ -x "$VSERVO" ] || { echo "no $VSERVO: cargo build --release -p vservo first" >&2; exit 1; }
+
+for s in $SIZES; do
+  case $s in
+    800) sz=800x1333 ;;
+    480) sz=480x640 ;;
+    *) echo "unknown size $s (800 or 480)" >&2; exit 1 ;;
+  esac
+  [ -f "out/detr-r50-$s/model.safetensors" ] || "$PY" tools/detect/torch_speed.py --make "out/detr-r50-$s" --size "$sz"
+done
+# 20 images: the sim's 70/15/15 split then puts 3 in test (10 would leave only 2)
+[ -f "$DATA/ImageSets/Main/test.txt" ] || "$VSERVO" sim dataset --images 20 --seed 0 --out "$DATA"
+ntest=$(grep -c . "$DATA/ImageSets/Main/test.txt")
+[ "$ntest" -ge "$IMAGES" ] || echo "warning: $DATA test split has $ntest images < IMAGES=$IMAGES; both sides time $ntest" >&2
+
+: > "$OUT"
+emit() { # impl size threads json
+  printf '{"impl":"%s","size":"%s","threads":%s,"result":%s}\n' "$1" "$2" "$3" "$4" | tee -a "$OUT"
+}
+for s in $SIZES; do
+  for t in $THREADS; do
+    r=$(RAYON_NUM_THREADS=$t "$VSERVO" detect bench --weights "out/detr-r50-$s" --data "$DATA" \
+          --images "$IMAGES" --rounds "$ROUNDS" --json | tr -d '\n')
+    emit vservo "$s" "$t" "$r"
+    r=$(OMP_NUM_THREADS=$t MKL_NUM_THREADS=$t "$PY" tools/detect/torch_speed.py --time "out/detr-r50-$s" \
+          --data "$DATA" --n "$IMAGES" --rounds "$ROUNDS" --threads "$t" | tail -n 1)
+    emit torch "$s" "$t" "$r"
+  done
+done
+echo "wrote $OUT" >&2
