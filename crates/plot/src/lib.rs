@@ -251,7 +251,7 @@ fn bounds(panel: &Panel) -> Option<((f64, f64), (f64, f64))> {
         (a - d, b + d)
     };
     if panel.log_y {
-        return Some((pad(x0, x1), (y0 / 1.5, y1 * 1.5)));
+        return Some((pad(x0, x1), log_range(y0, y1)));
     }
     let (mut xr, mut yr) = (pad(x0, x1), pad(y0, y1));
     if panel.equal_axes {
@@ -261,6 +261,19 @@ fn bounds(panel: &Panel) -> Option<((f64, f64), (f64, f64))> {
         yr = (cy - half, cy + half);
     }
     Some((xr, yr))
+}
+
+/// The y range of a log axis: the data's range widened by 1.5× each way, and down to the
+/// power of ten below it when no power of ten would fall inside. plotters labels a log axis
+/// only at powers of ten and the points between them, so a range inside one decade (say
+/// 0.013-0.08) would get no tick labels at all.
+fn log_range(y0: f64, y1: f64) -> (f64, f64) {
+    let (lo, hi) = (y0 / 1.5, y1 * 1.5);
+    if lo.log10().ceil() > hi.log10().floor() {
+        (10f64.powf(lo.log10().floor()), hi)
+    } else {
+        (lo, hi)
+    }
 }
 
 fn draw_panel(
@@ -430,6 +443,24 @@ pub fn projections(path: &Path, title: &str, points: &[[f64; 3]], unit: &str) ->
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_log_axis_always_holds_a_power_of_ten() {
+        for (y0, y1) in [
+            (0.013, 0.08),
+            (0.0018, 0.013),
+            (2.0, 3.0),
+            (1e-7, 1.0),
+            (0.2, 0.3),
+        ] {
+            let (lo, hi) = log_range(y0, y1);
+            assert!(lo <= y0 && hi >= y1, "{y0} {y1}: {lo} {hi}");
+            let decade = 10f64.powf(lo.log10().ceil());
+            assert!(decade >= lo && decade <= hi, "{y0} {y1}: {lo} {hi}");
+        }
+        // Ranges that already hold one are only padded.
+        assert_eq!(log_range(0.0018, 0.013), (0.0018 / 1.5, 0.013 * 1.5));
+    }
 
     #[test]
     fn draws_a_png() {
