@@ -270,7 +270,9 @@ fn bounds(panel: &Panel) -> Option<((f64, f64), (f64, f64))> {
 fn log_range(y0: f64, y1: f64) -> (f64, f64) {
     let (lo, hi) = (y0 / 1.5, y1 * 1.5);
     if lo.log10().ceil() > hi.log10().floor() {
-        (10f64.powf(lo.log10().floor()), hi)
+        // Just below the power of ten: plotters finds it as `10^ceil(ln lo / ln 10)`, which
+        // rounding can push a decade up when `lo` is the power itself.
+        (0.99 * 10f64.powf(lo.log10().floor()), hi)
     } else {
         (lo, hi)
     }
@@ -452,10 +454,12 @@ mod tests {
             (2.0, 3.0),
             (1e-7, 1.0),
             (0.2, 0.3),
+            (0.00195, 0.00338),
         ] {
             let (lo, hi) = log_range(y0, y1);
             assert!(lo <= y0 && hi >= y1, "{y0} {y1}: {lo} {hi}");
-            let decade = 10f64.powf(lo.log10().ceil());
+            // As plotters finds its first key point.
+            let decade = 10f64.powf((lo.ln() / 10f64.ln()).ceil());
             assert!(decade >= lo && decade <= hi, "{y0} {y1}: {lo} {hi}");
         }
         // Ranges that already hold one are only padded.
