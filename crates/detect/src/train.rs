@@ -847,11 +847,21 @@ pub fn train(
                 msg: "written for another configuration, data or --from (delete the checkpoint folder to start over)".into(),
             });
         }
-        if st.param_ids.len() == state.param_ids.len() {
-            let mut ids = SetIds(st.param_ids.iter());
-            model = model.map(&mut ids);
-            extras = extras.map(&mut ids);
+        // The optimizer state is keyed by these ids: without them a resume would silently
+        // restart Adam, so a state that does not name one per parameter is refused.
+        if st.param_ids.len() != state.param_ids.len() {
+            return Err(Error::Checkpoint {
+                path: spath,
+                msg: format!(
+                    "holds {} parameter ids for {} parameters (delete the checkpoint folder to start over)",
+                    st.param_ids.len(),
+                    state.param_ids.len()
+                ),
+            });
         }
+        let mut ids = SetIds(st.param_ids.iter());
+        model = model.map(&mut ids);
+        extras = extras.map(&mut ids);
         crate::hf::load_weights(
             &mut model,
             dcfg.backbone.layout,
