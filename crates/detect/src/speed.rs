@@ -35,14 +35,19 @@ pub struct Speed {
     pub threads: usize,
 }
 
-/// Time `detr.detect` on each RGB8 image `(rgb, width, height)`, `rounds` times over.
+/// Time `detr.detect` on each RGB8 image `(rgb, width, height)`, `rounds` times over; an empty
+/// image list or zero rounds is an [`crate::error::Error::Invalid`], not a NaN median.
 pub fn measure(detr: &Detr, images: &[(Vec<u8>, usize, usize)], rounds: usize) -> Result<Speed> {
+    let Some((rgb, w, h)) = images.first().filter(|_| rounds > 0) else {
+        return Err(crate::error::Error::Invalid {
+            what: "speed measurement (images × rounds)".into(),
+            value: format!("{} × {rounds}", images.len()),
+            expected: "at least one image and one round".into(),
+        });
+    };
+    let p = preprocess(rgb, *w, *h, &detr.processor)?;
+    let input = [p.height, p.width];
     let mut times = Vec::with_capacity(images.len() * rounds);
-    let mut input = [0, 0];
-    if let Some((rgb, w, h)) = images.first() {
-        let p = preprocess(rgb, *w, *h, &detr.processor)?;
-        input = [p.height, p.width];
-    }
     for round in 0..=rounds {
         for (rgb, w, h) in images {
             let t0 = Instant::now();
@@ -55,13 +60,7 @@ pub fn measure(detr: &Detr, images: &[(Vec<u8>, usize, usize)], rounds: usize) -
         }
     }
     times.sort_by(f64::total_cmp);
-    let q = |p: f64| {
-        if times.is_empty() {
-            f64::NAN
-        } else {
-            times[((times.len() - 1) as f64 * p).round() as usize]
-        }
-    };
+    let q = |p: f64| times[((times.len() - 1) as f64 * p).round() as usize];
     let median = q(0.5);
     let threads = std::env::var("RAYON_NUM_THREADS")
         .ok()
