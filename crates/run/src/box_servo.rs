@@ -179,8 +179,8 @@ pub struct ServoStep {
     pub error_px: f64,
     /// The feature error `s − s*` the law used (normalised coordinates); empty when holding.
     pub feature_error: Vec<f64>,
-    /// Gain λ (1/s), when the law ran.
-    pub lambda: Option<f64>,
+    /// The law's gain, rank and singular values, when it ran.
+    pub law: Option<crate::record::Law>,
     /// Predicted target position now (m, world), when a predictor ran.
     pub predicted_target: Option<[f64; 3]>,
     /// Age of the measurement used (s).
@@ -426,7 +426,7 @@ impl BoxServo {
             corners_px,
             error_px,
             feature_error: Vec::new(),
-            lambda: None,
+            law: None,
             predicted_target,
             measurement_age: t - m.t,
             singularity_scaled: false,
@@ -483,7 +483,11 @@ impl BoxServo {
                 }
                 out.q_dot = c.q_dot;
                 out.camera_twist = c.camera_twist.into();
-                out.lambda = Some(c.law.lambda);
+                out.law = Some(crate::record::Law {
+                    lambda: c.law.lambda,
+                    rank: c.law.rank,
+                    singular_values: c.law.singular_values.into(),
+                });
                 out.feature_error = self.ws.error().to_vec();
                 out.singularity_scaled = c.singularity_scale < 1.0;
                 out.limit_scaled = c.position_scale < 1.0 || c.velocity_scale < 1.0;

@@ -54,6 +54,7 @@ pub use crate::box_servo::{DesiredView, box_corners, corner_rms};
 use crate::detector::{Detection, Detector, Observation, boxes_of_ids, iou};
 use crate::error::{Error, Result};
 use crate::predictor::{FittedBaselines, PredictorChoice};
+use crate::record::{Features, Joints, StepRecord, TargetState};
 use crate::report::{Event, Phase, Report, StageTimes};
 use crate::scenario::Scenario;
 use rand::{Rng, SeedableRng};
@@ -151,35 +152,11 @@ pub struct RunOutput {
 /// The records of a run.
 #[derive(Debug, Clone, Default, Serialize)]
 pub struct Trace {
-    /// One per control step.
-    pub control: Vec<ControlRecord>,
+    /// One per control step: phase and joints always; the features, the law and the target
+    /// state in the steps where the law ran.
+    pub control: Vec<StepRecord>,
     /// One per camera frame.
     pub frames: Vec<FrameRecord>,
-}
-
-/// One control step.
-#[derive(Debug, Clone, Serialize)]
-pub struct ControlRecord {
-    /// Time (s).
-    pub t: f64,
-    /// Phase.
-    pub phase: Phase,
-    /// Joint positions (rad).
-    pub q: [f64; 6],
-    /// Commanded joint velocities (rad/s).
-    pub q_dot: [f64; 6],
-    /// Camera twist of the command, `c_J q̇` (m/s, rad/s), zero outside the servo phases.
-    pub camera_twist: [f64; 6],
-    /// RMS corner error of the features the law used (px), servo phases only.
-    pub measured_error_px: Option<f64>,
-    /// The corners the law used (px), servo phases only.
-    pub corners_px: Option<[[f64; 2]; 4]>,
-    /// Gain λ (1/s).
-    pub lambda: Option<f64>,
-    /// Predicted target position now (m, world), when a predictor ran.
-    pub predicted_target: Option<[f64; 3]>,
-    /// Age of the measurement the law used (s).
-    pub measurement_age: Option<f64>,
 }
 
 /// One camera frame.
@@ -674,18 +651,7 @@ pub fn run_observed(
         // 2. Control.
         if tick.is_multiple_of(ticks_control) {
             let t0 = Instant::now();
-            let mut rec = ControlRecord {
-                t,
-                phase: st.phase,
-                q: q.into(),
-                q_dot: [0.0; 6],
-                camera_twist: [0.0; 6],
-                measured_error_px: None,
-                corners_px: None,
-                lambda: None,
-                predicted_target: None,
-                measurement_age: None,
-            };
+            let mut rec = StepRecord::new(trace.control.len(), t, Some(st.phase));
             cmd = JointVec::zeros();
             match st.phase {
                 Phase::Retract | Phase::Approach => {
@@ -790,10 +756,23 @@ pub fn run_observed(
                                 events.push(Event::new(t, "predictor", e));
                             }
                         }
-                        rec.predicted_target = step.predicted_target;
-                        rec.measurement_age = Some(step.measurement_age);
-                        rec.corners_px = Some(step.corners_px);
-                        rec.measured_error_px = Some(step.error_px);
+                        rec.target = Some(TargetState {
+                            predicted_target: step.predicted_target,
+                            measurement_age: step.measurement_age,
+                        });
+                        let (w, h) = (f64::from(hand.width_px), f64::from(hand.height_px));
+                        rec.features = Some(Features {
+                            s: Vec::new(),
+                            norm_e: step.feature_error.iter().map(|e| e * e).sum::<f64>().sqrt(),
+                            e: step.feature_error.clone(),
+                            pixels: step.corners_px.to_vec(),
+                            visible: step
+                                .corners_px
+                                .iter()
+                                .filter(|p| (0.0..w).contains(&p[0]) && (0.0..h).contains(&p[1]))
+                                .count(),
+                            error_px: Some(step.error_px),
+                        });
                         match &step.hold {
                             Some(Hold::DegenerateBox) => {
                                 counters.law_errors += 1;
@@ -813,7 +792,7 @@ pub fn run_observed(
                                 })?;
                                 cmd = step.q_dot;
                                 rec.camera_twist = step.camera_twist;
-                                rec.lambda = step.lambda;
+                                rec.law.clone_from(&step.law);
                                 if step.singularity_scaled {
                                     counters.singularity_scaled += 1;
                                 }
@@ -848,7 +827,11 @@ pub fn run_observed(
                     }
                 }
             }
-            rec.q_dot = cmd.into();
+            rec.joints = Some(Joints {
+                q: q.into(),
+                q_dot: cmd.into(),
+                stages: None,
+            });
             times.control.add(t0.elapsed());
             trace.control.push(rec);
         }

@@ -63,7 +63,12 @@ pub fn write_figures(out: &RunOutput, dir: &Path) -> Result<Vec<std::path::PathB
     let measured: Vec<(f64, f64)> = tr
         .control
         .iter()
-        .filter_map(|c| c.measured_error_px.map(|e| (c.t, e.max(1e-3))))
+        .filter_map(|c| {
+            c.features
+                .as_ref()
+                .and_then(|f| f.error_px)
+                .map(|e| (c.t, e.max(1e-3)))
+        })
         .collect();
     let p = dir.join("error.png");
     figure(
@@ -104,11 +109,17 @@ pub fn write_figures(out: &RunOutput, dir: &Path) -> Result<Vec<std::path::PathB
     for j in 0..6 {
         qp = qp.with(Series::line(
             format!("q{}", j + 1),
-            tr.control.iter().map(|c| (c.t, c.q[j])).collect(),
+            tr.control
+                .iter()
+                .filter_map(|c| c.joints.as_ref().map(|x| (c.t, x.q[j])))
+                .collect(),
         ));
         vp = vp.with(Series::line(
             format!("q̇{}", j + 1),
-            tr.control.iter().map(|c| (c.t, c.q_dot[j])).collect(),
+            tr.control
+                .iter()
+                .filter_map(|c| c.joints.as_ref().map(|x| (c.t, x.q_dot[j])))
+                .collect(),
         ));
     }
     let p = dir.join("joints.png");
@@ -123,7 +134,11 @@ pub fn write_figures(out: &RunOutput, dir: &Path) -> Result<Vec<std::path::PathB
             format!("P{k}"),
             tr.control
                 .iter()
-                .filter_map(|c| c.corners_px.map(|p| (p[k][0], p[k][1])))
+                .filter_map(|c| {
+                    c.features
+                        .as_ref()
+                        .map(|f| (f.pixels[k][0], f.pixels[k][1]))
+                })
                 .collect(),
         ));
     }
@@ -154,7 +169,12 @@ pub fn write_figures(out: &RunOutput, dir: &Path) -> Result<Vec<std::path::PathB
         let pred: Vec<(f64, f64)> = tr
             .control
             .iter()
-            .filter_map(|c| c.predicted_target.map(|e| (c.t, e[i])))
+            .filter_map(|c| {
+                c.target
+                    .as_ref()
+                    .and_then(|x| x.predicted_target)
+                    .map(|e| (c.t, e[i]))
+            })
             .collect();
         if !pred.is_empty() {
             pn = pn.with(Series::line("predicted (now)", pred));

@@ -12,6 +12,7 @@
 //! - [`box_servo`]: the law's half of the loop, measured boxes in, joint velocities out (also
 //!   what `vservo-ros` runs against a robot over ROS 2);
 //! - [`closed_loop`]: clocks, phases, latency, faults ([`closed_loop::run`]);
+//! - [`record`]: the one per-step record of every run;
 //! - [`report`]: `report.json`; [`figures`]: the PNG plots and the animation;
 //! - [`suite`]: the benchmark matrix, sharded and merged;
 //! - [`experiments`]: the geometric experiments (ViSP's four-point replay, the arm campaign).
@@ -27,6 +28,7 @@ pub mod experiments;
 pub mod figures;
 pub mod observer;
 pub mod predictor;
+pub mod record;
 pub mod report;
 pub mod scenario;
 pub mod suite;
@@ -39,6 +41,7 @@ pub use error::{Error, Result};
 pub use figures::{run_to_folder, run_to_folder_observed};
 pub use observer::{ControlView, FrameView, NoObserver, Observer};
 pub use predictor::{FittedBaselines, Predictor, PredictorChoice};
+pub use record::StepRecord;
 pub use report::Report;
 pub use scenario::Scenario;
 

@@ -264,7 +264,7 @@ impl Report {
             let mean = [0, 1, 2].map(|i| off.iter().map(|o| o[i]).sum::<f64>() / off.len() as f64);
             let mut se = Vec::new();
             for c in trace.control.iter().filter(|c| c.t >= t0) {
-                let Some(p) = c.predicted_target else {
+                let Some(p) = c.target.as_ref().and_then(|x| x.predicted_target) else {
                     continue;
                 };
                 let k = trace.frames.partition_point(|f| f.t <= c.t + 1e-9);

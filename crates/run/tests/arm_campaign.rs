@@ -20,11 +20,11 @@ fn converges_from_100_random_feasible_starts_within_limits() {
             run.iterations, run.final_norm_e, run.q_start
         );
         for r in &run.records {
+            let r = r.joints.as_ref().expect("arm records carry joints");
             for i in 0..6 {
                 assert!(
                     limits[i].contains(r.q[i]),
-                    "seed {seed} iteration {}: joint {} at {}",
-                    r.iter,
+                    "seed {seed}: joint {} at {}",
                     i + 1,
                     r.q[i]
                 );

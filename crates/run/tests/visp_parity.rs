@@ -78,22 +78,28 @@ fn check(variant: VispVariant) {
         };
         assert_eq!(fx.get(k, "iter") as usize, k);
         cmp("t", r.t, "t");
+        let (f, law) = (r.features.as_ref().unwrap(), r.law.as_ref().unwrap());
+        let (sat, cam) = (r.saturation.as_ref().unwrap(), r.camera.as_ref().unwrap());
         for i in 0..8 {
-            cmp("error", r.e[i], &format!("e{i}"));
+            cmp("error", f.e[i], &format!("e{i}"));
         }
         for i in 0..4 {
-            cmp("feature x", r.s[2 * i], &format!("x{i}"));
-            cmp("feature y", r.s[2 * i + 1], &format!("y{i}"));
+            cmp("feature x", f.s[2 * i], &format!("x{i}"));
+            cmp("feature y", f.s[2 * i + 1], &format!("y{i}"));
         }
         for i in 0..6 {
-            cmp("law velocity", r.v[i], &format!("v{i}"));
-            cmp("applied velocity", r.v_applied[i], &format!("vs{i}"));
+            cmp("law velocity", r.camera_twist[i], &format!("v{i}"));
+            cmp(
+                "applied velocity",
+                sat.camera_twist_applied[i],
+                &format!("vs{i}"),
+            );
         }
-        cmp("‖e‖", r.norm_e, "norm_e");
-        cmp("gain", r.lambda, "lambda");
+        cmp("‖e‖", f.norm_e, "norm_e");
+        cmp("gain", law.lambda, "lambda");
         for (i, axis) in ["x", "y", "z"].iter().enumerate() {
-            cmp("camera position", r.w_t_c[i], &format!("wMc_t{axis}"));
-            cmp("camera θu", r.w_tu_c[i], &format!("wMc_tu{axis}"));
+            cmp("camera position", cam.w_t_c[i], &format!("wMc_t{axis}"));
+            cmp("camera θu", cam.w_tu_c[i], &format!("wMc_tu{axis}"));
         }
     }
     // ‖e‖ < 1e-6 is first reached at the same iteration, per the header and per the column.

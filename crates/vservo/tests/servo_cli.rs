@@ -38,7 +38,7 @@ fn four_points_converges_where_visp_does() {
     );
     assert!(
         lines[0]["e"].as_array().unwrap().len() == 8
-            && lines[0]["v"].as_array().unwrap().len() == 6
+            && lines[0]["camera_twist"].as_array().unwrap().len() == 6
     );
     let desired = json_lines(&vservo(&[
         "servo",

@@ -13,6 +13,7 @@
 //! ([`ArmController::command`]) → integrate ([`JointIntegrator::step`]).
 
 use crate::experiments::PoseSpec;
+use crate::record::{ArmStages, CameraPose, Features, Joints, Law, StepRecord};
 use nalgebra::Point3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -105,56 +106,13 @@ impl Default for ArmScenarioConfig {
     }
 }
 
-/// One iteration's diagnostics.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct ArmIterationRecord {
-    /// Iteration index (0-based).
-    pub iter: usize,
-    /// Time (s).
-    pub t: f64,
-    /// Joint positions before the step (rad).
-    pub q: [f64; 6],
-    /// Joint velocities applied (rad/s).
-    pub q_dot: [f64; 6],
-    /// Error `e = s − s*` before the step.
-    pub e: Vec<f64>,
-    /// `‖e‖₂`.
-    pub norm_e: f64,
-    /// Camera twist of the commanded joint velocity, `c_J q̇_cmd` (m/s, rad/s).
-    pub camera_twist: [f64; 6],
-    /// Gain (1/s).
-    pub lambda: f64,
-    /// Rank of `J = L̂ c_J`.
-    pub rank: usize,
-    /// Singular values of `J`, decreasing.
-    pub singular_values: [f64; 6],
-    /// κ(c_J).
-    pub condition: f64,
-    /// Singularity factor.
-    pub singularity_scale: f64,
-    /// Joint-velocity-limit factor.
-    pub velocity_scale: f64,
-    /// Joint-position-limit factor.
-    pub position_scale: f64,
-    /// Acceleration factor of the integrator.
-    pub acceleration_scale: f64,
-    /// The points' pixels (px).
-    pub pixels: Vec<[f64; 2]>,
-    /// Points visible.
-    pub visible: usize,
-    /// Camera position in the world before the step (m).
-    pub w_t_c: [f64; 3],
-    /// Camera orientation θu in the world before the step (rad).
-    pub w_tu_c: [f64; 3],
-}
-
 /// A whole arm run.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct ArmRun {
     /// The start configuration (rad).
     pub q_start: [f64; 6],
     /// One record per iteration run.
-    pub records: Vec<ArmIterationRecord>,
+    pub records: Vec<StepRecord>,
     /// Whether `‖e‖₂ < converged_below` was reached.
     pub converged: bool,
     /// The first converged iteration.
@@ -363,34 +321,43 @@ fn run_arm_in(config: &ArmScenarioConfig, scene: &ArmScene, q_start: &JointVec) 
             .filter(|c_p| config.camera.visibility(c_p) == Visibility::Visible)
             .count();
         always_visible &= visible == 4;
-        records.push(ArmIterationRecord {
-            iter: k,
-            t,
-            q: q.into(),
-            q_dot: step.q_dot.into(),
-            e: ws.error().to_vec(),
-            norm_e: cmd.law.norm_e,
+        let pixels = c_points
+            .iter()
+            .map(|c_p| {
+                let px = config
+                    .camera
+                    .normalized_to_pixel(&nalgebra::Point2::new(c_p.x / c_p.z, c_p.y / c_p.z));
+                [px.x, px.y]
+            })
+            .collect();
+        records.push(StepRecord {
             camera_twist: cmd.camera_twist.into(),
-            lambda: cmd.law.lambda,
-            rank: cmd.law.rank,
-            singular_values: cmd.law.singular_values.into(),
-            condition: cmd.condition,
-            singularity_scale: cmd.singularity_scale,
-            velocity_scale: cmd.velocity_scale,
-            position_scale: cmd.position_scale,
-            acceleration_scale: step.acceleration_scale,
-            pixels: c_points
-                .iter()
-                .map(|c_p| {
-                    let px = config
-                        .camera
-                        .normalized_to_pixel(&nalgebra::Point2::new(c_p.x / c_p.z, c_p.y / c_p.z));
-                    [px.x, px.y]
-                })
-                .collect(),
-            visible,
-            w_t_c: w_m_c.translation.vector.into(),
-            w_tu_c: w_m_c.rotation.scaled_axis().into(),
+            features: Some(Features {
+                s: Vec::new(),
+                e: ws.error().to_vec(),
+                norm_e: cmd.law.norm_e,
+                pixels,
+                visible,
+                error_px: None,
+            }),
+            law: Some(Law {
+                lambda: cmd.law.lambda,
+                rank: cmd.law.rank,
+                singular_values: cmd.law.singular_values.into(),
+            }),
+            joints: Some(Joints {
+                q: q.into(),
+                q_dot: step.q_dot.into(),
+                stages: Some(ArmStages {
+                    condition: cmd.condition,
+                    singularity_scale: cmd.singularity_scale,
+                    velocity_scale: cmd.velocity_scale,
+                    position_scale: cmd.position_scale,
+                    acceleration_scale: step.acceleration_scale,
+                }),
+            }),
+            camera: Some(CameraPose::of(&chain.fk_frame(&step.q, Frame::Camera))),
+            ..StepRecord::new(k, t, None)
         });
         if first_converged.is_none() && cmd.law.norm_e < config.converged_below {
             first_converged = Some(k);
@@ -406,7 +373,10 @@ fn run_arm_in(config: &ArmScenarioConfig, scene: &ArmScene, q_start: &JointVec) 
         converged: first_converged.is_some(),
         first_converged,
         iterations: records.len(),
-        final_norm_e: records.last().map_or(f64::NAN, |r| r.norm_e),
+        final_norm_e: records
+            .last()
+            .and_then(StepRecord::norm_e)
+            .unwrap_or(f64::NAN),
         records,
         limit_scaled_iterations: limit_scaled,
         singularity_scaled_iterations: singular_scaled,

@@ -14,6 +14,7 @@
 //! replays to 1e-9.
 
 use crate::experiments::PoseSpec;
+use crate::record::{CameraPose, Features, Law, Saturation, StepRecord};
 use serde::{Deserialize, Serialize};
 use vservo_servo::camera_robot::CameraRobot;
 use vservo_servo::error::{Error, Result};
@@ -150,46 +151,11 @@ impl VispVariant {
     }
 }
 
-/// One iteration's diagnostics.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct IterationRecord {
-    /// Iteration index `k` (0-based).
-    pub iter: usize,
-    /// Time `k Δt` (s).
-    pub t: f64,
-    /// Current features `s = (x0, y0, …, x3, y3)` before the step.
-    pub s: Vec<f64>,
-    /// Error `e = s − s*` before the step.
-    pub e: Vec<f64>,
-    /// `‖e‖₂`.
-    pub norm_e: f64,
-    /// The law's twist `(v, ω)` (m/s, rad/s).
-    pub v: [f64; 6],
-    /// The twist applied after saturation (m/s, rad/s).
-    pub v_applied: [f64; 6],
-    /// Saturation factor in (0, 1] (1: not saturated).
-    pub saturation_scale: f64,
-    /// Gain λ used (1/s).
-    pub lambda: f64,
-    /// Rank of the inverted matrix.
-    pub rank: usize,
-    /// Its singular values, decreasing.
-    pub singular_values: [f64; 6],
-    /// The points' pixels `(u, v)` in [`FourPointsConfig::camera`] (px), before the step.
-    pub pixels: Vec<[f64; 2]>,
-    /// How many of the points are visible in that camera.
-    pub visible: usize,
-    /// Camera position in the world after the step, `w_t_c` (m).
-    pub w_t_c: [f64; 3],
-    /// Camera orientation in the world after the step, θu of `w_r_c` (rad).
-    pub w_tu_c: [f64; 3],
-}
-
 /// A whole run.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct FourPointsRun {
-    /// One record per iteration run.
-    pub records: Vec<IterationRecord>,
+    /// One record per iteration run (features, law, saturation, camera pose after the step).
+    pub records: Vec<StepRecord>,
     /// The first iteration with `‖e‖₂ < converged_below`, if any.
     pub first_converged: Option<usize>,
     /// `‖e‖₂` at the last iteration.
@@ -287,28 +253,36 @@ pub fn run_four_points(config: &FourPointsConfig) -> Result<FourPointsRun> {
             .iter()
             .filter(|c_p| config.camera.visibility(c_p) == Visibility::Visible)
             .count();
-        records.push(IterationRecord {
-            iter: k,
-            t,
-            s: ws.features().to_vec(),
-            e: ws.error().to_vec(),
-            norm_e: out.norm_e,
-            v: out.v.into(),
-            v_applied: step.v_applied.into(),
-            saturation_scale: step.scale,
-            lambda: out.lambda,
-            rank: out.rank,
-            singular_values: out.singular_values.into(),
-            pixels,
-            visible,
-            w_t_c: w_m_c.translation.vector.into(),
-            w_tu_c: w_m_c.rotation.scaled_axis().into(),
+        records.push(StepRecord {
+            camera_twist: out.v.into(),
+            features: Some(Features {
+                s: ws.features().to_vec(),
+                e: ws.error().to_vec(),
+                norm_e: out.norm_e,
+                pixels,
+                visible,
+                error_px: None,
+            }),
+            law: Some(Law {
+                lambda: out.lambda,
+                rank: out.rank,
+                singular_values: out.singular_values.into(),
+            }),
+            saturation: Some(Saturation {
+                camera_twist_applied: step.v_applied.into(),
+                saturation_scale: step.scale,
+            }),
+            camera: Some(CameraPose::of(&w_m_c)),
+            ..StepRecord::new(k, t, None)
         });
         if config.stop_when_converged && first_converged.is_some() {
             break;
         }
     }
-    let final_norm_e = records.last().map_or(f64::NAN, |r| r.norm_e);
+    let final_norm_e = records
+        .last()
+        .and_then(StepRecord::norm_e)
+        .unwrap_or(f64::NAN);
     Ok(FourPointsRun {
         records,
         first_converged,

@@ -1,9 +1,11 @@
 //! Whole experiments on geometric points (no rendering), with per-iteration diagnostics, for the
 //! CLI and the tests (moved here from `vservo-servo`, which keeps only features, task and law):
 //! [`four_points`] (ViSP's `tutorial-ibvs-4pts`, free-flying camera) and [`arm`] (the same
-//! target servoed by the ER20-1780 with the camera on its flange).
+//! target servoed by the ER20-1780 with the camera on its flange); [`figures`] draws both.
+//! Both record their iterations as [`crate::record::StepRecord`]s.
 
 pub mod arm;
+pub mod figures;
 pub mod four_points;
 
 use serde::{Deserialize, Serialize};

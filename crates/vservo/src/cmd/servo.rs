@@ -6,10 +6,11 @@ use anyhow::bail;
 use clap::{Args, Subcommand, ValueEnum};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
-use vservo_plot::{Panel, Series, figure};
 use vservo_robot::math::JointVec;
+use vservo_run::StepRecord;
 use vservo_run::experiments::PoseSpec;
 use vservo_run::experiments::arm::{ArmRun, ArmScenarioConfig, run_arm, run_arm_seeded};
+use vservo_run::experiments::figures::write_step_figures;
 use vservo_run::experiments::four_points::{FourPointsConfig, FourPointsRun, run_four_points};
 use vservo_servo::gain::Gain;
 use vservo_servo::task::InteractionKind;
@@ -165,7 +166,7 @@ pub fn run(cmd: ServoCommand) -> anyhow::Result<()> {
             let run = run_four_points(&cfg)?;
             print_four_points(&run, law.json)?;
             if let Some(dir) = &law.plot {
-                plot_four_points(dir, &run, cfg.robot.dt)?;
+                plots(dir, &run.records, "free-flying camera")?;
             }
             Ok(())
         }
@@ -196,7 +197,7 @@ pub fn run(cmd: ServoCommand) -> anyhow::Result<()> {
             };
             print_arm(&run, law.json)?;
             if let Some(dir) = &law.plot {
-                plot_arm(dir, &run, cfg.arm.dt)?;
+                plots(dir, &run.records, "eye-in-hand ER20")?;
             }
             Ok(())
         }
@@ -223,12 +224,16 @@ fn print_four_points(run: &FourPointsRun, json: bool) -> anyhow::Result<()> {
     let mut s = String::new();
     s += "iter      ‖e‖  e (x0 y0 … x3 y3) | v (vx vy vz wx wy wz, m/s rad/s)\n";
     for r in &run.records {
+        let (norm_e, e) = r
+            .features
+            .as_ref()
+            .map_or((f64::NAN, &[][..]), |f| (f.norm_e, &f.e[..]));
         s += &format!(
             "{:>4} {:.3e}  {} | {}\n",
             r.iter,
-            r.norm_e,
-            fmt_vec(&r.e),
-            fmt_vec(&r.v)
+            norm_e,
+            fmt_vec(e),
+            fmt_vec(&r.camera_twist)
         );
     }
     s += &format!(
@@ -245,85 +250,9 @@ fn print_four_points(run: &FourPointsRun, json: bool) -> anyhow::Result<()> {
     out::text(&s)
 }
 
-fn plot_four_points(dir: &Path, run: &FourPointsRun, dt: f64) -> anyhow::Result<()> {
-    let pixels: Vec<Vec<[f64; 2]>> = run.records.iter().map(|r| r.pixels.clone()).collect();
-    let norms: Vec<(f64, f64)> = run.records.iter().map(|r| (r.t, r.norm_e)).collect();
-    let v: Vec<[f64; 6]> = run.records.iter().map(|r| r.v).collect();
-    common_plots(dir, &pixels, &norms, &v, dt, "free-flying camera")?;
+fn plots(dir: &Path, records: &[StepRecord], what: &str) -> anyhow::Result<()> {
+    write_step_figures(dir, records, what)?;
     out::text(&format!("plots in {}\n", dir.display()))
-}
-
-fn common_plots(
-    dir: &Path,
-    pixels: &[Vec<[f64; 2]>],
-    norms: &[(f64, f64)],
-    v: &[[f64; 6]],
-    dt: f64,
-    what: &str,
-) -> anyhow::Result<()> {
-    let n_points = pixels.first().map_or(0, Vec::len);
-    let mut image = Panel::new(
-        "image-plane trajectories (○ start, × end)",
-        "u (px)",
-        "v (px)",
-    )
-    .equal_axes()
-    .flip_y();
-    for k in 0..n_points {
-        image = image.with(Series::path(
-            format!("point {k}"),
-            pixels.iter().map(|p| (p[k][0], p[k][1])).collect(),
-        ));
-    }
-    figure(
-        &dir.join("image_plane.png"),
-        &format!("IBVS, {what}: image plane"),
-        &[image],
-        1,
-        (720, 560),
-    )?;
-    let err = Panel::new("‖e‖ (log scale)", "t (s)", "‖e‖")
-        .with(Series::line("‖e‖", norms.to_vec()))
-        .log_y();
-    figure(
-        &dir.join("error.png"),
-        &format!("IBVS, {what}: error norm"),
-        &[err],
-        1,
-        (720, 420),
-    )?;
-    let names = [
-        "vx (m/s)",
-        "vy (m/s)",
-        "vz (m/s)",
-        "ωx (rad/s)",
-        "ωy (rad/s)",
-        "ωz (rad/s)",
-    ];
-    let mut lin = Panel::new("translational velocity", "t (s)", "m/s");
-    let mut ang = Panel::new("rotational velocity", "t (s)", "rad/s");
-    for (k, name) in names.iter().enumerate() {
-        let series = Series::line(
-            *name,
-            v.iter()
-                .enumerate()
-                .map(|(i, x)| (i as f64 * dt, x[k]))
-                .collect(),
-        );
-        if k < 3 {
-            lin = lin.with(series);
-        } else {
-            ang = ang.with(series);
-        }
-    }
-    figure(
-        &dir.join("velocity.png"),
-        &format!("IBVS, {what}: camera velocity"),
-        &[lin, ang],
-        2,
-        (640, 420),
-    )?;
-    Ok(())
 }
 
 fn print_arm(run: &ArmRun, json: bool) -> anyhow::Result<()> {
@@ -352,7 +281,11 @@ fn print_arm(run: &ArmRun, json: bool) -> anyhow::Result<()> {
         min_condition: run.min_condition,
         max_condition: run.max_condition,
         always_visible: run.always_visible,
-        q_final: run.records.last().map(|r| &r.q),
+        q_final: run
+            .records
+            .last()
+            .and_then(|r| r.joints.as_ref())
+            .map(|j| &j.q),
     };
     if json {
         return out::json_lines(&run.records, &summary);
@@ -360,12 +293,18 @@ fn print_arm(run: &ArmRun, json: bool) -> anyhow::Result<()> {
     let mut s = String::new();
     s += "iter      ‖e‖    κ(J)  q̇ (rad/s)\n";
     for r in &run.records {
+        let kappa = r
+            .joints
+            .as_ref()
+            .and_then(|j| j.stages.as_ref())
+            .map_or(f64::NAN, |s| s.condition);
+        let q_dot = r.joints.as_ref().map_or([f64::NAN; 6], |j| j.q_dot);
         s += &format!(
             "{:>4} {:.3e} {:>7.2}  {}\n",
             r.iter,
-            r.norm_e,
-            r.condition,
-            fmt_vec(&r.q_dot)
+            r.norm_e().unwrap_or(f64::NAN),
+            kappa,
+            fmt_vec(&q_dot)
         );
     }
     s += &format!(
@@ -389,38 +328,6 @@ fn print_arm(run: &ArmRun, json: bool) -> anyhow::Result<()> {
         }
     );
     out::text(&s)
-}
-
-fn plot_arm(dir: &Path, run: &ArmRun, dt: f64) -> anyhow::Result<()> {
-    let pixels: Vec<Vec<[f64; 2]>> = run.records.iter().map(|r| r.pixels.clone()).collect();
-    let norms: Vec<(f64, f64)> = run.records.iter().map(|r| (r.t, r.norm_e)).collect();
-    let v: Vec<[f64; 6]> = run.records.iter().map(|r| r.camera_twist).collect();
-    common_plots(dir, &pixels, &norms, &v, dt, "eye-in-hand ER20")?;
-    let mut q = Panel::new("joint positions", "t (s)", "rad");
-    let mut qd = Panel::new("joint velocities", "t (s)", "rad/s");
-    for k in 0..6 {
-        q = q.with(Series::line(
-            format!("q{}", k + 1),
-            run.records.iter().map(|r| (r.t, r.q[k])).collect(),
-        ));
-        qd = qd.with(Series::line(
-            format!("q̇{}", k + 1),
-            run.records.iter().map(|r| (r.t, r.q_dot[k])).collect(),
-        ));
-    }
-    let cond =
-        Panel::new("condition number of the camera Jacobian", "t (s)", "κ").with(Series::line(
-            "κ(J)",
-            run.records.iter().map(|r| (r.t, r.condition)).collect(),
-        ));
-    figure(
-        &dir.join("joints.png"),
-        "IBVS, eye-in-hand ER20: joints",
-        &[q, qd, cond],
-        3,
-        (560, 420),
-    )?;
-    out::text(&format!("plots in {}\n", dir.display()))
 }
 
 fn campaign(cfg: &ArmScenarioConfig, seed: u64, n: usize, json: bool) -> anyhow::Result<()> {
