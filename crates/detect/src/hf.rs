@@ -18,7 +18,7 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use burn::module::Param;
+use burn::module::{Param, RunningState};
 use burn::nn::attention::MultiHeadAttention;
 use burn::nn::conv::Conv2d;
 use burn::nn::{LayerNorm, Linear};
@@ -142,8 +142,16 @@ fn visit_conv(v: &mut dyn Visitor, name: &str, c: &mut Conv2d) -> Result<()> {
 fn visit_bn(v: &mut dyn Visitor, name: &str, bn: &mut FrozenBatchNorm) -> Result<()> {
     v.t1(&format!("{name}.weight"), &mut bn.weight)?;
     v.t1(&format!("{name}.bias"), &mut bn.bias)?;
-    v.t1(&format!("{name}.running_mean"), &mut bn.running_mean)?;
-    v.t1(&format!("{name}.running_var"), &mut bn.running_var)
+    for (suffix, state) in [
+        ("running_mean", &mut bn.running_mean),
+        ("running_var", &mut bn.running_var),
+    ] {
+        // a buffer, visited as a frozen parameter and put back
+        let mut p = Param::from_tensor(state.value()).set_require_grad(false);
+        v.t1(&format!("{name}.{suffix}"), &mut p)?;
+        *state = RunningState::new(p.val());
+    }
+    Ok(())
 }
 
 fn visit_mha(v: &mut dyn Visitor, name: &str, m: &mut MultiHeadAttention) -> Result<()> {

@@ -24,6 +24,10 @@
 //! 2023): `G − 1` extra groups of learned queries, decoded on the same memory without seeing
 //! each other, each matched one-to-one and its set loss added, so each box trains `G` queries.
 //!
+//! From scratch, the backbone's batch-norm trains with batch statistics by default
+//! (`batch_statistics`, [`crate::model::backbone`]): without pretrained statistics a
+//! frozen-batch-norm ResNet is an unnormalised one, which learns far more slowly.
+//!
 //! Checkpoints (every epoch, in `OUT/checkpoint/`): a whole Hugging Face DETR folder
 //! (`model.safetensors`, `config.json`, `preprocessor_config.json`, so `--weights
 //! OUT/checkpoint` evaluates or detects with the last epoch), `optimizer.bin` (burn's optimizer record) and `state.json` (epoch, history, config
@@ -144,6 +148,10 @@ pub struct TrainConfig {
     /// without seeing the others, so every ground-truth box trains several queries per step;
     /// the saved detector keeps group 1 alone. 1 = off.
     pub query_groups: usize,
+    /// Backbone batch-norm trained with batch statistics ([`crate::model::backbone`]); unset:
+    /// on from scratch (no pretrained statistics exist), off with `--from` (DETR's frozen
+    /// batch-norm, which keeps the pretrained statistics).
+    pub batch_statistics: Option<bool>,
     /// Horizontal-flip probability.
     pub hflip: f64,
     /// Short sides to draw from (scale augmentation), px.
@@ -181,6 +189,7 @@ impl Default for TrainConfig {
             dense_aux: 0.0,
             dense_absolute: false,
             query_groups: 1,
+            batch_statistics: None,
             hflip: 0.5,
             scales: vec![208, 224, 240, 256, 272],
             max_size: 427,
@@ -809,6 +818,8 @@ pub fn train(
                 LinearConfig::new(dcfg.d_model, classes.len() + 1).init(&ad);
         }
     }
+    let batch_statistics = cfg.batch_statistics.unwrap_or(from.is_none());
+    model.backbone = model.backbone.with_batch_statistics(batch_statistics);
     let classes = dcfg.id2label.clone();
     let samples = load_samples(&split, &classes, cfg.max_images)?;
     if samples.is_empty() {

@@ -49,3 +49,13 @@ pub fn matrix<const R: usize, const C: usize>(m: &[[f64; C]; R]) -> String {
     }
     s
 }
+
+/// A line above the progress bar, or on stderr when there is no terminal to draw the bar on
+/// (indicatif drops `println` on a hidden bar, so a log file would miss it).
+pub fn say(pb: &indicatif::ProgressBar, line: String) {
+    if pb.is_hidden() {
+        eprintln!("{line}");
+    } else {
+        pb.println(line);
+    }
+}

@@ -13,8 +13,15 @@
 //! computed as `x·scale + (b − mean·scale)`. Mean and variance are never trained; `w` and `b`
 //! are trainable here only when [`FrozenBatchNorm::affine_trainable`] is set (training from
 //! scratch, where no pretrained statistics exist).
+//!
+//! Training from scratch, a backbone without normalisation learns slowly (DETR freezes its
+//! batch-norm only because its ResNet comes pretrained). With [`ResNet::with_batch_statistics`]
+//! each layer normalises by the batch's own mean and (biased) variance over `[B, H, W]` while
+//! it trains on an autodiff device, and keeps `running ← 0.9·running + 0.1·batch` (PyTorch's
+//! momentum 0.1); inference, and any plain device, uses the running statistics, so the saved
+//! model is still a plain frozen-batch-norm DETR that transformers loads.
 
-use burn::module::{Module, Param};
+use burn::module::{Module, Param, RunningState};
 use burn::nn::PaddingConfig2d;
 use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::tensor::activation::relu;
@@ -220,10 +227,13 @@ pub struct FrozenBatchNorm {
     pub weight: Param<Tensor<1>>,
     /// Shift `b` `[C]`.
     pub bias: Param<Tensor<1>>,
-    /// Running mean `[C]` (never trained).
-    pub running_mean: Param<Tensor<1>>,
-    /// Running variance `[C]` (never trained).
-    pub running_var: Param<Tensor<1>>,
+    /// Running mean `[C]` (never trained; updated from batches with batch statistics on).
+    pub running_mean: RunningState<Tensor<1>>,
+    /// Running variance `[C]` (never trained; updated as the mean).
+    pub running_var: RunningState<Tensor<1>>,
+    /// Normalise by batch statistics while training (see the module doc).
+    #[module(skip)]
+    pub batch_statistics: bool,
 }
 
 impl FrozenBatchNorm {
@@ -233,10 +243,9 @@ impl FrozenBatchNorm {
         Self {
             weight: Param::from_tensor(Tensor::full([channels], w0, device)),
             bias: Param::from_tensor(Tensor::zeros([channels], device)),
-            running_mean: Param::from_tensor(Tensor::zeros([channels], device))
-                .set_require_grad(false),
-            running_var: Param::from_tensor(Tensor::ones([channels], device))
-                .set_require_grad(false),
+            running_mean: RunningState::new(Tensor::zeros([channels], device)),
+            running_var: RunningState::new(Tensor::ones([channels], device)),
+            batch_statistics: false,
         }
     }
 
@@ -251,10 +260,26 @@ impl FrozenBatchNorm {
     /// `[B, C, H, W] → [B, C, H, W]`.
     #[must_use]
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+        if self.batch_statistics && x.device().is_autodiff() {
+            return self.forward_batch(x);
+        }
         let [c] = self.weight.dims();
-        let scale = self.weight.val() * (self.running_var.val() + 1e-5).sqrt().recip();
-        let shift = self.bias.val() - self.running_mean.val() * scale.clone();
+        let scale = self.weight.val() * (self.running_var.value() + 1e-5).sqrt().recip();
+        let shift = self.bias.val() - self.running_mean.value() * scale.clone();
         x * scale.reshape([1, c, 1, 1]) + shift.reshape([1, c, 1, 1])
+    }
+
+    /// Training with batch statistics: normalise by the batch, update the running ones.
+    fn forward_batch(&self, x: Tensor<4>) -> Tensor<4> {
+        const MOMENTUM: f64 = 0.1;
+        let r = burn::tensor::module::batch_norm_train(x, self.weight.val(), self.bias.val(), 1e-5);
+        let mean = self.running_mean.value_sync().mul_scalar(1.0 - MOMENTUM)
+            + r.mean.detach().mul_scalar(MOMENTUM);
+        let var = self.running_var.value_sync().mul_scalar(1.0 - MOMENTUM)
+            + r.variance.detach().mul_scalar(MOMENTUM);
+        self.running_mean.update(mean.detach());
+        self.running_var.update(var.detach());
+        r.output
     }
 }
 
@@ -314,6 +339,18 @@ pub struct ResNet {
 }
 
 impl ResNet {
+    /// Train every batch-norm with batch statistics (`true`) or keep them frozen.
+    #[must_use]
+    pub fn with_batch_statistics(mut self, on: bool) -> Self {
+        self.stem.bn.batch_statistics = on;
+        for block in self.stages.iter_mut().flatten() {
+            for l in block.layers.iter_mut().chain(block.shortcut.as_mut()) {
+                l.bn.batch_statistics = on;
+            }
+        }
+        self
+    }
+
     /// `[B, 3, H, W] → [B, C_last, h, w]` (stride 32).
     #[must_use]
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
@@ -336,6 +373,83 @@ impl ResNet {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use burn::tensor::TensorData;
+
+    #[test]
+    fn batch_statistics_normalise_the_batch_and_move_the_running_ones() {
+        let dev = Device::default().autodiff();
+        let (b, c, h, w) = (2, 3, 4, 5);
+        let vals: Vec<f32> = (0..b * c * h * w)
+            .map(|i| {
+                let ch = (i / (h * w)) % c;
+                (i as f32 * 0.37).sin() * (ch as f32 + 1.0) + 2.0 * ch as f32
+            })
+            .collect();
+        let x: Tensor<4> = Tensor::from_data(TensorData::new(vals.clone(), [b, c, h, w]), &dev);
+        let mut bn = FrozenBatchNorm::new(c, 1.0, &dev);
+        bn.batch_statistics = true;
+        let y = bn.forward(x.clone());
+        let ys = y.clone().into_data().try_to_vec::<f32>().unwrap();
+        let n = (b * h * w) as f32;
+        for ch in 0..c {
+            let pick = |v: &[f32]| -> Vec<f32> {
+                (0..b)
+                    .flat_map(|bi| {
+                        let o = (bi * c + ch) * h * w;
+                        v[o..o + h * w].to_vec()
+                    })
+                    .collect()
+            };
+            let (xs, yc) = (pick(&vals), pick(&ys));
+            let mx = xs.iter().sum::<f32>() / n;
+            let vx = xs.iter().map(|v| (v - mx).powi(2)).sum::<f32>() / n;
+            let my = yc.iter().sum::<f32>() / n;
+            let vy = yc.iter().map(|v| (v - my).powi(2)).sum::<f32>() / n;
+            assert!(
+                my.abs() < 1e-5 && (vy - vx / (vx + 1e-5)).abs() < 1e-4,
+                "{my} {vy}"
+            );
+            let rm = bn
+                .running_mean
+                .value_sync()
+                .into_data()
+                .try_to_vec::<f32>()
+                .unwrap()[ch];
+            let rv = bn
+                .running_var
+                .value_sync()
+                .into_data()
+                .try_to_vec::<f32>()
+                .unwrap()[ch];
+            assert!(
+                (rm - 0.1 * mx).abs() < 1e-5,
+                "running mean {rm} vs {}",
+                0.1 * mx
+            );
+            assert!(rv > 0.9 && (rv - 0.9 - 0.1 * vx).abs() < 1e-3 * vx.max(1.0));
+        }
+        // gradients reach the affine weight; a plain device uses the running statistics
+        let grads = y.powi_scalar(2).sum().backward();
+        assert!(bn.weight.grad(&grads).is_some());
+        let plain = bn.valid();
+        let xp: Tensor<4> =
+            Tensor::from_data(TensorData::new(vals, [b, c, h, w]), &Device::default());
+        let yp = plain.forward(xp).into_data().try_to_vec::<f32>().unwrap();
+        let rm0 = plain
+            .running_mean
+            .value()
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap()[0];
+        let rv0 = plain
+            .running_var
+            .value()
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap()[0];
+        let expect = (0.0f32.sin() - rm0) / (rv0 + 1e-5).sqrt();
+        assert!((yp[0] - expect).abs() < 1e-5, "{} vs {expect}", yp[0]);
+    }
 
     #[test]
     fn multiply_adds_match_torchvisions_resnet_figures() {

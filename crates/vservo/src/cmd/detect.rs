@@ -179,7 +179,7 @@ pub fn run(cmd: DetectCommand) -> anyhow::Result<()> {
                 use vservo_detect::train::Progress;
                 match p {
                     Progress::Resumed { epochs_done } => {
-                        bar.println(format!("resumed after {epochs_done} epochs"));
+                        out::say(&bar, format!("resumed after {epochs_done} epochs"));
                     }
                     Progress::Batch {
                         epoch,
@@ -191,10 +191,13 @@ pub fn run(cmd: DetectCommand) -> anyhow::Result<()> {
                         bar.set_position(*images as u64);
                         bar.set_message(format!("{epoch} loss {loss:.3}"));
                     }
-                    Progress::Epoch(s) => bar.println(format!(
-                        "epoch {:>3}  loss {:.4}  ce {:.4}  l1 {:.4}  giou {:.4}  {:.0} s",
-                        s.epoch, s.loss, s.loss_ce, s.loss_bbox, s.loss_giou, s.seconds
-                    )),
+                    Progress::Epoch(s) => out::say(
+                        &bar,
+                        format!(
+                            "epoch {:>3}  loss {:.4}  ce {:.4}  l1 {:.4}  giou {:.4}  {:.0} s",
+                            s.epoch, s.loss, s.loss_ce, s.loss_bbox, s.loss_giou, s.seconds
+                        ),
+                    ),
                 }
                 std::ops::ControlFlow::Continue(())
             };

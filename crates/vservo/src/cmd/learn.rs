@@ -216,15 +216,6 @@ pub enum LearnCommand {
     },
 }
 
-/// A line above the bar, or on stderr when there is no terminal to draw the bar on.
-fn say(pb: &ProgressBar, line: String) {
-    if pb.is_hidden() {
-        eprintln!("{line}");
-    } else {
-        pb.println(line);
-    }
-}
-
 fn bar(len: u64) -> ProgressBar {
     ProgressBar::new(len).with_style(
         ProgressStyle::with_template("{spinner} {msg} [{elapsed_precise}] {wide_bar} {pos}/{len}")
@@ -275,7 +266,7 @@ pub fn run(cmd: LearnCommand) -> anyhow::Result<()> {
                         }
                         Progress::Epoch(s) => {
                             pb.set_position(s.epoch as u64 + 1);
-                            say(
+                            out::say(
                                 &pb,
                                 format!(
                                     "epoch {:>3}  steps {:>6}  train MSE {:.4}  val MSE {:.4}  val R² disp {:.4}  val RMSE@H {:.2} mm",
@@ -289,7 +280,7 @@ pub fn run(cmd: LearnCommand) -> anyhow::Result<()> {
                             );
                         }
                         Progress::Resumed { epochs_done } => {
-                            say(&pb, format!("resumed after {epochs_done} epochs"))
+                            out::say(&pb, format!("resumed after {epochs_done} epochs"))
                         }
                         _ => {}
                     }
