@@ -33,6 +33,7 @@
 //!
 #![warn(missing_docs)]
 
+pub mod anchor;
 pub mod boxes;
 pub mod dense;
 pub mod error;

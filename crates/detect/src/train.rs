@@ -148,6 +148,9 @@ pub struct TrainConfig {
     /// without seeing the others, so every ground-truth box trains several queries per step;
     /// the saved detector keeps group 1 alone. 1 = off.
     pub query_groups: usize,
+    /// From scratch, start the queries as anchor points on a grid and the decoder's
+    /// cross-attention as looking near them ([`crate::anchor`]); ignored with `--from`.
+    pub anchor_queries: bool,
     /// Backbone batch-norm trained with batch statistics ([`crate::model::backbone`]); unset:
     /// on from scratch (no pretrained statistics exist), off with `--from` (DETR's frozen
     /// batch-norm, which keeps the pretrained statistics).
@@ -190,6 +193,7 @@ impl Default for TrainConfig {
             dense_absolute: false,
             query_groups: 1,
             batch_statistics: None,
+            anchor_queries: false,
             hflip: 0.5,
             scales: vec![208, 224, 240, 256, 272],
             max_size: 427,
@@ -254,6 +258,14 @@ impl TrainConfig {
                 "scales/test_size",
                 format!("{:?}/{}", self.scales, self.test_size),
                 "positive sizes",
+            );
+        }
+        let m = &self.model;
+        if self.anchor_queries && (m.heads == 0 || m.d_model / m.heads < 16) {
+            return bad(
+                "anchor_queries",
+                format!("d_model {} with {} heads", m.d_model, m.heads),
+                "d_model / heads ≥ 16 (each head reads 16 position channels)",
             );
         }
         self.matcher.validate()
@@ -836,6 +848,14 @@ pub fn train(
     let fp = fingerprint(cfg, data, from);
     let mut extras = Extras::new(cfg, dcfg.d_model, dcfg.num_queries, classes.len(), &ad);
     let xpath = ck.join("extras.safetensors");
+    if cfg.anchor_queries && from.is_none() {
+        model = crate::anchor::init_anchors(model, dcfg.decoder_attention_heads, &ad);
+        if let Some(g) = extras.groups.as_mut() {
+            let [n, d] = g.dims();
+            let q = dcfg.num_queries;
+            *g = Param::from_tensor(crate::anchor::anchor_groups(n / q, q, d, &ad));
+        }
+    }
     let has_extras = extras.dense.is_some() || extras.groups.is_some();
     let mut state = State {
         epoch: 0,

@@ -85,6 +85,28 @@ pub fn sine_embedding(mask: &[bool], h: usize, w: usize, d_model: usize) -> Vec<
     out
 }
 
+/// The embedding of one point at normalised coordinates `(x, y)` in `(0, 1]` (the encoder's
+/// position `(i, j)` of an `h × w` map is `((j + 1)/w, (i + 1)/h)`, up to the `1e-6`): `[d]`.
+#[must_use]
+pub fn sine_embedding_at(x: f32, y: f32, d_model: usize) -> Vec<f32> {
+    let n = d_model / 2;
+    let scale = 2.0 * std::f32::consts::PI;
+    let (y, x) = (y * scale, x * scale);
+    let mut row = vec![0f32; d_model];
+    for k in 0..n {
+        let t = 10000f32.powf((2 * (k / 2)) as f32 / n as f32);
+        let (vy, vx) = (y / t, x / t);
+        if k % 2 == 0 {
+            row[k] = vy.sin();
+            row[n + k] = vx.sin();
+        } else {
+            row[k] = vy.cos();
+            row[n + k] = vx.cos();
+        }
+    }
+    row
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
