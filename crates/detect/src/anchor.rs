@@ -72,10 +72,10 @@ fn localise(m: &mut MultiHeadAttention, heads: usize, device: &Device) {
         device,
     );
     for lin in [&mut m.query, &mut m.key] {
-        let w = lin.weight.val().mul_scalar(0.1) + p.clone();
-        lin.weight = Param::from_tensor(w);
+        let w = lin.weight.val().detach().mul_scalar(0.1) + p.clone();
+        lin.weight = Param::from_tensor(w.detach());
         if let Some(b) = lin.bias.as_mut() {
-            *b = Param::from_tensor(b.val().zeros_like());
+            *b = Param::from_tensor(b.val().detach().zeros_like().detach());
         }
     }
 }
@@ -91,7 +91,7 @@ pub fn anchor_groups(groups: usize, n: usize, d: usize, device: &Device) -> Tens
         burn::tensor::Distribution::Normal(0.0, 0.1),
         device,
     );
-    a.repeat_dim(0, groups) + noise
+    (a.repeat_dim(0, groups) + noise).detach()
 }
 
 /// Put the anchor prior into a freshly initialised model (module doc).
@@ -127,6 +127,39 @@ mod tests {
         for k in 0..32 {
             assert!((grid[p * 32 + k] - at[k]).abs() < 1e-5, "channel {k}");
         }
+    }
+
+    #[test]
+    fn anchored_parameters_train_on_an_autodiff_device() {
+        let dev = Device::default().autodiff();
+        let spec = crate::train::TrainConfig {
+            model: crate::train::ModelSpec {
+                embedding_size: 8,
+                hidden_sizes: vec![8, 8, 16, 16],
+                depths: vec![1, 1, 1, 1],
+                d_model: 32,
+                encoder_layers: 1,
+                decoder_layers: 2,
+                heads: 2,
+                ffn_dim: 32,
+                num_queries: 5,
+                ..crate::train::ModelSpec::default()
+            },
+            ..crate::train::TrainConfig::default()
+        };
+        let cfg = spec.detr_config_for(&["box".to_owned()]);
+        let m = init_anchors(cfg.init(&dev).unwrap(), cfg.decoder_attention_heads, &dev);
+        assert!(m.query_position_embeddings.val().is_require_grad());
+        assert!(
+            m.decoder[0]
+                .encoder_attn
+                .query
+                .weight
+                .val()
+                .is_require_grad()
+        );
+        let g = anchor_groups(2, 3, 32, &dev);
+        assert_eq!(g.dims(), [6, 32]);
     }
 
     #[test]
