@@ -113,6 +113,22 @@ fn trains_checkpoints_resumes_and_loads() {
         std::fs::read(out.join("checkpoint/model.safetensors")).unwrap(),
         std::fs::read(out.join("model.safetensors")).unwrap()
     );
+    // from scratch, the backbone's batch-norm trained with batch statistics: its running
+    // statistics left the identity they start from, and were saved
+    let saved = vservo_detect::hf::read_safetensors(&out.join("model.safetensors")).unwrap();
+    let (moved, total) = saved
+        .iter()
+        .filter(|(n, _)| n.ends_with("running_mean"))
+        .fold((0, 0), |(m, t), (_, (_, x))| {
+            (
+                m + usize::from(x.data.iter().any(|v| v.abs() > 1e-6)),
+                t + 1,
+            )
+        });
+    assert!(
+        total > 0 && moved == total,
+        "{moved} of {total} running means moved"
+    );
     // resume: two more epochs continue from the checkpoint
     let mut resumed = None;
     let mut hook = |p: &Progress| {
