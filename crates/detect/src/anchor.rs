@@ -72,10 +72,10 @@ fn localise(m: &mut MultiHeadAttention, heads: usize, device: &Device) {
         device,
     );
     for lin in [&mut m.query, &mut m.key] {
-        let w = lin.weight.val().detach().mul_scalar(0.1) + p.clone();
+        let w = lin.weight.val().mul_scalar(0.1) + p.clone();
         lin.weight = Param::from_tensor(w.detach());
         if let Some(b) = lin.bias.as_mut() {
-            *b = Param::from_tensor(b.val().detach().zeros_like().detach());
+            *b = Param::from_tensor(b.val().zeros_like().detach());
         }
     }
 }

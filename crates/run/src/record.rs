@@ -121,7 +121,8 @@ pub struct Saturation {
 pub struct Joints {
     /// Joint positions before the step (rad).
     pub q: [f64; 6],
-    /// Joint velocities commanded (rad/s).
+    /// Joint velocities of the step (rad/s): as commanded in the closed loop, as the integrator
+    /// applied them (after its acceleration limit) in the arm campaign.
     pub q_dot: [f64; 6],
     /// The safety stages' factors, when the run records them.
     #[serde(flatten, skip_serializing_if = "Option::is_none")]

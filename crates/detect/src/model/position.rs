@@ -65,36 +65,25 @@ pub fn sine_embedding(mask: &[bool], h: usize, w: usize, d_model: usize) -> Vec<
             x[i * w + j] = x[i * w + j] / last * scale;
         }
     }
-    let dim_t: Vec<f32> = (0..n)
-        .map(|k| 10000f32.powf((2 * (k / 2)) as f32 / n as f32))
-        .collect();
+    let dim_t = temperatures(n);
     let mut out = vec![0f32; h * w * d_model];
     for p in 0..h * w {
-        let row = &mut out[p * d_model..(p + 1) * d_model];
-        for (k, &t) in dim_t.iter().enumerate() {
-            let (vy, vx) = (y[p] / t, x[p] / t);
-            if k % 2 == 0 {
-                row[k] = vy.sin();
-                row[n + k] = vx.sin();
-            } else {
-                row[k] = vy.cos();
-                row[n + k] = vx.cos();
-            }
-        }
+        embed(&mut out[p * d_model..(p + 1) * d_model], y[p], x[p], &dim_t);
     }
     out
 }
 
-/// The embedding of one point at normalised coordinates `(x, y)` in `(0, 1]` (the encoder's
-/// position `(i, j)` of an `h × w` map is `((j + 1)/w, (i + 1)/h)`, up to the `1e-6`): `[d]`.
-#[must_use]
-pub fn sine_embedding_at(x: f32, y: f32, d_model: usize) -> Vec<f32> {
-    let n = d_model / 2;
-    let scale = 2.0 * std::f32::consts::PI;
-    let (y, x) = (y * scale, x * scale);
-    let mut row = vec![0f32; d_model];
-    for k in 0..n {
-        let t = 10000f32.powf((2 * (k / 2)) as f32 / n as f32);
+/// `τ_k = 10000^(2⌊k/2⌋/n)`, `k < n`.
+fn temperatures(n: usize) -> Vec<f32> {
+    (0..n)
+        .map(|k| 10000f32.powf((2 * (k / 2)) as f32 / n as f32))
+        .collect()
+}
+
+/// One position's row `[y₀ … y_{n−1}, x₀ … x_{n−1}]` from its scaled coordinates `ŷ`, `x̂`.
+fn embed(row: &mut [f32], y: f32, x: f32, dim_t: &[f32]) {
+    let n = dim_t.len();
+    for (k, &t) in dim_t.iter().enumerate() {
         let (vy, vx) = (y / t, x / t);
         if k % 2 == 0 {
             row[k] = vy.sin();
@@ -104,6 +93,15 @@ pub fn sine_embedding_at(x: f32, y: f32, d_model: usize) -> Vec<f32> {
             row[n + k] = vx.cos();
         }
     }
+}
+
+/// The embedding of one point at normalised coordinates `(x, y)` in `(0, 1]` (the encoder's
+/// position `(i, j)` of an `h × w` map is `((j + 1)/w, (i + 1)/h)`, up to the `1e-6`): `[d]`.
+#[must_use]
+pub fn sine_embedding_at(x: f32, y: f32, d_model: usize) -> Vec<f32> {
+    let scale = 2.0 * std::f32::consts::PI;
+    let mut row = vec![0f32; d_model];
+    embed(&mut row, y * scale, x * scale, &temperatures(d_model / 2));
     row
 }
 

@@ -278,10 +278,11 @@ fn run_arm_in(config: &ArmScenarioConfig, scene: &ArmScene, q_start: &JointVec) 
     let (mut min_condition, mut max_condition) = (f64::INFINITY, 0.0_f64);
     let mut always_visible = true;
     let mut current = Vec::with_capacity(4);
+    // The camera pose at `q`, carried from one iteration's end to the next one's start.
+    let mut w_m_c = chain.fk_frame(&q, Frame::Camera);
     for k in 0..config.iterations {
         let t = k as f64 * config.arm.dt;
         // Observe.
-        let w_m_c = chain.fk_frame(&q, Frame::Camera);
         let c_points = camera_points(&(w_m_c.inverse() * scene.w_m_o), &scene.o_points);
         current.clear();
         for (i, c_p) in c_points.iter().enumerate() {
@@ -321,6 +322,7 @@ fn run_arm_in(config: &ArmScenarioConfig, scene: &ArmScene, q_start: &JointVec) 
             .filter(|c_p| config.camera.visibility(c_p) == Visibility::Visible)
             .count();
         always_visible &= visible == 4;
+        let w_m_c_next = chain.fk_frame(&step.q, Frame::Camera);
         let pixels = c_points
             .iter()
             .map(|c_p| {
@@ -356,7 +358,7 @@ fn run_arm_in(config: &ArmScenarioConfig, scene: &ArmScene, q_start: &JointVec) 
                     acceleration_scale: step.acceleration_scale,
                 }),
             }),
-            camera: Some(CameraPose::of(&chain.fk_frame(&step.q, Frame::Camera))),
+            camera: Some(CameraPose::of(&w_m_c_next)),
             ..StepRecord::new(k, t, None)
         });
         if first_converged.is_none() && cmd.law.norm_e < config.converged_below {
@@ -367,6 +369,7 @@ fn run_arm_in(config: &ArmScenarioConfig, scene: &ArmScene, q_start: &JointVec) 
         }
         q = step.q;
         q_dot = step.q_dot;
+        w_m_c = w_m_c_next;
     }
     Ok(ArmRun {
         q_start: (*q_start).into(),
