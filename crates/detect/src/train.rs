@@ -788,6 +788,30 @@ fn fingerprint(cfg: &TrainConfig, data: &Path, from: Option<&Path>) -> serde_jso
     serde_json::json!({"config": cfg, "data": data, "from": from})
 }
 
+/// Whether a stored fingerprint names the run `fp` describes. The stored configuration is read
+/// back through [`TrainConfig`] first, so an option added since the checkpoint was written
+/// (absent from its file, hence at its default, the behaviour the checkpoint was trained with)
+/// does not block the resume.
+fn same_run(stored: &serde_json::Value, fp: &serde_json::Value) -> bool {
+    if stored == fp {
+        return true;
+    }
+    let mut s = stored.clone();
+    let Some(c) = s.get("config").cloned() else {
+        return false;
+    };
+    let Ok(cfg) = serde_json::from_value::<TrainConfig>(c) else {
+        return false;
+    };
+    match serde_json::to_value(cfg) {
+        Ok(v) => {
+            s["config"] = v;
+            s == *fp
+        }
+        Err(_) => false,
+    }
+}
+
 /// Train (or fine-tune, with `from`) a DETR on the VOC folder `data`; the final model goes to
 /// `out` as a Hugging Face folder. The hook sees every batch and epoch; `Break` stops after
 /// the current batch (a checkpoint of the last full epoch stays).
@@ -872,7 +896,7 @@ pub fn train(
             path: spath.clone(),
             msg: e.to_string(),
         })?;
-        if st.fingerprint != fp {
+        if !same_run(&st.fingerprint, &fp) {
             return Err(Error::Checkpoint {
                 path: spath,
                 msg: "written for another configuration, data or --from (delete the checkpoint folder to start over)".into(),
@@ -1027,4 +1051,33 @@ pub fn train(
         out: out.to_path_buf(),
         seconds: state.seconds,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_checkpoint_without_a_later_option_at_its_default_still_resumes() {
+        let cfg = TrainConfig::default();
+        let fp = fingerprint(&cfg, Path::new("data/voc"), None);
+        let mut old = fp.clone();
+        old["config"]
+            .as_object_mut()
+            .unwrap()
+            .remove("anchor_queries");
+        assert_ne!(old, fp);
+        assert!(same_run(&old, &fp));
+        // a changed value is another run
+        let mut other = fp.clone();
+        other["config"]["lr"] = serde_json::json!(cfg.lr * 2.0);
+        assert!(!same_run(&other, &fp));
+        // and so is another data folder, or an unreadable configuration
+        let mut data = fp.clone();
+        data["data"] = serde_json::json!("elsewhere");
+        assert!(!same_run(&data, &fp));
+        let mut bad = fp.clone();
+        bad["config"]["unknown_option"] = serde_json::json!(1);
+        assert!(!same_run(&bad, &fp));
+    }
 }
