@@ -2,6 +2,8 @@
 //! Step time of BiLSTM-KAN / BiLSTM-MLP (batch 256, W = 10, hidden 64): one training step
 //! (forward + MSE + backward + AdamW update) and single-window (batch 1) inference.
 //!
+//! Also all eight models' single-window inference, tensor path against `vservo_learn::host`.
+//!
 //! `RAYON_NUM_THREADS=1 cargo bench -p vservo-learn --bench step` (flex's matmuls use the
 //! rayon pool, so this sets the thread count); compare with `tools/learn/torch_bench.sh`.
 
@@ -13,6 +15,7 @@ use burn::optim::{AdamWConfig, GradientsParams};
 use burn::tensor::{Device, Distribution, Tensor};
 use criterion::{Criterion, criterion_group, criterion_main};
 use vservo_learn::fused;
+use vservo_learn::host::HostPredictor;
 use vservo_learn::models::{EncoderKind, HeadKind, ModelConfig};
 
 const BATCH: usize = 256;
@@ -120,5 +123,36 @@ fn fused_encoder(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, train_step, inference, fused_encoder);
+/// Single-window inference of all eight models (default sizes, W = 10): the tensor path
+/// (`Predictor::forward` + readback) against the plain-f32 evaluator on the same parameters
+/// (`vservo_learn::host`).
+fn host_inference(c: &mut Criterion) {
+    let device = Device::default();
+    let mut group = c.benchmark_group("infer_b1_w10_all");
+    group
+        .sample_size(10)
+        .warm_up_time(Duration::from_secs(1))
+        .measurement_time(Duration::from_secs(2));
+    for cfg in ModelConfig::all() {
+        let model = cfg.init(&device).unwrap();
+        let host = HostPredictor::new(&model, cfg.window, cfg.d_input).unwrap();
+        let x = Tensor::<3>::random([1, WINDOW, 6], Distribution::Normal(0.0, 1.0), &device);
+        let xs: Vec<f32> = x.clone().into_data().try_to_vec().unwrap();
+        group.bench_function(format!("{}/burn", cfg.name()), |b| {
+            b.iter(|| black_box(model.forward(x.clone()).into_data()));
+        });
+        group.bench_function(format!("{}/host", cfg.name()), |b| {
+            b.iter(|| black_box(host.forward(black_box(&xs)).unwrap()));
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(
+    benches,
+    train_step,
+    inference,
+    fused_encoder,
+    host_inference
+);
 criterion_main!(benches);

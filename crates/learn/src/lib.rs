@@ -33,6 +33,7 @@ pub mod error;
 pub mod eval;
 pub mod folder;
 pub mod fused;
+pub mod host;
 pub mod kan;
 pub mod metrics;
 pub mod models;

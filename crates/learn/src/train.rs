@@ -29,6 +29,7 @@
 
 use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
 use std::time::Instant;
 
 use burn::grad_clipping::GradientClippingConfig;
@@ -45,6 +46,7 @@ use serde_json::json;
 use crate::baselines::{Baseline, fit_ridge};
 use crate::data::{DataConfig, Prepared, Split, Standardizer, WindowSet, evenly_spaced};
 use crate::error::{Error, Result, io_err};
+use crate::host::HostPredictor;
 use crate::metrics::{HorizonMetrics, horizon_metrics, mean_over};
 use crate::models::{ModelConfig, Predictor};
 use crate::store;
@@ -281,6 +283,10 @@ pub struct TrainedModel {
     pub params: usize,
     /// Device the parameters live on.
     pub device: Device,
+    /// The batch-1 evaluator [`TrainedModel::predict`] uses, copied from `model` on first
+    /// use (`None` inside: a module [`HostPredictor`] does not implement; the tensor path
+    /// is used then).
+    host: OnceLock<Option<HostPredictor>>,
 }
 
 /// Standardised tensors of a window set, kept on the host.
@@ -403,6 +409,17 @@ impl TrainedModel {
         self.data_config.horizon
     }
 
+    /// The plain-`f32` single-window evaluator of `model` ([`crate::host`]), built on first
+    /// use; `None` when the model holds a module it does not implement. Mutating `model`
+    /// afterwards is not seen by it: load or train a new [`TrainedModel`] instead.
+    pub fn host(&self) -> Option<&HostPredictor> {
+        self.host
+            .get_or_init(|| {
+                HostPredictor::new(&self.model, self.window(), self.standardizer.d_input()).ok()
+            })
+            .as_ref()
+    }
+
     /// Predicts every window of `ws`: `[N][H]` absolute positions (m), in batches of 1024.
     pub fn predict_windows(&self, ws: &WindowSet) -> Result<Vec<[f64; 3]>> {
         predict_with_base(
@@ -435,8 +452,14 @@ impl TrainedModel {
         let st = &self.standardizer;
         let mut x = Vec::with_capacity(w * st.d_input());
         st.push_inputs(history, &mut x);
-        let x = Tensor::<3>::from_data(TensorData::new(x, [1, w, st.d_input()]), &self.device);
-        let z = crate::kan::to_f64(self.model.forward(x).into_data())?;
+        let z = match self.host() {
+            Some(h) => h.forward(&x)?.into_iter().map(f64::from).collect(),
+            None => {
+                let x =
+                    Tensor::<3>::from_data(TensorData::new(x, [1, w, st.d_input()]), &self.device);
+                crate::kan::to_f64(self.model.forward(x).into_data())?
+            }
+        };
         let a = history[w - 1];
         let base = self
             .base
@@ -811,6 +834,7 @@ pub fn train(
         train_seconds: state.seconds,
         params,
         device: device.clone(),
+        host: OnceLock::new(),
     })
 }
 
@@ -978,6 +1002,7 @@ pub fn load_model(path: &Path, device: &Device) -> Result<TrainedModel> {
         model_config,
         model,
         device: device.clone(),
+        host: OnceLock::new(),
     })
 }
 
@@ -1037,5 +1062,6 @@ fn load_legacy(path: &Path, device: &Device) -> Result<TrainedModel> {
         model_config,
         model,
         device: device.clone(),
+        host: OnceLock::new(),
     })
 }
