@@ -6,8 +6,10 @@
 //! spends its time on, not arithmetic (a BiLSTM window is ~0.4 M multiply-adds). No crate
 //! evaluates a burn module graph without that overhead, so the eight architectures are
 //! written out here once, over the same parameters, with every product in the
-//! "axpy" form `y += x_i · W[i, :]` on burn's own row-major `[in, out]` layout (contiguous,
-//! so the compiler vectorises it without reassociating a sum).
+//! "axpy" form `y += x_i · W[i, :]` on burn's own row-major `[in, out]` layout, vectorised
+//! with `pulp` (already in the tree through burn's matmul; safe run-time CPU dispatch, so a
+//! baseline x86-64 binary still uses AVX2 + FMA). `exp`, `tanh`, `σ` and `erf` are branch-free
+//! polynomials (Cephes, Abramowitz & Stegun) so their loops vectorise too.
 //!
 //! What each part computes (`W` window steps, `d` inputs, row vectors):
 //! - LSTM / BiLSTM: per direction and step `z = [x_t | h] · [W_ih; W_hh] + b_ih + b_hh`, gates
@@ -66,12 +68,88 @@ fn axpy(y: &mut [f32], a: f32, x: &[f32]) {
     }
 }
 
-fn sigmoid(x: f32) -> f32 {
-    1.0 / (1.0 + (-x).exp())
+/// `y = b + x W`, `W` `[x.len(), y.len()]` row-major, as `y += x_i · W[i, :]` with the
+/// widest vectors and fused multiply-adds the CPU has (pulp's run-time dispatch: AVX2 + FMA
+/// or AVX-512 where present, else the SSE2 baseline the binary is built for).
+fn gemv(y: &mut [f32], b: &[f32], x: &[f32], w: &[f32]) {
+    y.copy_from_slice(b);
+    gemv_acc(y, x, w);
 }
 
+/// `y += x W` (see [`gemv`]).
+fn gemv_acc(y: &mut [f32], x: &[f32], w: &[f32]) {
+    struct Op<'a> {
+        y: &'a mut [f32],
+        x: &'a [f32],
+        w: &'a [f32],
+    }
+    impl pulp::WithSimd for Op<'_> {
+        type Output = ();
+        #[inline(always)]
+        fn with_simd<S: pulp::Simd>(self, simd: S) {
+            let n = self.y.len();
+            let (yv, yt) = S::as_mut_simd_f32s(self.y);
+            for (xi, row) in self.x.iter().zip(self.w.chunks_exact(n)) {
+                let a = simd.splat_f32s(*xi);
+                let (rv, rt) = S::as_simd_f32s(row);
+                for (y, r) in yv.iter_mut().zip(rv) {
+                    *y = simd.mul_add_e_f32s(a, *r, *y);
+                }
+                for (y, r) in yt.iter_mut().zip(rt) {
+                    *y += xi * r;
+                }
+            }
+        }
+    }
+    pulp::Arch::new().dispatch(Op { y, x, w });
+}
+
+/// `eˣ` to 2 ulp without a library call, so loops over it vectorise: Cephes' `expf`
+/// (`x = n ln 2 + r`, `|r| ≤ ln 2 / 2`, degree-7 polynomial, `2ⁿ` from the exponent bits);
+/// `x` is clamped to `[−87, 88]`, where `2ⁿ` is a normal float.
+#[inline(always)]
+fn exp(x: f32) -> f32 {
+    let x = x.clamp(-87.0, 88.0);
+    // round to nearest by the 1.5·2²³ trick (|x·log₂e| < 2²²)
+    let n = (x * std::f32::consts::LOG2_E + 12_582_912.0) - 12_582_912.0;
+    let r = x - n * 0.693_359_4 + n * 2.121_944_4e-4;
+    let mut p = 1.987_569_1e-4_f32;
+    p = p * r + 1.398_199_9e-3;
+    p = p * r + 8.333_452e-3;
+    p = p * r + 4.166_579_6e-2;
+    p = p * r + 1.666_666_5e-1;
+    p = p * r + 5.000_000_1e-1;
+    let y = p * r * r + r + 1.0;
+    #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
+    let scale = f32::from_bits(((n as i32 + 127) as u32) << 23);
+    y * scale
+}
+
+#[inline(always)]
+fn sigmoid(x: f32) -> f32 {
+    1.0 / (1.0 + exp(-x))
+}
+
+#[inline(always)]
+fn tanh(x: f32) -> f32 {
+    1.0 - 2.0 / (exp(2.0 * x) + 1.0)
+}
+
+/// `erf` by Abramowitz & Stegun 7.1.26 (absolute error ≤ 1.5e-7, below f32's resolution
+/// of the GELU it feeds).
+#[inline(always)]
+fn erf(x: f32) -> f32 {
+    let a = x.abs();
+    let t = 1.0 / (1.0 + 0.327_591_1 * a);
+    let p = ((((1.061_405_4 * t - 1.453_152_1) * t + 1.421_413_8) * t - 0.284_496_74) * t
+        + 0.254_829_6)
+        * t;
+    (1.0 - p * exp(-a * a)).copysign(x)
+}
+
+#[inline(always)]
 fn gelu(x: f32) -> f32 {
-    0.5 * x * (1.0 + libm::erff(x / std::f32::consts::SQRT_2))
+    0.5 * x * (1.0 + erf(x / std::f32::consts::SQRT_2))
 }
 
 /// A dense layer, weights `[in, out]` row-major as burn stores them.
@@ -98,10 +176,7 @@ impl Dense {
 
     /// `y = x W + b`.
     fn apply(&self, x: &[f32], y: &mut [f32]) {
-        y.copy_from_slice(&self.b);
-        for (xi, row) in x.iter().zip(self.w.chunks_exact(self.d_out)) {
-            axpy(y, *xi, row);
-        }
+        gemv(y, &self.b, x, &self.w);
     }
 
     fn call(&self, x: &[f32]) -> Vec<f32> {
@@ -128,25 +203,28 @@ impl Norm {
         Ok(Self { g, b })
     }
 
-    fn call(&self, x: &[f32]) -> Vec<f32> {
+    fn apply(&self, x: &[f32], y: &mut [f32]) {
         let n = x.len() as f32;
         let mean = x.iter().sum::<f32>() / n;
         let var = x.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / n;
         let r = 1.0 / (var + LN_EPS).sqrt();
-        x.iter()
-            .zip(self.g.iter().zip(&self.b))
-            .map(|(v, (g, b))| (v - mean) * r * g + b)
-            .collect()
+        for (y, (v, (g, b))) in y.iter_mut().zip(x.iter().zip(self.g.iter().zip(&self.b))) {
+            *y = (v - mean) * r * g + b;
+        }
+    }
+
+    fn call(&self, x: &[f32]) -> Vec<f32> {
+        let mut y = vec![0.0; x.len()];
+        self.apply(x, &mut y);
+        y
     }
 }
 
 /// One LSTM direction, gates stacked `[i, f, o, g]` along the output axis.
 #[derive(Clone, Debug)]
 struct Direction {
-    /// `[d, 4H]`.
-    w_x: Vec<f32>,
-    /// `[H, 4H]`.
-    w_h: Vec<f32>,
+    /// `[W_ih; W_hh]`, `[d + H, 4H]`.
+    w: Vec<f32>,
     /// `[4H]`, input plus hidden bias.
     b: Vec<f32>,
     reverse: bool,
@@ -163,16 +241,12 @@ impl Direction {
         let f = l.forget_gate.as_ref().unwrap_or(&l.input_gate);
         let gates = [&l.input_gate, f, &l.output_gate, &l.cell_gate];
         let d = gates[0].input_transform.weight.dims()[0];
-        let (mut w_x, mut w_h, mut b) =
-            (vec![0.0; d * 4 * h], vec![0.0; h * 4 * h], vec![0.0; 4 * h]);
+        let (mut w, mut b) = (vec![0.0; (d + h) * 4 * h], vec![0.0; 4 * h]);
         for (k, g) in gates.iter().enumerate() {
             let wi = values(g.input_transform.weight.val())?;
             let wh = values(g.hidden_transform.weight.val())?;
-            for r in 0..d {
-                w_x[r * 4 * h + k * h..][..h].copy_from_slice(&wi[r * h..][..h]);
-            }
-            for r in 0..h {
-                w_h[r * 4 * h + k * h..][..h].copy_from_slice(&wh[r * h..][..h]);
+            for (r, row) in wi.chunks_exact(h).chain(wh.chunks_exact(h)).enumerate() {
+                w[r * 4 * h + k * h..][..h].copy_from_slice(row);
             }
             for bias in [&g.input_transform.bias, &g.hidden_transform.bias]
                 .into_iter()
@@ -181,12 +255,7 @@ impl Direction {
                 axpy(&mut b[k * h..][..h], 1.0, &values(bias.val())?);
             }
         }
-        Ok(Self {
-            w_x,
-            w_h,
-            b,
-            reverse,
-        })
+        Ok(Self { w, b, reverse })
     }
 
     /// Final hidden state over `x` `[W, d]`.
@@ -194,28 +263,27 @@ impl Direction {
         let h4 = self.b.len();
         let h = h4 / 4;
         let steps = x.len() / d;
-        let (mut hs, mut cs, mut z) = (vec![0.0; h], vec![0.0; h], vec![0.0; h4]);
+        // u = [x_t | h]
+        let (mut u, mut cs, mut z) = (vec![0.0; d + h], vec![0.0; h], vec![0.0; h4]);
         for t in 0..steps {
             let t = if self.reverse { steps - 1 - t } else { t };
-            z.copy_from_slice(&self.b);
-            for (xi, row) in x[t * d..][..d].iter().zip(self.w_x.chunks_exact(h4)) {
-                axpy(&mut z, *xi, row);
-            }
-            for (hi, row) in hs.iter().zip(self.w_h.chunks_exact(h4)) {
-                axpy(&mut z, *hi, row);
-            }
-            for j in 0..h {
-                let (i, f, o, g) = (
-                    sigmoid(z[j]),
-                    sigmoid(z[h + j]),
-                    sigmoid(z[2 * h + j]),
-                    z[3 * h + j].tanh(),
-                );
-                cs[j] = f * cs[j] + i * g;
-                hs[j] = o * cs[j].tanh();
+            u[..d].copy_from_slice(&x[t * d..][..d]);
+            gemv(&mut z, &self.b, &u, &self.w);
+            let (zi, rest) = z.split_at(h);
+            let (zf, rest) = rest.split_at(h);
+            let (zo, zg) = rest.split_at(h);
+            for ((((c, hs), i), (f, o)), g) in cs
+                .iter_mut()
+                .zip(&mut u[d..])
+                .zip(zi)
+                .zip(zf.iter().zip(zo))
+                .zip(zg)
+            {
+                *c = sigmoid(*f) * *c + sigmoid(*i) * tanh(*g);
+                *hs = sigmoid(*o) * tanh(*c);
             }
         }
-        hs
+        u.split_off(d)
     }
 }
 
@@ -348,54 +416,58 @@ impl Layer {
         })
     }
 
-    /// `x` `[T, D]` → the outputs of the tokens `from..T`.
-    fn apply(&self, x: &[Vec<f32>], from: usize) -> Vec<Vec<f32>> {
-        let y: Vec<Vec<f32>> = x.iter().map(|r| self.norm_att.call(r)).collect();
-        let k: Vec<Vec<f32>> = y.iter().map(|r| self.k.call(r)).collect();
-        let v: Vec<Vec<f32>> = y.iter().map(|r| self.v.call(r)).collect();
+    /// `x` `[T·D]` (token-major) → the outputs of the tokens `from..T`, `[(T − from)·D]`.
+    fn apply(&self, x: &[f32], from: usize) -> Vec<f32> {
         let dm = self.q.d_out;
+        let t_len = x.len() / dm;
+        let (mut y, mut k, mut v) = (vec![0.0; x.len()], vec![0.0; x.len()], vec![0.0; x.len()]);
+        for t in 0..t_len {
+            let r = t * dm..(t + 1) * dm;
+            self.norm_att.apply(&x[r.clone()], &mut y[r.clone()]);
+            self.k.apply(&y[r.clone()], &mut k[r.clone()]);
+            self.v.apply(&y[r.clone()], &mut v[r]);
+        }
         let dk = dm / self.heads;
         let scale = (dk as f32).sqrt();
-        let mut scores = vec![0.0f32; x.len()];
-        (from..x.len())
-            .map(|t| {
-                let q = self.q.call(&y[t]);
-                let mut ctx = vec![0.0; dm];
-                for h in 0..self.heads {
-                    let r = h * dk..(h + 1) * dk;
-                    for (s, kr) in scores.iter_mut().zip(&k) {
-                        *s = q[r.clone()]
-                            .iter()
-                            .zip(&kr[r.clone()])
-                            .map(|(a, b)| a * b)
-                            .sum::<f32>()
-                            / scale;
-                    }
-                    let m = scores.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-                    let mut sum = 0.0;
-                    for s in &mut scores {
-                        *s = (*s - m).exp();
-                        sum += *s;
-                    }
-                    for (s, vr) in scores.iter().zip(&v) {
-                        axpy(&mut ctx[r.clone()], s / sum, &vr[r.clone()]);
-                    }
+        let mut scores = vec![0.0f32; t_len];
+        let (mut q, mut ctx, mut n) = (vec![0.0; dm], vec![0.0; dm], vec![0.0; dm]);
+        let mut f = vec![0.0; self.ff1.d_out];
+        let mut out = x[from * dm..].to_vec();
+        for (t, a) in (from..t_len).zip(out.chunks_exact_mut(dm)) {
+            self.q.apply(&y[t * dm..][..dm], &mut q);
+            ctx.fill(0.0);
+            for h in 0..self.heads {
+                let r = h * dk..(h + 1) * dk;
+                for (s, kr) in scores.iter_mut().zip(k.chunks_exact(dm)) {
+                    *s = q[r.clone()]
+                        .iter()
+                        .zip(&kr[r.clone()])
+                        .map(|(a, b)| a * b)
+                        .sum::<f32>()
+                        / scale;
                 }
-                let mut a: Vec<f32> = x[t]
-                    .iter()
-                    .zip(self.o.call(&ctx))
-                    .map(|(a, b)| a + b)
-                    .collect();
-                let f = self
-                    .ff1
-                    .call(&self.norm_ff.call(&a))
-                    .into_iter()
-                    .map(gelu)
-                    .collect::<Vec<_>>();
-                axpy(&mut a, 1.0, &self.ff2.call(&f));
-                a
-            })
-            .collect()
+                let m = scores.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+                let mut sum = 0.0;
+                for s in &mut scores {
+                    *s = exp(*s - m);
+                    sum += *s;
+                }
+                for (s, vr) in scores.iter().zip(v.chunks_exact(dm)) {
+                    axpy(&mut ctx[r.clone()], s / sum, &vr[r.clone()]);
+                }
+            }
+            // a = x + ctx·W_o + b_o, then a += W_2 GELU(W_1 LN(a))
+            axpy(a, 1.0, &self.o.b);
+            gemv_acc(a, &ctx, &self.o.w);
+            self.norm_ff.apply(a, &mut n);
+            self.ff1.apply(&n, &mut f);
+            for v in &mut f {
+                *v = gelu(*v);
+            }
+            axpy(a, 1.0, &self.ff2.b);
+            gemv_acc(a, &f, &self.ff2.w);
+        }
+        out
     }
 }
 
@@ -443,15 +515,10 @@ impl KanLayer {
     }
 
     fn call(&self, x: &[f32]) -> Vec<f32> {
-        let mut y = vec![0.0; self.d_out];
         let c = self.n_knots - 1 - self.order;
         let mut b = vec![0.0f32; self.n_knots - 1];
+        let mut bases = vec![0.0f32; x.len() * c];
         for (i, &xi) in x.iter().enumerate() {
-            axpy(
-                &mut y,
-                xi * sigmoid(xi),
-                &self.base[i * self.d_out..][..self.d_out],
-            );
             let g = &self.grid[i * self.n_knots..][..self.n_knots];
             for (j, bj) in b.iter_mut().enumerate() {
                 *bj = f32::from(u8::from(xi >= g[j] && xi < g[j + 1]));
@@ -463,14 +530,12 @@ impl KanLayer {
                     b[j] = (xi - g[j]) * inv_l * b[j] + (g[j + k + 1] - xi) * inv_r * b[j + 1];
                 }
             }
-            for (j, bj) in b[..c].iter().enumerate() {
-                axpy(
-                    &mut y,
-                    *bj,
-                    &self.spline[(i * c + j) * self.d_out..][..self.d_out],
-                );
-            }
+            bases[i * c..][..c].copy_from_slice(&b[..c]);
         }
+        let silu: Vec<f32> = x.iter().map(|&v| v * sigmoid(v)).collect();
+        let mut y = vec![0.0; self.d_out];
+        gemv_acc(&mut y, &silu, &self.base);
+        gemv_acc(&mut y, &bases, &self.spline);
         y
     }
 }
@@ -593,18 +658,16 @@ impl HostPredictor {
             }
             Enc::Transformer { embed, pos, layers } => {
                 let dm = embed.d_out;
-                let mut rows: Vec<Vec<f32>> = (0..w)
-                    .map(|t| {
-                        let mut e = embed.call(&x[t * d..][..d]);
-                        axpy(&mut e, 1.0, &pos[t * dm..][..dm]);
-                        e
-                    })
-                    .collect();
+                let mut rows = pos.clone();
+                for (t, e) in rows.chunks_exact_mut(dm).enumerate() {
+                    axpy(e, 1.0, &embed.b);
+                    gemv_acc(e, &x[t * d..][..d], &embed.w);
+                }
                 for (l, layer) in layers.iter().enumerate() {
                     let from = if l + 1 == layers.len() { w - 1 } else { 0 };
                     rows = layer.apply(&rows, from);
                 }
-                rows.pop().unwrap_or_default()
+                rows
             }
         }
     }
@@ -639,6 +702,29 @@ mod tests {
     use super::*;
     use crate::models::ModelConfig;
     use burn::tensor::{Device, Distribution, TensorData};
+
+    #[test]
+    fn elementary_functions_are_accurate() {
+        for i in -4000..=4000 {
+            let x = i as f32 / 100.0;
+            let e = f64::from(x).exp();
+            assert!((f64::from(exp(x)) / e - 1.0).abs() < 4e-7, "exp {x}");
+            let t = f64::from(x).tanh();
+            assert!((f64::from(tanh(x)) - t).abs() < 3e-7, "tanh {x}");
+            let s = 1.0 / (1.0 + (-f64::from(x)).exp());
+            assert!((f64::from(sigmoid(x)) - s).abs() < 2e-7, "sigmoid {x}");
+        }
+        for (x, want) in [
+            (0.5, 0.520_499_877_8),
+            (1.0, 0.842_700_792_9),
+            (2.0, 0.995_322_265_0),
+            (-0.3, -0.328_626_759_5),
+            (0.0, 0.0),
+        ] {
+            assert!((f64::from(erf(x)) - want).abs() < 3e-7, "erf {x}");
+        }
+        assert!(exp(-200.0) >= 0.0 && exp(200.0).is_finite());
+    }
 
     #[test]
     fn equals_the_tensor_path_for_all_eight_models() {
