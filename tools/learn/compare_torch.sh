@@ -3,6 +3,7 @@
 # this machine, at 1 and 2 threads, median against median. Writes tools/learn/compare_torch.json
 # and prints a Markdown table (the README's). Run it on an otherwise idle machine.
 #   bash tools/learn/compare_torch.sh
+# (the "host path" rows are vservo_learn::host, what TrainedModel::predict runs)
 set -euo pipefail
 root="$(cd "$(dirname "$0")/../.." && pwd)"
 cd "$root"
@@ -14,7 +15,7 @@ trap 'rm -f "$burn_json" "$torch_json"' EXIT
 echo "{}" >"$burn_json"
 for t in 1 2; do
   # flex's matmuls use the rayon pool: RAYON_NUM_THREADS is burn's thread count
-  RAYON_NUM_THREADS=$t cargo bench -p vservo-learn --bench step -- --noplot
+  RAYON_NUM_THREADS=$t cargo bench --workspace --bench step -- --noplot
   python3 - "$crit" "$t" "$burn_json" <<'EOF'
 import glob, json, os, sys
 crit, threads, path = sys.argv[1], sys.argv[2], sys.argv[3]
@@ -37,6 +38,7 @@ for name in ("bilstm-kan", "bilstm-mlp"):
     for what, bid, tkey, unit, scale in (
         ("training step", f"train_step_b256_w10_h64/{name}", "train_step_ms_median", "ms", 1e6),
         ("inference, one window", f"infer_b1_w10_h64/{name}", "infer_us_median", "us", 1e3),
+        ("inference, one window, host path", f"infer_b1_w10_all/{name}/host", "infer_us_median", "us", 1e3),
     ):
         for t in (1, 2):
             b = burn.get(bid, {}).get(f"threads_{t}")
@@ -51,7 +53,7 @@ print(f"| BiLSTM (batch 256 for training, W = 10, hidden 64) | threads | burn `f
 print("|---|---:|---:|---:|---|")
 for r in rows:
     print(f"| {r[0]} | {r[1]} | {r[2]} | {r[3]} | {r[4]} |")
-for bid in sorted(k for k in burn if k.startswith("bilstm_encoder")):
+for bid in sorted(k for k in burn if k.startswith("bilstm_encoder") or k.startswith("infer_b1_w10_all")):
     v = burn[bid]
     print(f"{bid}: " + ", ".join(f"{k} {fmt(x, 'us')}" for k, x in sorted(v.items())))
 print(f"wrote {out}")
