@@ -112,8 +112,8 @@ pub fn final_hidden(dirs: &[&Lstm], reverse: &[bool], x: Tensor<3>) -> Tensor<2>
     hs.swap_dims(0, 1).reshape([b, k * h])
 }
 
-/// The gates of `l` in the fused order `[i, f, o, g]`.
-fn gates(l: &Lstm) -> [&GateController; 4] {
+/// The gates of `l` in the fused order `[i, f, o, g]` (also [`crate::host`]'s).
+pub(crate) fn gates(l: &Lstm) -> [&GateController; 4] {
     let f = l.forget_gate.as_ref().unwrap_or(&l.input_gate);
     [&l.input_gate, f, &l.output_gate, &l.cell_gate]
 }

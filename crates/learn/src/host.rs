@@ -238,8 +238,7 @@ impl Direction {
             ));
         }
         let h = l.d_hidden;
-        let f = l.forget_gate.as_ref().unwrap_or(&l.input_gate);
-        let gates = [&l.input_gate, f, &l.output_gate, &l.cell_gate];
+        let gates = fused::gates(l);
         let d = gates[0].input_transform.weight.dims()[0];
         let (mut w, mut b) = (vec![0.0; (d + h) * 4 * h], vec![0.0; 4 * h]);
         for (k, g) in gates.iter().enumerate() {
