@@ -75,13 +75,14 @@ fn bench_task(c: &mut Criterion) {
     });
 }
 
-/// The hand one-sided Jacobi SVD of [`vservo_servo::linalg`] against nalgebra's SVD
+/// The hand one-sided Jacobi SVD of [`vservo_servo::linalg`] (QR-preconditioned, the default,
+/// and plain) against nalgebra's SVD
 /// (Householder bidiagonalisation + implicit QR) on the benchmark's 8×6 interaction matrix L(s),
 /// alone and as the pseudo-inverse the task law needs. Both sides start from a copy of L, the
 /// hand one into a reused buffer (its real use), nalgebra's dynamic one into a fresh matrix.
 fn bench_svd(c: &mut Criterion) {
     use nalgebra::{DMatrix, SMatrix};
-    use vservo_servo::linalg::{Regularization, jacobi_svd, pseudo_inverse};
+    use vservo_servo::linalg::{Regularization, jacobi_svd, jacobi_svd_plain, pseudo_inverse};
     let current = features(&pose_from_tu(
         Vec3::new(0.15, -0.1, 1.0),
         Vec3::new(10f64.to_radians(), -10f64.to_radians(), 50f64.to_radians()),
@@ -100,6 +101,12 @@ fn bench_svd(c: &mut Criterion) {
         b.iter(|| {
             w.copy_from(black_box(&l));
             jacobi_svd(&mut w).singular_values
+        })
+    });
+    c.bench_function("svd/8x6/hand_jacobi_plain", |b| {
+        b.iter(|| {
+            w.copy_from(black_box(&l));
+            jacobi_svd_plain(&mut w).singular_values
         })
     });
     c.bench_function("svd/8x6/nalgebra_dynamic", |b| {

@@ -56,10 +56,160 @@ impl Svd6 {
     }
 }
 
-/// Decomposes `a` (`m × 6`, overwritten by `A V = U Σ` with columns in original order).
+/// Decomposes `a` (`m × 6`, overwritten by `A V = U Σ`, columns in the order `Svd6::order`
+/// indexes). For `6 ≤ m ≤` [`QR_MAX_ROWS`] it runs the QR-preconditioned sweeps of
+/// [`jacobi_svd_qr`], otherwise [`jacobi_svd_plain`]; both give the same decomposition to rounding.
 #[must_use]
 pub fn jacobi_svd(a: &mut DMatrix<f64>) -> Svd6 {
+    if (6..=QR_MAX_ROWS).contains(&a.nrows()) {
+        jacobi_svd_qr(a)
+    } else {
+        jacobi_svd_plain(a)
+    }
+}
+
+/// One-sided Jacobi directly on `A` (`V₀ = I`); `a` is overwritten by `A V = U Σ`.
+#[must_use]
+pub fn jacobi_svd_plain(a: &mut DMatrix<f64>) -> Svd6 {
     jacobi_from(a, Matrix6::identity())
+}
+
+/// Rows up to which [`jacobi_svd`] preconditions with a QR factorisation held on the stack
+/// (24 point features); taller matrices take the plain sweeps.
+pub const QR_MAX_ROWS: usize = 48;
+
+/// QR-preconditioned one-sided Jacobi (Drmač & Veselić 2008, "New fast and accurate Jacobi SVD
+/// algorithm I", SIAM J. Matrix Anal. Appl. 29(4), §5): Householder QR with column pivoting
+/// `A P = Q R`, a second, unpivoted QR of its transpose `Rᵀ = Q₂ R₂`, then the sweeps on the
+/// 6 × 6 lower-triangular `X = R₂ᵀ`, accumulating the rotations: `X J = W = U_x Σ`. Since
+/// `A P = Q R₂ᵀ Q₂ᵀ`,
+///
+/// `A = (Q U_x) Σ (P Q₂ J)ᵀ`: `V = P Q₂ J` and `U Σ = Q [W; 0]`.
+///
+/// Each QR is one step of the QR algorithm on the Gram matrix (`R₂ R₂ᵀ` is `AᵀA` after two
+/// steps, with the pivoting's grading), so the sweeps start close to diagonal and in their
+/// quadratic regime, on 6 rows instead of `m`. Singular values keep the high relative accuracy
+/// of one-sided Jacobi (Drmač & Veselić, §3), and `V` comes out orthogonal also for a
+/// rank-deficient `A` (the rotations and reflectors are). Needs `6 ≤ m ≤` [`QR_MAX_ROWS`].
+///
+/// # Panics
+/// If `a` is not `m × 6` with `6 ≤ m ≤ QR_MAX_ROWS`.
+#[must_use]
+pub fn jacobi_svd_qr(a: &mut DMatrix<f64>) -> Svd6 {
+    let m = a.nrows();
+    assert!(
+        a.ncols() == 6 && (6..=QR_MAX_ROWS).contains(&m),
+        "jacobi_svd_qr needs an m × 6 matrix with 6 ≤ m ≤ {QR_MAX_ROWS}"
+    );
+    let mut qr_buf = [0.0; 6 * QR_MAX_ROWS];
+    let qr = &mut qr_buf[..6 * m];
+    qr.copy_from_slice(a.as_slice());
+    let frobenius2 = dot(qr, qr);
+    let mut perm = [0, 1, 2, 3, 4, 5];
+    let tau = householder_qr(qr, m, Some(&mut perm));
+    // Rᵀ (column i is row i of R), then its QR in place.
+    let mut qr2 = [0.0; 36];
+    for i in 0..6 {
+        for j in i..6 {
+            qr2[i * 6 + j] = qr[j * m + i];
+        }
+    }
+    let tau2 = householder_qr(&mut qr2, 6, None);
+    // X = R₂ᵀ.
+    let mut x = [0.0; 36];
+    for i in 0..6 {
+        for j in i..6 {
+            x[i * 6 + j] = qr2[j * 6 + i];
+        }
+    }
+    let mut rotations = Matrix6::identity();
+    let sweeps = sweep(&mut x, 6, &mut rotations, frobenius2);
+    // V = P Q₂ J: row i of Q₂ J belongs to column perm[i] of A.
+    let mut v = Matrix6::zeros();
+    for j in 0..6 {
+        let mut y: [f64; 6] = std::array::from_fn(|i| rotations[(i, j)]);
+        apply_q(&qr2, 6, &tau2, &mut y);
+        for i in 0..6 {
+            v[(perm[i], j)] = y[i];
+        }
+    }
+    // U Σ = Q [W; 0], column by column.
+    let mut sigma = [0.0; 6];
+    let out = a.as_mut_slice();
+    for j in 0..6 {
+        let w = &x[j * 6..(j + 1) * 6];
+        sigma[j] = dot(w, w).sqrt();
+        let col = &mut out[j * m..(j + 1) * m];
+        col[..6].copy_from_slice(w);
+        col[6..].fill(0.0);
+        apply_q(qr, m, &tau, col);
+    }
+    sorted(sigma, v, sweeps)
+}
+
+/// Householder QR of `qr` (`m × 6`, column-major, `m ≥ 6`) in place, LAPACK's layout: `R` on
+/// and above the diagonal, the tails of the reflectors `u_k = (1, …)` below it; returns their
+/// `τ_k` (`H_k = I − τ_k u_k u_kᵀ`, `Q = H_0 ⋯ H_5`). With `perm`, column pivoting
+/// (Businger & Golub 1965): step `k` brings forward the remaining column of largest norm below
+/// row `k`, recomputed rather than downdated (at six columns cheaper than guarding the
+/// downdate against cancellation), and records the column order (`A P = Q R`).
+fn householder_qr(qr: &mut [f64], m: usize, mut perm: Option<&mut [usize; 6]>) -> [f64; 6] {
+    let mut tau = [0.0; 6];
+    for k in 0..6 {
+        if let Some(perm) = perm.as_deref_mut() {
+            let mut best = (k, -1.0);
+            for j in k..6 {
+                let tail = &qr[j * m + k..(j + 1) * m];
+                let n = dot(tail, tail);
+                if n > best.1 {
+                    best = (j, n);
+                }
+            }
+            if best.0 != k {
+                let (head, rest) = qr.split_at_mut(best.0 * m);
+                head[k * m..(k + 1) * m].swap_with_slice(&mut rest[..m]);
+                perm.swap(k, best.0);
+            }
+        }
+        let (head, rest) = qr.split_at_mut((k + 1) * m);
+        let x = &mut head[k * m + k..];
+        let alpha = x[0];
+        let tail2 = dot(&x[1..], &x[1..]);
+        if tail2 == 0.0 {
+            continue; // already triangular in this column: H_k = I
+        }
+        let beta = -(alpha * alpha + tail2).sqrt().copysign(alpha);
+        tau[k] = (beta - alpha) / beta;
+        let scale = 1.0 / (alpha - beta);
+        for xi in &mut x[1..] {
+            *xi *= scale;
+        }
+        x[0] = beta;
+        for j in 0..5 - k {
+            let c = &mut rest[j * m + k..(j + 1) * m];
+            let s = tau[k] * (c[0] + dot(&x[1..], &c[1..]));
+            c[0] -= s;
+            for (ci, ui) in c[1..].iter_mut().zip(&x[1..]) {
+                *ci -= s * ui;
+            }
+        }
+    }
+    tau
+}
+
+/// `y ← Q y = H_0 (H_1 (⋯ H_5 y))` for the reflectors [`householder_qr`] left in `qr`.
+fn apply_q(qr: &[f64], m: usize, tau: &[f64; 6], y: &mut [f64]) {
+    for k in (0..6).rev() {
+        if tau[k] == 0.0 {
+            continue;
+        }
+        let u_tail = &qr[k * m + k + 1..(k + 1) * m];
+        let s = tau[k] * (y[k] + dot(u_tail, &y[k + 1..]));
+        y[k] -= s;
+        for (yi, ui) in y[k + 1..].iter_mut().zip(u_tail) {
+            *yi -= s * ui;
+        }
+    }
 }
 
 /// [`jacobi_svd`] warm-started from an orthogonal `v0`, typically the right singular vectors of
@@ -90,7 +240,23 @@ fn jacobi_from(a: &mut DMatrix<f64>, mut v: Matrix6<f64>) -> Svd6 {
     let m = a.nrows();
     debug_assert_eq!(a.ncols(), 6);
     let data = a.as_mut_slice();
+    let frobenius2 = dot(data, data);
+    let sweeps = sweep(data, m, &mut v, frobenius2);
+    let mut sigma = [0.0; 6];
+    for (j, s) in sigma.iter_mut().enumerate() {
+        let col = &data[j * m..(j + 1) * m];
+        *s = dot(col, col).sqrt();
+    }
+    sorted(sigma, v, sweeps)
+}
+
+/// Sweeps over the column pairs of `data` (`m × 6`, column-major) until no pair rotates,
+/// accumulating the rotations into `v`; returns the number of sweeps. Columns below
+/// `ε ‖A‖_F` (`frobenius2 = ‖A‖²_F`) are numerically zero (rank-deficient `A`, or `m < 6`):
+/// rotating them only shuffles rounding noise and would never meet the orthogonality test.
+fn sweep(data: &mut [f64], m: usize, v: &mut Matrix6<f64>, frobenius2: f64) -> usize {
     let mut norms = [0.0; 6];
+    let floor = JACOBI_EPS * JACOBI_EPS * frobenius2;
     let mut sweeps = 0;
     while sweeps < JACOBI_MAX_SWEEPS {
         sweeps += 1;
@@ -98,27 +264,21 @@ fn jacobi_from(a: &mut DMatrix<f64>, mut v: Matrix6<f64>) -> Svd6 {
             let col = &data[j * m..(j + 1) * m];
             *n = dot(col, col);
         }
-        // Columns below ε‖A‖_F are numerically zero (rank-deficient A, or m < 6): rotating
-        // them only shuffles rounding noise and would never meet the orthogonality test.
-        let floor = JACOBI_EPS * JACOBI_EPS * norms.iter().sum::<f64>();
         let mut rotated = false;
         for round in &ROUND_ROBIN {
             for &(p, q) in round {
-                rotated |= rotate_pair(data, m, &mut v, &mut norms, floor, p, q);
+                rotated |= rotate_pair(data, m, v, &mut norms, floor, p, q);
             }
         }
         if !rotated {
             break;
         }
     }
-    let mut sigma = [0.0; 6];
-    for (j, s) in sigma.iter_mut().enumerate() {
-        *s = data[j * m..(j + 1) * m]
-            .iter()
-            .map(|x| x * x)
-            .sum::<f64>()
-            .sqrt();
-    }
+    sweeps
+}
+
+/// Sorts the decomposition by decreasing singular value.
+fn sorted(sigma: [f64; 6], v: Matrix6<f64>, sweeps: usize) -> Svd6 {
     let mut order = [0, 1, 2, 3, 4, 5];
     order.sort_by(|&i, &j| sigma[j].total_cmp(&sigma[i]));
     let mut sorted_v = Matrix6::zeros();
@@ -289,7 +449,7 @@ mod tests {
             // A nearby matrix, started from the first one's V.
             let b = &a + DMatrix::from_fn(m, 6, |i, j| 1e-3 * ((i * 7 + j) as f64).cos());
             let mut wb = b.clone();
-            let cold_b = jacobi_svd(&mut wb);
+            let cold_b = jacobi_svd_plain(&mut wb);
             let mut ww = b.clone();
             let warm_b = jacobi_svd_warm(&mut ww, &cold.v);
             // Zero singular values (m < 6) agree at the rounding level of σ₀.
@@ -335,6 +495,152 @@ mod tests {
             warm.singular_values,
             cold.singular_values,
             max_relative = 1e-13
+        );
+    }
+
+    /// `A V = U Σ` (columns by `order`), `V` orthogonal, `U Σ` columns orthogonal with norms σ.
+    fn assert_decomposes(a: &DMatrix<f64>, w: &DMatrix<f64>, svd: &Svd6, tol: f64) {
+        assert_relative_eq!(
+            svd.v.transpose() * svd.v,
+            Matrix6::identity(),
+            epsilon = 1e-13
+        );
+        let av = a * DMatrix::from_column_slice(6, 6, svd.v.as_slice());
+        for k in 0..6 {
+            let col = w.column(svd.order[k]);
+            assert_relative_eq!(av.column(k), col, epsilon = tol * svd.singular_values[0]);
+            assert_relative_eq!(
+                col.norm(),
+                svd.singular_values[k],
+                epsilon = tol * svd.singular_values[0]
+            );
+        }
+    }
+
+    #[test]
+    fn qr_preconditioning_gives_the_plain_decomposition() {
+        for (m, seed) in [(8, 1.0), (6, 0.3), (12, 2.1), (9, 1.7), (48, 0.45)] {
+            let a = sample(m, seed);
+            let (mut wp, mut wq) = (a.clone(), a.clone());
+            let plain = jacobi_svd_plain(&mut wp);
+            let qr = jacobi_svd_qr(&mut wq);
+            assert_relative_eq!(
+                qr.singular_values,
+                plain.singular_values,
+                max_relative = 1e-13
+            );
+            assert_decomposes(&a, &wq, &qr, 1e-13);
+            let reg = Regularization::Truncated { threshold: 1e-6 };
+            let (mut p_plain, mut p_qr) = (DMatrix::zeros(6, m), DMatrix::zeros(6, m));
+            pseudo_inverse(&wp, &plain, reg, &mut p_plain);
+            pseudo_inverse(&wq, &qr, reg, &mut p_qr);
+            assert_relative_eq!(p_qr, p_plain, epsilon = 1e-11);
+        }
+        // The dispatch: QR from 6 to QR_MAX_ROWS rows, plain outside.
+        for (m, qr_expected) in [
+            (4, false),
+            (6, true),
+            (QR_MAX_ROWS, true),
+            (QR_MAX_ROWS + 2, false),
+        ] {
+            let a = sample(m, 0.8);
+            let (mut w, mut wq) = (a.clone(), a.clone());
+            let svd = jacobi_svd(&mut w);
+            let reference = if qr_expected {
+                jacobi_svd_qr(&mut wq)
+            } else {
+                jacobi_svd_plain(&mut wq)
+            };
+            assert_eq!(svd, reference);
+            assert_eq!(w, wq);
+        }
+    }
+
+    #[test]
+    fn qr_preconditioning_saves_sweeps_on_a_servo_interaction_matrix() {
+        // L(s) of four points at ViSP tutorial-ibvs-4pts' start pose: σ in three pairs, a decade
+        // apart (2.9, 0.28, 0.029); plain sweeps take 7, QR-preconditioned ones 4.
+        use crate::features::{PointFeature, square_points};
+        use vservo_robot::math::{Vec3, pose_from_tu};
+        let c_m_o = pose_from_tu(
+            Vec3::new(0.15, -0.1, 1.0),
+            Vec3::new(10f64.to_radians(), -10f64.to_radians(), 50f64.to_radians()),
+        );
+        let mut l = DMatrix::<f64>::zeros(8, 6);
+        for (k, p) in square_points(0.1).iter().enumerate() {
+            let f = PointFeature::from_camera_point(&(c_m_o * nalgebra::Point3::from(*p)).coords)
+                .unwrap();
+            l.view_mut((2 * k, 0), (2, 6)).copy_from(&f.interaction());
+        }
+        let (mut wp, mut wq) = (l.clone(), l.clone());
+        let plain = jacobi_svd_plain(&mut wp);
+        let qr = jacobi_svd_qr(&mut wq);
+        assert!(
+            qr.sweeps + 2 <= plain.sweeps,
+            "{} vs {}",
+            qr.sweeps,
+            plain.sweeps
+        );
+        assert_relative_eq!(
+            qr.singular_values,
+            plain.singular_values,
+            max_relative = 1e-13
+        );
+        assert_decomposes(&l, &wq, &qr, 1e-14);
+    }
+
+    #[test]
+    fn qr_preconditioning_keeps_relative_accuracy_of_small_singular_values() {
+        // A = B D with well-conditioned B and column scales over 12 decades: σ spans them, and
+        // one-sided Jacobi determines each to a few ulps of itself (Demmel & Veselić 1992).
+        let b = sample(8, 1.3) + DMatrix::identity(8, 6) * 2.0;
+        let scales = [1.0, 1e-2, 1e-4, 1e-6, 1e-9, 1e-12];
+        let a = DMatrix::from_fn(8, 6, |i, j| b[(i, j)] * scales[j]);
+        let (mut wp, mut wq) = (a.clone(), a.clone());
+        let plain = jacobi_svd_plain(&mut wp);
+        let qr = jacobi_svd_qr(&mut wq);
+        for k in 0..6 {
+            assert_relative_eq!(
+                qr.singular_values[k],
+                plain.singular_values[k],
+                max_relative = 1e-12
+            );
+        }
+        assert!(qr.singular_values[5] < 1e-11 && qr.singular_values[5] > 1e-13);
+        assert_decomposes(&a, &wq, &qr, 1e-13);
+    }
+
+    #[test]
+    fn qr_preconditioning_completes_v_for_rank_deficient_matrices() {
+        let mut a = sample(8, 1.0);
+        let c0 = a.column(0).into_owned();
+        a.set_column(3, &(c0 * 2.0));
+        a.set_column(5, &DMatrix::zeros(8, 1).column(0));
+        let mut w = a.clone();
+        let svd = jacobi_svd_qr(&mut w);
+        assert_eq!(svd.rank(1e-6), 4);
+        assert_decomposes(&a, &w, &svd, 1e-13);
+        let proj = svd.null_space_projector(4);
+        let proj_d = DMatrix::from_column_slice(6, 6, proj.as_slice());
+        assert_relative_eq!(&a * &proj_d, DMatrix::zeros(8, 6), epsilon = 1e-12);
+        let mut p = DMatrix::zeros(0, 0);
+        pseudo_inverse(
+            &w,
+            &svd,
+            Regularization::Truncated { threshold: 1e-6 },
+            &mut p,
+        );
+        assert_relative_eq!(&a * &p * &a, a, epsilon = 1e-11);
+        assert_relative_eq!(&p * &a * &p, p, epsilon = 1e-11);
+        // All zero: every column completed, σ = 0.
+        let zero = DMatrix::zeros(8, 6);
+        let mut w = zero.clone();
+        let svd = jacobi_svd_qr(&mut w);
+        assert_eq!(svd.rank(1e-6), 0);
+        assert_relative_eq!(
+            svd.v.transpose() * svd.v,
+            Matrix6::identity(),
+            epsilon = 1e-15
         );
     }
 
