@@ -4,12 +4,17 @@
 //! One-sided Jacobi (Hestenes 1958; Demmel & Veselić 1992): right-multiply `A` (`m × 6`) by plane
 //! rotations until its columns are mutually orthogonal, `A V = U Σ`. For each pair `(p, q)` with
 //! `α = ‖a_p‖²`, `β = ‖a_q‖²`, `γ = a_pᵀ a_q`, the rotation of angle `θ` with
-//! `ζ = (β − α)/(2γ)`, `t = tan θ = sign(ζ) / (|ζ| + √(1 + ζ²))` zeroes `γ`, and the norms become
+//! `ζ = (β − α)/(2γ)`, `t = tan θ = sign(ζ) / (|ζ| + √(1 + ζ²))` zeroes `γ` (computed in a
+//! division-light form, see `rotation`), and the norms become
 //! `α − tγ`, `β + tγ`. Sweeps over the 15 pairs stop when every pair satisfies
 //! `|γ| ≤ ε √(αβ)` (ε = [`JACOBI_EPS`]) or one of the two columns is numerically zero
 //! (`‖a‖² ≤ ε² ‖A‖²_F`); singular values are the column norms, computed to high
 //! relative accuracy, so thresholds on small ones are meaningful. It works for any `m`, also
 //! `m < 6` (surplus columns fall to rounding level, σ ≤ ε‖A‖_F, and stop rotating).
+//!
+//! From scratch (no warm start), [`jacobi_svd`] first reduces `A` by a column-pivoted QR and a
+//! second QR to a 6 × 6 triangle whose sweeps start near convergence (Drmač & Veselić 2008):
+//! 4 sweeps instead of 7 on the servo benchmark's `L(s)`, each on 6 rows.
 //!
 //! Pseudo-inverse (ViSP's `vpMatrix::pseudoInverse`): with `σ_0` the largest singular value,
 //! keep `σ_k > σ_0 · threshold` (the rank), `A⁺ = Σ_k v_k u_kᵀ / σ_k`. Damped least squares
@@ -84,7 +89,10 @@ pub const QR_MAX_ROWS: usize = 48;
 /// 6 × 6 lower-triangular `X = R₂ᵀ`, accumulating the rotations: `X J = W = U_x Σ`. Since
 /// `A P = Q R₂ᵀ Q₂ᵀ`,
 ///
-/// `A = (Q U_x) Σ (P Q₂ J)ᵀ`: `V = P Q₂ J` and `U Σ = Q [W; 0]`.
+/// `A = (Q U_x) Σ (P Q₂ J)ᵀ`: `V = P Q₂ J` (the rotations accumulated onto `Q₂`), `σ` the
+/// column norms of `W`, and `U Σ = Q [W; 0]` (the reflectors applied to `W`: each column to
+/// rounding of its own norm, as the plain sweeps give it; `A V` would be accurate only to
+/// `ε ‖A‖`, which costs the small singular directions of the pseudo-inverse digits).
 ///
 /// Each QR is one step of the QR algorithm on the Gram matrix (`R₂ R₂ᵀ` is `AᵀA` after two
 /// steps, with the pivoting's grading), so the sweeps start close to diagonal and in their
@@ -106,70 +114,70 @@ pub fn jacobi_svd_qr(a: &mut DMatrix<f64>) -> Svd6 {
     qr.copy_from_slice(a.as_slice());
     let frobenius2 = dot(qr, qr);
     let mut perm = [0, 1, 2, 3, 4, 5];
-    let tau = householder_qr(qr, m, Some(&mut perm));
-    // Rᵀ (column i is row i of R), then its QR in place.
-    let mut qr2 = [0.0; 36];
-    for i in 0..6 {
-        for j in i..6 {
-            qr2[i * 6 + j] = qr[j * m + i];
-        }
-    }
-    let tau2 = householder_qr(&mut qr2, 6, None);
-    // X = R₂ᵀ.
-    let mut x = [0.0; 36];
-    for i in 0..6 {
-        for j in i..6 {
-            x[i * 6 + j] = qr2[j * 6 + i];
-        }
-    }
-    let mut rotations = Matrix6::identity();
-    let sweeps = sweep(&mut x, 6, &mut rotations, frobenius2);
+    let tau = householder_qr(qr, m, &mut perm);
+    // Rᵀ (column i is row i of R) and its QR, `Rᵀ = Q₂ R₂` (nalgebra's fixed-size Householder).
+    let r_t = Matrix6::from_fn(|i, j| if i >= j { qr[i * m + j] } else { 0.0 });
+    let (q2, r2) = r_t.qr().unpack();
+    // X = R₂ᵀ, one array per column; the rotations accumulate onto Q₂, giving Q₂ J.
+    let mut x = r2.transpose().data.0;
+    let mut q2_j = q2.data.0;
+    let sweeps = sweep6(&mut x, &mut q2_j, frobenius2);
     // V = P Q₂ J: row i of Q₂ J belongs to column perm[i] of A.
     let mut v = Matrix6::zeros();
-    for j in 0..6 {
-        let mut y: [f64; 6] = std::array::from_fn(|i| rotations[(i, j)]);
-        apply_q(&qr2, 6, &tau2, &mut y);
+    for (j, col) in q2_j.iter().enumerate() {
         for i in 0..6 {
-            v[(perm[i], j)] = y[i];
+            v[(perm[i], j)] = col[i];
         }
     }
-    // U Σ = Q [W; 0], column by column.
     let mut sigma = [0.0; 6];
+    for (s, w) in sigma.iter_mut().zip(x.iter()) {
+        *s = dot6(w, w).sqrt();
+    }
+    // U Σ = Q [W; 0]: the reflectors H_5, …, H_0 in turn, each on all six columns.
     let out = a.as_mut_slice();
-    for j in 0..6 {
-        let w = &x[j * 6..(j + 1) * 6];
-        sigma[j] = dot(w, w).sqrt();
+    for (j, w) in x.iter().enumerate() {
         let col = &mut out[j * m..(j + 1) * m];
         col[..6].copy_from_slice(w);
         col[6..].fill(0.0);
-        apply_q(qr, m, &tau, col);
+    }
+    for k in (0..6).rev() {
+        if tau[k] == 0.0 {
+            continue;
+        }
+        let u_tail = &qr[k * m + k + 1..(k + 1) * m];
+        for col in out.chunks_exact_mut(m) {
+            let s = tau[k] * (col[k] + dot(u_tail, &col[k + 1..]));
+            col[k] -= s;
+            for (yi, ui) in col[k + 1..].iter_mut().zip(u_tail) {
+                *yi -= s * ui;
+            }
+        }
     }
     sorted(sigma, v, sweeps)
 }
 
-/// Householder QR of `qr` (`m × 6`, column-major, `m ≥ 6`) in place, LAPACK's layout: `R` on
-/// and above the diagonal, the tails of the reflectors `u_k = (1, …)` below it; returns their
-/// `τ_k` (`H_k = I − τ_k u_k u_kᵀ`, `Q = H_0 ⋯ H_5`). With `perm`, column pivoting
-/// (Businger & Golub 1965): step `k` brings forward the remaining column of largest norm below
-/// row `k`, recomputed rather than downdated (at six columns cheaper than guarding the
-/// downdate against cancellation), and records the column order (`A P = Q R`).
-fn householder_qr(qr: &mut [f64], m: usize, mut perm: Option<&mut [usize; 6]>) -> [f64; 6] {
-    let mut tau = [0.0; 6];
+/// Householder QR with column pivoting (Businger & Golub 1965) of `qr` (`m × 6`, column-major,
+/// `m ≥ 6`) in place, LAPACK's layout: `R` on and above the diagonal, the tails of the
+/// reflectors `u_k = (1, …)` below it; returns their `τ_k` (`H_k = I − τ_k u_k u_kᵀ`,
+/// `Q = H_0 ⋯ H_5`). Step `k` brings forward the remaining
+/// column of largest norm below row `k`, recomputed rather than downdated (at six columns
+/// cheaper than guarding the downdate against cancellation), and records the column order in
+/// `perm` (`A P = Q R`).
+fn householder_qr(qr: &mut [f64], m: usize, perm: &mut [usize; 6]) -> [f64; 6] {
+    let mut taus = [0.0; 6];
     for k in 0..6 {
-        if let Some(perm) = perm.as_deref_mut() {
-            let mut best = (k, -1.0);
-            for j in k..6 {
-                let tail = &qr[j * m + k..(j + 1) * m];
-                let n = dot(tail, tail);
-                if n > best.1 {
-                    best = (j, n);
-                }
+        let mut best = (k, -1.0);
+        for j in k..6 {
+            let tail = &qr[j * m + k..(j + 1) * m];
+            let n = dot(tail, tail);
+            if n > best.1 {
+                best = (j, n);
             }
-            if best.0 != k {
-                let (head, rest) = qr.split_at_mut(best.0 * m);
-                head[k * m..(k + 1) * m].swap_with_slice(&mut rest[..m]);
-                perm.swap(k, best.0);
-            }
+        }
+        if best.0 != k {
+            let (head, rest) = qr.split_at_mut(best.0 * m);
+            head[k * m..(k + 1) * m].swap_with_slice(&mut rest[..m]);
+            perm.swap(k, best.0);
         }
         let (head, rest) = qr.split_at_mut((k + 1) * m);
         let x = &mut head[k * m + k..];
@@ -179,7 +187,8 @@ fn householder_qr(qr: &mut [f64], m: usize, mut perm: Option<&mut [usize; 6]>) -
             continue; // already triangular in this column: H_k = I
         }
         let beta = -(alpha * alpha + tail2).sqrt().copysign(alpha);
-        tau[k] = (beta - alpha) / beta;
+        let tau = (beta - alpha) / beta;
+        taus[k] = tau;
         let scale = 1.0 / (alpha - beta);
         for xi in &mut x[1..] {
             *xi *= scale;
@@ -187,29 +196,14 @@ fn householder_qr(qr: &mut [f64], m: usize, mut perm: Option<&mut [usize; 6]>) -
         x[0] = beta;
         for j in 0..5 - k {
             let c = &mut rest[j * m + k..(j + 1) * m];
-            let s = tau[k] * (c[0] + dot(&x[1..], &c[1..]));
+            let s = tau * (c[0] + dot(&x[1..], &c[1..]));
             c[0] -= s;
             for (ci, ui) in c[1..].iter_mut().zip(&x[1..]) {
                 *ci -= s * ui;
             }
         }
     }
-    tau
-}
-
-/// `y ← Q y = H_0 (H_1 (⋯ H_5 y))` for the reflectors [`householder_qr`] left in `qr`.
-fn apply_q(qr: &[f64], m: usize, tau: &[f64; 6], y: &mut [f64]) {
-    for k in (0..6).rev() {
-        if tau[k] == 0.0 {
-            continue;
-        }
-        let u_tail = &qr[k * m + k + 1..(k + 1) * m];
-        let s = tau[k] * (y[k] + dot(u_tail, &y[k + 1..]));
-        y[k] -= s;
-        for (yi, ui) in y[k + 1..].iter_mut().zip(u_tail) {
-            *yi -= s * ui;
-        }
-    }
+    taus
 }
 
 /// [`jacobi_svd`] warm-started from an orthogonal `v0`, typically the right singular vectors of
@@ -221,18 +215,19 @@ fn apply_q(qr: &[f64], m: usize, tau: &[f64; 6], y: &mut [f64]) {
 pub fn jacobi_svd_warm(a: &mut DMatrix<f64>, v0: &Matrix6<f64>) -> Svd6 {
     let m = a.nrows();
     debug_assert_eq!(a.ncols(), 6);
-    let data = a.as_mut_slice();
-    // A ← A V₀, row by row (column-major storage).
+    mul_in_place(a.as_mut_slice(), m, v0);
+    jacobi_from(a, *v0)
+}
+
+/// `A ← A V` for `A` (`m × 6`, column-major), row by row.
+fn mul_in_place(data: &mut [f64], m: usize, v: &Matrix6<f64>) {
+    let v = &v.data.0;
     for i in 0..m {
         let row: [f64; 6] = std::array::from_fn(|j| data[j * m + i]);
-        for j in 0..6 {
-            let col = v0.column(j);
-            data[j * m + i] = (row[0] * col[0] + row[1] * col[1])
-                + (row[2] * col[2] + row[3] * col[3])
-                + (row[4] * col[4] + row[5] * col[5]);
+        for (j, col) in v.iter().enumerate() {
+            data[j * m + i] = dot6(&row, col);
         }
     }
-    jacobi_from(a, *v0)
 }
 
 /// The sweeps on `a` (already `A V₀`), accumulating the rotations into `v` (starting at `V₀`).
@@ -279,8 +274,15 @@ fn sweep(data: &mut [f64], m: usize, v: &mut Matrix6<f64>, frobenius2: f64) -> u
 
 /// Sorts the decomposition by decreasing singular value.
 fn sorted(sigma: [f64; 6], v: Matrix6<f64>, sweeps: usize) -> Svd6 {
+    // Insertion sort of six indices, by decreasing σ (stable).
     let mut order = [0, 1, 2, 3, 4, 5];
-    order.sort_by(|&i, &j| sigma[j].total_cmp(&sigma[i]));
+    for k in 1..6 {
+        let mut i = k;
+        while i > 0 && sigma[order[i - 1]].total_cmp(&sigma[order[i]]).is_lt() {
+            order.swap(i - 1, i);
+            i -= 1;
+        }
+    }
     let mut sorted_v = Matrix6::zeros();
     let mut singular_values = Vector6::zeros();
     for (k, &j) in order.iter().enumerate() {
@@ -325,6 +327,86 @@ fn dot(x: &[f64], y: &[f64]) -> f64 {
     (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
 }
 
+/// The rotation `(c, s, t = tan θ)` that zeroes `γ` for squared norms `α`, `β`. With
+/// `d = β − α` and `h = √(d² + 4γ²)`, `t = sign(ζ)/(|ζ| + √(1 + ζ²))` (`ζ = d/2γ`) is
+/// `t = 2γ sign(d)/(|d| + h)`, and `1 + t² = 2h/(|d| + h)`, so `c = √((|d| + h)/2h)` and
+/// `s = c t`: no cancellation (every term is non-negative), and a dependency chain of one
+/// square root, one division and one square root instead of three divisions and two roots.
+///
+/// Late in the sweeps `γ` is tiny against `d`: when `4γ² ≤ 2.5·10⁻¹⁷ d²` (below 2⁻⁵⁵ d², under
+/// half an ulp of `d²` whatever its mantissa), `d² + 4γ²` rounds to
+/// `d²` (whose square root is `|d|` exactly), so the formula gives `t = γ/d` and `c = 1`
+/// bit for bit; that case takes one division.
+#[inline]
+fn rotation(alpha: f64, beta: f64, gamma: f64) -> (f64, f64, f64) {
+    let d = beta - alpha;
+    if 4.0 * gamma * gamma <= 2.5e-17 * (d * d) {
+        let t = gamma / d;
+        return (1.0, t, t);
+    }
+    let dd = d.abs();
+    let h = (d * d + 4.0 * gamma * gamma).sqrt();
+    let t = 2.0 * gamma * d.signum() / (dd + h);
+    let c = ((dd + h) / (2.0 * h)).sqrt();
+    (c, c * t, t)
+}
+
+/// `xᵀy` for six entries, in three independent pairs.
+#[inline]
+fn dot6(x: &[f64; 6], y: &[f64; 6]) -> f64 {
+    (x[0] * y[0] + x[1] * y[1]) + (x[2] * y[2] + x[3] * y[3]) + (x[4] * y[4] + x[5] * y[5])
+}
+
+/// `(x, y) ← (c x − s y, s x + c y)` on six entries.
+#[inline]
+fn rotate6(x: &mut [f64; 6], y: &mut [f64; 6], c: f64, s: f64) {
+    for i in 0..6 {
+        let (xi, yi) = (x[i], y[i]);
+        x[i] = c * xi - s * yi;
+        y[i] = s * xi + c * yi;
+    }
+}
+
+/// [`sweep`] for a 6 × 6 matrix held as fixed-size columns (the QR-preconditioned path): the
+/// same rotations, with every length known to the compiler, so the loops unroll into straight
+/// vector code.
+fn sweep6(x: &mut [[f64; 6]; 6], v: &mut [[f64; 6]; 6], frobenius2: f64) -> usize {
+    let floor = JACOBI_EPS * JACOBI_EPS * frobenius2;
+    let mut norms = [0.0; 6];
+    let mut sweeps = 0;
+    while sweeps < JACOBI_MAX_SWEEPS {
+        sweeps += 1;
+        for (n, col) in norms.iter_mut().zip(x.iter()) {
+            *n = dot6(col, col);
+        }
+        let mut rotated = false;
+        for round in &ROUND_ROBIN {
+            for &(p, q) in round {
+                let (alpha, beta) = (norms[p], norms[q]);
+                if alpha <= floor || beta <= floor {
+                    continue;
+                }
+                let gamma = dot6(&x[p], &x[q]);
+                if gamma == 0.0 || gamma * gamma <= JACOBI_EPS * JACOBI_EPS * alpha * beta {
+                    continue;
+                }
+                let (c, s, t) = rotation(alpha, beta, gamma);
+                let (lo, hi) = x.split_at_mut(q);
+                rotate6(&mut lo[p], &mut hi[0], c, s);
+                let (lo, hi) = v.split_at_mut(q);
+                rotate6(&mut lo[p], &mut hi[0], c, s);
+                norms[p] = alpha - t * gamma;
+                norms[q] = beta + t * gamma;
+                rotated = true;
+            }
+        }
+        if !rotated {
+            break;
+        }
+    }
+    sweeps
+}
+
 /// One Jacobi rotation of columns `p < q` of `data` (`m` rows, column-major) and of `v`
 /// (none if either column's squared norm is at most `floor`); returns whether it rotated.
 #[inline]
@@ -348,10 +430,7 @@ fn rotate_pair(
     if gamma == 0.0 || gamma * gamma <= JACOBI_EPS * JACOBI_EPS * alpha * beta {
         return false;
     }
-    let zeta = (beta - alpha) / (2.0 * gamma);
-    let t = zeta.signum() / (zeta.abs() + (1.0 + zeta * zeta).sqrt());
-    let c = 1.0 / (1.0 + t * t).sqrt();
-    let s = c * t;
+    let (c, s, t) = rotation(alpha, beta, gamma);
     for (x, y) in ap.iter_mut().zip(aq.iter_mut()) {
         let (xp, yq) = (*x, *y);
         *x = c * xp - s * yq;
@@ -534,7 +613,9 @@ mod tests {
             let (mut p_plain, mut p_qr) = (DMatrix::zeros(6, m), DMatrix::zeros(6, m));
             pseudo_inverse(&wp, &plain, reg, &mut p_plain);
             pseudo_inverse(&wq, &qr, reg, &mut p_qr);
+            // Both are backward stable: they agree to ε κ ‖A⁺‖ (κ ≈ 680 for m = 6).
             assert_relative_eq!(p_qr, p_plain, epsilon = 1e-11);
+            assert_relative_eq!(&a * &p_qr * &a, a, epsilon = 1e-13);
         }
         // The dispatch: QR from 6 to QR_MAX_ROWS rows, plain outside.
         for (m, qr_expected) in [
@@ -711,6 +792,45 @@ mod tests {
         let g = &a * a.transpose() + DMatrix::identity(8, 8) * 0.01;
         let reference = a.transpose() * g.try_inverse().unwrap();
         assert_relative_eq!(p, reference, epsilon = 1e-11);
+    }
+
+    #[test]
+    fn the_rotation_shortcut_is_the_full_formula_bit_for_bit() {
+        let full = |alpha: f64, beta: f64, gamma: f64| {
+            let d: f64 = beta - alpha;
+            let h = (d * d + 4.0 * gamma * gamma).sqrt();
+            let t = 2.0 * gamma * d.signum() / (d.abs() + h);
+            let c = ((d.abs() + h) / (2.0 * h)).sqrt();
+            (c, c * t, t)
+        };
+        let mut shortcuts = 0;
+        for i in 0..20_000u32 {
+            let u = f64::from(i);
+            let alpha = 1.0 + (u * 0.37).sin().abs() * 10f64.powi((i % 7) as i32 - 3);
+            let beta = 1.0 + (u * 0.11).cos().abs() * 10f64.powi((i % 5) as i32 - 2);
+            // γ from 1e-12 to 10 of √(αβ), both signs.
+            let gamma = (u * 0.73).sin()
+                * (alpha * beta).sqrt()
+                * 10f64.powf(-12.0 + 13.0 * ((u * 0.29).sin() * 0.5 + 0.5));
+            let d = beta - alpha;
+            if 4.0 * gamma * gamma <= 2.5e-17 * (d * d) {
+                shortcuts += 1;
+            }
+            let (c, s, t) = rotation(alpha, beta, gamma);
+            let (c0, s0, t0) = full(alpha, beta, gamma);
+            assert_eq!(
+                (c.to_bits(), s.to_bits(), t.to_bits()),
+                (c0.to_bits(), s0.to_bits(), t0.to_bits()),
+                "α {alpha} β {beta} γ {gamma}"
+            );
+            // The rotation zeroes γ: the new inner product (c² − s²)γ + cs(α − β) vanishes.
+            let new_gamma = (c * c - s * s) * gamma + c * s * (alpha - beta);
+            assert!(
+                new_gamma.abs() <= 1e-14 * (alpha * beta).sqrt(),
+                "{new_gamma}"
+            );
+        }
+        assert!(shortcuts > 1000, "{shortcuts}");
     }
 
     #[test]
