@@ -95,6 +95,15 @@ impl Default for LawConfig {
 }
 
 impl LawConfig {
+    /// How the law inverts `J`.
+    fn regularization(&self) -> Regularization {
+        match self.inversion {
+            Inversion::PseudoInverse => Regularization::Truncated {
+                threshold: self.threshold,
+            },
+            Inversion::DampedLeastSquares { damping } => Regularization::Damped { damping },
+        }
+    }
     /// Checks every parameter's range.
     pub fn validate(&self) -> Result<()> {
         self.gain.validate()?;
@@ -220,6 +229,8 @@ pub struct Task {
     desired: Vec<Feature>,
     s_star: DVector<f64>,
     l_star: DMatrix<f64>,
+    /// With `L̂ = L(s*)` and no robot Jacobian, `J` never changes: its SVD and `J⁺`, once.
+    desired_inverse: Option<(Svd6, DMatrix<f64>)>,
 }
 
 impl Task {
@@ -239,11 +250,19 @@ impl Task {
         }
         check_all_finite("desired feature", s_star.as_slice())?;
         check_all_finite("desired interaction entry", l_star.as_slice())?;
+        let desired_inverse = (config.interaction == InteractionKind::Desired).then(|| {
+            let mut j = l_star.clone();
+            let svd = jacobi_svd(&mut j);
+            let mut j_pinv = DMatrix::zeros(6, dim);
+            pseudo_inverse(&j, &svd, config.regularization(), &mut j_pinv);
+            (svd, j_pinv)
+        });
         Ok(Self {
             config,
             desired,
             s_star,
             l_star,
+            desired_inverse,
         })
     }
 
@@ -330,19 +349,22 @@ impl Task {
                 ws.l.mul_to(c_j, &mut ws.j);
             }
         }
-        // Stage 4: SVD and pseudo-inverse.
-        let svd = match (&ws.svd, self.config.warm_start) {
-            (Some(prev), true) => jacobi_svd_warm(&mut ws.j, &prev.v),
-            _ => jacobi_svd(&mut ws.j),
+        // Stage 4: SVD and pseudo-inverse (computed once in `new` when J = L(s*)).
+        let svd = match (&self.desired_inverse, input.c_j) {
+            (Some((svd, j_pinv)), None) => {
+                ws.j_pinv.copy_from(j_pinv);
+                *svd
+            }
+            _ => {
+                let svd = match (&ws.svd, self.config.warm_start) {
+                    (Some(prev), true) => jacobi_svd_warm(&mut ws.j, &prev.v),
+                    _ => jacobi_svd(&mut ws.j),
+                };
+                pseudo_inverse(&ws.j, &svd, self.config.regularization(), &mut ws.j_pinv);
+                svd
+            }
         };
         let rank = svd.rank(self.config.threshold);
-        let reg = match self.config.inversion {
-            Inversion::PseudoInverse => Regularization::Truncated {
-                threshold: self.config.threshold,
-            },
-            Inversion::DampedLeastSquares { damping } => Regularization::Damped { damping },
-        };
-        pseudo_inverse(&ws.j, &svd, reg, &mut ws.j_pinv);
         ws.svd = Some(svd);
         ws.rank = rank;
         // Stage 5: the law.
@@ -384,4 +406,72 @@ fn check_all_finite(what: &'static str, values: &[f64]) -> Result<()> {
         check_finite(what, i, v)?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod tests {
+    use super::*;
+    use crate::features::{PointFeature, square_points};
+    use approx::assert_relative_eq;
+    use vservo_robot::math::Vec3;
+
+    fn points(offset: Vec3) -> Vec<Feature> {
+        square_points(0.1)
+            .iter()
+            .map(|p| Feature::Point(PointFeature::from_camera_point(&(p + offset)).unwrap()))
+            .collect()
+    }
+
+    #[test]
+    fn the_once_computed_desired_inverse_equals_the_per_call_one() {
+        let desired = points(Vec3::new(0.0, 0.0, 0.75));
+        let current = points(Vec3::new(0.05, -0.03, 0.9));
+        for inversion in [
+            Inversion::PseudoInverse,
+            Inversion::DampedLeastSquares { damping: 0.1 },
+        ] {
+            let config = LawConfig {
+                interaction: InteractionKind::Desired,
+                inversion,
+                ..LawConfig::default()
+            };
+            let task = Task::new(desired.clone(), config).unwrap();
+            assert!(task.desired_inverse.is_some());
+            let (mut ws_once, mut ws_each) = (task.workspace(), task.workspace());
+            // J = L(s*) I₆ goes through the per-call SVD (warm-started on the second call, so
+            // equal to rounding: ‖J⁺‖ ≈ 14 here).
+            let identity = Jacobian::identity();
+            let each = LawInput {
+                c_j: Some(&identity),
+                ..LawInput::default()
+            };
+            for _ in 0..2 {
+                let a = task
+                    .compute(&current, &LawInput::default(), &mut ws_once)
+                    .unwrap();
+                let b = task.compute(&current, &each, &mut ws_each).unwrap();
+                assert_relative_eq!(a.v, b.v, epsilon = 1e-14);
+                assert_eq!(a.rank, b.rank);
+                assert_relative_eq!(a.singular_values, b.singular_values, epsilon = 1e-14);
+                assert_relative_eq!(
+                    ws_once.pseudo_inverse(),
+                    ws_each.pseudo_inverse(),
+                    epsilon = 1e-12
+                );
+                assert_relative_eq!(
+                    ws_once.null_space_projector(),
+                    ws_each.null_space_projector(),
+                    epsilon = 1e-14
+                );
+            }
+        }
+        // Other interactions compute per call.
+        let config = LawConfig {
+            interaction: InteractionKind::Current,
+            ..LawConfig::default()
+        };
+        let task = Task::new(desired, config).unwrap();
+        assert!(task.desired_inverse.is_none());
+    }
 }
