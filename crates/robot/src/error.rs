@@ -124,6 +124,9 @@ pub enum Error {
         /// What is wrong with it.
         message: String,
     },
+    /// Writing an output file failed (atomic write, `vservo_io`).
+    #[error(transparent)]
+    Write(#[from] vservo_io::Error),
     /// Reading or writing a file failed.
     #[error("{path}: {source}")]
     Io {

@@ -30,6 +30,18 @@ pub enum Frame {
     Camera,
 }
 
+impl Frame {
+    /// The frame's name as the CLI and the JSON outputs spell it.
+    #[must_use]
+    pub fn name(self) -> &'static str {
+        match self {
+            Frame::Flange => "flange",
+            Frame::Tool => "tool",
+            Frame::Camera => "camera",
+        }
+    }
+}
+
 impl Chain {
     /// One FK pass; `visit(i, R, p)` sees the frame just before joint `i` rotates (0-based), as
     /// a rotation matrix and an origin. DH chains take a fast path on 3×4 matrices:

@@ -4,6 +4,10 @@
 //! Sampling runs in parallel (rayon) in fixed chunks of [`CHUNK`] samples, chunk `k` drawing from
 //! ChaCha8 stream `k` of the seed, so the cloud is identical for any thread count. Continuous
 //! joints (infinite limits) are drawn in [−π, π).
+//!
+//! Output folder ([`Cloud::write_folder`], [`FILES`]): the points as CSV (`x,y,z`, m) and binary
+//! PLY, a [`Summary`] as JSON, and beside them a PNG of three projections that the caller draws
+//! from [`Cloud::thinned`] (plotting lives in `vservo-plot`, above this crate).
 
 use crate::chain::{Chain, DOF};
 use crate::error::{Error, Result};
@@ -12,7 +16,61 @@ use crate::math::{JointVec, Real, Vec3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
-use std::fmt::Write as _;
+use serde::Serialize;
+use std::fmt::{self, Write as _};
+use std::path::Path;
+
+/// The files of a workspace folder: CSV, PLY, the projections' PNG and the JSON summary.
+pub const FILES: [&str; 4] = [
+    "workspace.csv",
+    "workspace.ply",
+    "workspace.png",
+    "workspace.json",
+];
+
+/// What a sampled workspace amounts to: its bounds and reach, and the files of its folder.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Summary {
+    /// The robot's name.
+    pub robot: String,
+    /// The sampled frame.
+    pub frame: Frame,
+    /// Number of samples.
+    pub samples: usize,
+    /// The random seed.
+    pub seed: u64,
+    /// Component-wise minimum (m).
+    pub min: [Real; 3],
+    /// Component-wise maximum (m).
+    pub max: [Real; 3],
+    /// Largest distance from the base origin (m).
+    pub max_reach: Real,
+    /// Largest distance from the base z axis (m).
+    pub max_radius: Real,
+    /// The folder's files ([`FILES`] under the folder).
+    pub files: Vec<String>,
+}
+
+impl fmt::Display for Summary {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        writeln!(
+            f,
+            "{} samples of the {} of {}",
+            self.samples,
+            self.frame.name(),
+            self.robot
+        )?;
+        for (axis, (lo, hi)) in ["x", "y", "z"].iter().zip(self.min.iter().zip(&self.max)) {
+            writeln!(f, "  {axis} {lo:+.4} … {hi:+.4} m")?;
+        }
+        writeln!(
+            f,
+            "  max reach from the base origin {:.4} m, from the base axis {:.4} m",
+            self.max_reach, self.max_radius
+        )?;
+        writeln!(f, "wrote {}", self.files.join(", "))
+    }
+}
 
 /// Samples per parallel chunk (and per random stream).
 pub const CHUNK: usize = 4096;
@@ -80,6 +138,48 @@ pub fn sample(chain: &Chain, samples: usize, seed: u64, frame: Frame) -> Result<
 }
 
 impl Cloud {
+    /// The summary of this cloud, sampled from `robot`'s `frame` with `seed`, for the folder `dir`.
+    #[must_use]
+    pub fn summary(&self, robot: &str, frame: Frame, seed: u64, dir: &Path) -> Summary {
+        Summary {
+            robot: robot.into(),
+            frame,
+            samples: self.points.len(),
+            seed,
+            min: [self.min.x, self.min.y, self.min.z],
+            max: [self.max.x, self.max.y, self.max.z],
+            max_reach: self.max_reach,
+            max_radius: self.max_radius,
+            files: FILES.map(|f| dir.join(f).display().to_string()).to_vec(),
+        }
+    }
+
+    /// Every `⌈n / max⌉`-th point (at most about `max`, the first always), e.g. for a scatter plot
+    /// that shows the shape without drawing every sample.
+    #[must_use]
+    pub fn thinned(&self, max: usize) -> Vec<[Real; 3]> {
+        let step = self.points.len().div_ceil(max.max(1)).max(1);
+        self.points
+            .iter()
+            .step_by(step)
+            .map(|p| [p.x, p.y, p.z])
+            .collect()
+    }
+
+    /// Writes `workspace.csv`, `workspace.ply` and `summary` as `workspace.json` into `dir`
+    /// (created if needed), each atomically; the PNG of [`FILES`] is the caller's.
+    ///
+    /// # Errors
+    /// [`Error::Write`] naming the file that could not be written.
+    pub fn write_folder(&self, summary: &Summary, dir: &Path) -> Result<()> {
+        vservo_io::write_atomic(&dir.join(FILES[0]), self.to_csv().as_bytes())?;
+        vservo_io::write_atomic(&dir.join(FILES[1]), &self.to_ply())?;
+        let json = serde_json::to_string_pretty(summary)
+            .map_err(|e| Error::InvalidModel(format!("workspace summary not serialisable: {e}")))?;
+        vservo_io::write_atomic(&dir.join(FILES[3]), json.as_bytes())?;
+        Ok(())
+    }
+
     /// The points as CSV with header `x,y,z` (m), shortest round-trip decimals.
     #[must_use]
     pub fn to_csv(&self) -> String {
@@ -112,6 +212,41 @@ impl Cloud {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_folder_holds_the_cloud_and_its_summary() {
+        let c = Chain::er20_1780(0.104).unwrap();
+        let cloud = sample(&c, 1000, 7, Frame::Camera).unwrap();
+        let dir = std::env::temp_dir().join(format!("vservo-ws-{}", std::process::id()));
+        let summary = cloud.summary(c.name(), Frame::Camera, 7, &dir);
+        cloud.write_folder(&summary, &dir).unwrap();
+        let csv = std::fs::read_to_string(dir.join("workspace.csv")).unwrap();
+        assert_eq!(csv.lines().count(), 1001);
+        let ply = std::fs::read(dir.join("workspace.ply")).unwrap();
+        assert!(ply.starts_with(b"ply\n") && ply.len() > 1000 * 24);
+        let json: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(dir.join("workspace.json")).unwrap()).unwrap();
+        assert_eq!(json["frame"], "camera");
+        assert_eq!(json["samples"], 1000);
+        assert_eq!(json["max_reach"], cloud.max_reach);
+        assert_eq!(
+            json["files"][2],
+            dir.join("workspace.png").display().to_string()
+        );
+        let text = summary.to_string();
+        assert!(text.starts_with("1000 samples of the camera of "), "{text}");
+        assert!(text.contains("workspace.json"), "{text}");
+        // Thinning keeps at most about `max` points, the first one first.
+        assert_eq!(cloud.thinned(250).len(), 250);
+        assert_eq!(cloud.thinned(300).len(), 250);
+        assert_eq!(cloud.thinned(5000).len(), 1000);
+        assert_eq!(cloud.thinned(0).len(), 1);
+        assert_eq!(
+            cloud.thinned(10)[0],
+            [cloud.points[0].x, cloud.points[0].y, cloud.points[0].z]
+        );
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 
     #[test]
     fn bounds_and_determinism() {

@@ -225,14 +225,6 @@ fn vec6(v: &JointVec, k: f64) -> [f64; 6] {
     std::array::from_fn(|i| v[i] * k)
 }
 
-fn frame_name(f: Frame) -> &'static str {
-    match f {
-        Frame::Flange => "flange",
-        Frame::Tool => "tool",
-        Frame::Camera => "camera",
-    }
-}
-
 /// Runs one `vservo robot` command.
 pub fn run(cmd: RobotCommand) -> anyhow::Result<()> {
     match cmd {
@@ -263,7 +255,7 @@ pub fn run(cmd: RobotCommand) -> anyhow::Result<()> {
                     links.then(|| chain.fk_links(&q).iter().map(|p| pose_out(p, k)).collect());
                 return out::json(&Fk {
                     robot: chain.name().into(),
-                    frame: frame_name(frame),
+                    frame: frame.name(),
                     q: vec6(&q, k),
                     pose: pose_out(&pose, k),
                     links,
@@ -274,7 +266,7 @@ pub fn run(cmd: RobotCommand) -> anyhow::Result<()> {
             let mut s = format!(
                 "{} pose of the {} in the base frame:\n{}",
                 chain.name(),
-                frame_name(frame),
+                frame.name(),
                 out::matrix(&p.matrix)
             );
             s += &format!(
@@ -319,11 +311,11 @@ pub fn run(cmd: RobotCommand) -> anyhow::Result<()> {
                 }
                 let expressed = match expressed {
                     Expressed::Base => "base",
-                    Expressed::Local => frame_name(frame),
+                    Expressed::Local => frame.name(),
                 };
                 return out::json(&Jac {
                     robot: chain.name().into(),
-                    frame: frame_name(frame),
+                    frame: frame.name(),
                     expressed,
                     q: vec6(&q, robot.angle_out()),
                     jacobian: rows,
@@ -333,7 +325,7 @@ pub fn run(cmd: RobotCommand) -> anyhow::Result<()> {
             }
             out::text(&format!(
                 "Jacobian of the {} (rows vx vy vz wx wy wz, columns q1…q6):\n{}manipulability {w:.6e}, condition number {cond:.4e}\n",
-                frame_name(frame),
+                frame.name(),
                 out::matrix(&rows)
             ))
         }
@@ -359,78 +351,23 @@ pub fn run(cmd: RobotCommand) -> anyhow::Result<()> {
             let chain = robot.chain()?;
             let frame = Frame::from(frame);
             let cloud = workspace::sample(&chain, samples, seed, frame)?;
-            vservo_io::write_atomic(&dir.join("workspace.csv"), cloud.to_csv().as_bytes())?;
-            vservo_io::write_atomic(&dir.join("workspace.ply"), &cloud.to_ply())?;
+            let summary = cloud.summary(chain.name(), frame, seed, &dir);
             // The PNG shows at most 50 000 points: enough to see the shape, fast to draw.
-            let step = (cloud.points.len() / 50_000).max(1);
-            let pts: Vec<[f64; 3]> = cloud
-                .points
-                .iter()
-                .step_by(step)
-                .map(|p| [p.x, p.y, p.z])
-                .collect();
             vservo_plot::projections(
-                &dir.join("workspace.png"),
+                &dir.join(workspace::FILES[2]),
                 &format!(
-                    "{} workspace of the {} ({} samples)",
+                    "{} workspace of the {} ({samples} samples)",
                     chain.name(),
-                    frame_name(frame),
-                    samples
+                    frame.name()
                 ),
-                &pts,
+                &cloud.thinned(50_000),
                 "m",
             )?;
-            #[derive(Serialize)]
-            struct Summary {
-                robot: String,
-                frame: &'static str,
-                samples: usize,
-                seed: u64,
-                min: [f64; 3],
-                max: [f64; 3],
-                max_reach: f64,
-                max_radius: f64,
-                files: [String; 4],
-            }
-            let s = Summary {
-                robot: chain.name().into(),
-                frame: frame_name(frame),
-                samples,
-                seed,
-                min: [cloud.min.x, cloud.min.y, cloud.min.z],
-                max: [cloud.max.x, cloud.max.y, cloud.max.z],
-                max_reach: cloud.max_reach,
-                max_radius: cloud.max_radius,
-                files: [
-                    "workspace.csv",
-                    "workspace.ply",
-                    "workspace.png",
-                    "workspace.json",
-                ]
-                .map(|f| dir.join(f).display().to_string()),
-            };
-            vservo_io::write_atomic(
-                &dir.join("workspace.json"),
-                serde_json::to_string_pretty(&s)?.as_bytes(),
-            )?;
+            cloud.write_folder(&summary, &dir)?;
             if json {
-                return out::json(&s);
+                return out::json(&summary);
             }
-            out::text(&format!(
-                "{} samples of the {} of {}\n  x {:+.4} … {:+.4} m\n  y {:+.4} … {:+.4} m\n  z {:+.4} … {:+.4} m\n  max reach from the base origin {:.4} m, from the base axis {:.4} m\nwrote {}\n",
-                samples,
-                s.frame,
-                s.robot,
-                s.min[0],
-                s.max[0],
-                s.min[1],
-                s.max[1],
-                s.min[2],
-                s.max[2],
-                s.max_reach,
-                s.max_radius,
-                s.files.join(", ")
-            ))
+            out::text(&summary.to_string())
         }
         RobotCommand::Info { json, robot } => info(&robot, json),
         RobotCommand::Urdf { out: path, robot } => {
