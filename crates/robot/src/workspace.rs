@@ -174,9 +174,9 @@ impl Cloud {
     pub fn write_folder(&self, summary: &Summary, dir: &Path) -> Result<()> {
         vservo_io::write_atomic(&dir.join(FILES[0]), self.to_csv().as_bytes())?;
         vservo_io::write_atomic(&dir.join(FILES[1]), &self.to_ply())?;
-        let json = serde_json::to_string_pretty(summary)
-            .map_err(|e| Error::InvalidModel(format!("workspace summary not serialisable: {e}")))?;
-        vservo_io::write_atomic(&dir.join(FILES[3]), json.as_bytes())?;
+        vservo_io::write_atomic_with(&dir.join(FILES[3]), |w| {
+            serde_json::to_writer_pretty(w, summary)
+        })?;
         Ok(())
     }
 

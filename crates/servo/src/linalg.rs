@@ -25,7 +25,8 @@ use nalgebra::{DMatrix, Matrix6, Vector6};
 
 /// Relative orthogonality tolerance of the Jacobi sweeps.
 pub const JACOBI_EPS: f64 = 1e-15;
-/// Sweeps allowed before giving up on further rotations (convergence takes 5 to 10 for `m × 6`).
+/// Sweeps allowed before giving up on further rotations (convergence takes 5 to 10 for `m × 6`
+/// from scratch, 2 to 6 after the QR preconditioning or from a warm start).
 pub const JACOBI_MAX_SWEEPS: usize = 60;
 
 /// The singular value decomposition of an `m × 6` matrix, sorted by decreasing singular value.
@@ -351,6 +352,12 @@ fn rotation(alpha: f64, beta: f64, gamma: f64) -> (f64, f64, f64) {
     (c, c * t, t)
 }
 
+/// The sweeps' stopping test for one pair: `|γ| ≤ ε √(αβ)` (or `γ = 0`).
+#[inline]
+fn orthogonal(alpha: f64, beta: f64, gamma: f64) -> bool {
+    gamma == 0.0 || gamma * gamma <= JACOBI_EPS * JACOBI_EPS * alpha * beta
+}
+
 /// `xᵀy` for six entries, in three independent pairs.
 #[inline]
 fn dot6(x: &[f64; 6], y: &[f64; 6]) -> f64 {
@@ -387,7 +394,7 @@ fn sweep6(x: &mut [[f64; 6]; 6], v: &mut [[f64; 6]; 6], frobenius2: f64) -> usiz
                     continue;
                 }
                 let gamma = dot6(&x[p], &x[q]);
-                if gamma == 0.0 || gamma * gamma <= JACOBI_EPS * JACOBI_EPS * alpha * beta {
+                if orthogonal(alpha, beta, gamma) {
                     continue;
                 }
                 let (c, s, t) = rotation(alpha, beta, gamma);
@@ -427,7 +434,7 @@ fn rotate_pair(
     let ap = &mut head[p * m..(p + 1) * m];
     let aq = &mut tail[..m];
     let gamma = dot(ap, aq);
-    if gamma == 0.0 || gamma * gamma <= JACOBI_EPS * JACOBI_EPS * alpha * beta {
+    if orthogonal(alpha, beta, gamma) {
         return false;
     }
     let (c, s, t) = rotation(alpha, beta, gamma);
@@ -577,6 +584,21 @@ mod tests {
         );
     }
 
+    /// The truncated pseudo-inverse (threshold 1e-6) of `a` from its decomposition `w`, `svd`,
+    /// checked against the Penrose conditions `A P A = A` and `P A P = P` (to 1e-11).
+    fn assert_penrose(a: &DMatrix<f64>, w: &DMatrix<f64>, svd: &Svd6) -> DMatrix<f64> {
+        let mut p = DMatrix::zeros(0, 0);
+        pseudo_inverse(
+            w,
+            svd,
+            Regularization::Truncated { threshold: 1e-6 },
+            &mut p,
+        );
+        assert_relative_eq!(a * &p * a, *a, epsilon = 1e-11);
+        assert_relative_eq!(&p * a * &p, p, epsilon = 1e-11);
+        p
+    }
+
     /// `A V = U Σ` (columns by `order`), `V` orthogonal, `U Σ` columns orthogonal with norms σ.
     fn assert_decomposes(a: &DMatrix<f64>, w: &DMatrix<f64>, svd: &Svd6, tol: f64) {
         assert_relative_eq!(
@@ -692,7 +714,7 @@ mod tests {
     }
 
     #[test]
-    fn qr_preconditioning_completes_v_for_rank_deficient_matrices() {
+    fn qr_preconditioning_keeps_v_orthogonal_for_rank_deficient_matrices() {
         let mut a = sample(8, 1.0);
         let c0 = a.column(0).into_owned();
         a.set_column(3, &(c0 * 2.0));
@@ -704,16 +726,8 @@ mod tests {
         let proj = svd.null_space_projector(4);
         let proj_d = DMatrix::from_column_slice(6, 6, proj.as_slice());
         assert_relative_eq!(&a * &proj_d, DMatrix::zeros(8, 6), epsilon = 1e-12);
-        let mut p = DMatrix::zeros(0, 0);
-        pseudo_inverse(
-            &w,
-            &svd,
-            Regularization::Truncated { threshold: 1e-6 },
-            &mut p,
-        );
-        assert_relative_eq!(&a * &p * &a, a, epsilon = 1e-11);
-        assert_relative_eq!(&p * &a * &p, p, epsilon = 1e-11);
-        // All zero: every column completed, σ = 0.
+        assert_penrose(&a, &w, &svd);
+        // All zero: σ = 0, V still orthogonal.
         let zero = DMatrix::zeros(8, 6);
         let mut w = zero.clone();
         let svd = jacobi_svd_qr(&mut w);
@@ -761,15 +775,7 @@ mod tests {
             let a = sample(m, seed);
             let mut w = a.clone();
             let svd = jacobi_svd(&mut w);
-            let mut p = DMatrix::zeros(0, 0);
-            pseudo_inverse(
-                &w,
-                &svd,
-                Regularization::Truncated { threshold: 1e-6 },
-                &mut p,
-            );
-            assert_relative_eq!(&a * &p * &a, a, epsilon = 1e-11);
-            assert_relative_eq!(&p * &a * &p, p, epsilon = 1e-11);
+            let p = assert_penrose(&a, &w, &svd);
             let reference = a.clone().pseudo_inverse(1e-9).unwrap();
             assert_relative_eq!(p, reference, epsilon = 1e-10);
             // Null-space projector: A P = 0, P² = P.
