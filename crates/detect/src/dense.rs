@@ -9,13 +9,14 @@
 //! folder and parity with transformers are unchanged, and the head's weights live only in the
 //! training checkpoint (`extras.safetensors`).
 //!
-//! Assignment, per image, on the stride-32 feature grid `h × w` (cell `(i, j)` centred at
-//! pixel `((j + ½)·32, (i + ½)·32)` of the resized, unpadded image): a cell is positive for
+//! Assignment, per image, on the backbone's feature grid `h × w` of stride `S` (32 for a
+//! 4-stage ResNet, 16 for 3 stages; cell `(i, j)` centred at pixel `((j + ½)·S, (i + ½)·S)` of
+//! the resized, unpadded image): a cell is positive for
 //! the smallest box that contains its centre or whose centre lies in the cell; other cells
 //! are background, cells whose centre lies in the padding are ignored.
 //!
 //! Head: `Linear(d, d) → ReLU → Linear(d, C + 1 + 4)` on the encoder output `[B, h·w, d]`.
-//! Boxes relative to the cell: `cx = (j + ½ + oₓ)·32 / W`, `cy = (i + ½ + o_y)·32 / H`,
+//! Boxes relative to the cell: `cx = (j + ½ + oₓ)·S / W`, `cy = (i + ½ + o_y)·S / H`,
 //! `w = σ(o_w)`, `h = σ(o_h)` (normalised by the image size `W × H`, as DETR's boxes); or,
 //! with `absolute`, `(cx, cy) = σ(oₓ, o_y)` as DETR's own head predicts them.
 //! Loss: DETR's, `λ_ce·CE + λ_L1·L1 + λ_giou·(1 − GIoU)`, cross-entropy weighted 1 for
@@ -25,9 +26,6 @@ use burn::module::Module;
 use burn::nn::{Linear, LinearConfig};
 use burn::tensor::activation::{log_softmax, relu, sigmoid};
 use burn::tensor::{Device, Int, Tensor, TensorData};
-
-/// The feature stride of DETR's ResNet backbone.
-const STRIDE: f32 = 32.0;
 
 /// The training-only dense head (see the module doc).
 #[derive(Module, Debug)]
@@ -63,29 +61,32 @@ pub struct Assignment {
 }
 
 /// Assign the boxes of one image (size `width × height` px, boxes normalised cxcywh) to the
-/// cells of an `h × w` grid (see the module doc).
+/// cells of an `h × w` grid of stride `stride` px (see the module doc).
 #[must_use]
 pub fn assign(
     grid: [usize; 2],
+    stride: usize,
     width: usize,
     height: usize,
     labels: &[usize],
     boxes: &[[f32; 4]],
 ) -> Assignment {
     let [gh, gw] = grid;
+    #[allow(clippy::cast_precision_loss)]
+    let st = stride as f32;
     let (fw, fh) = (width as f32, height as f32);
     let mut positives = Vec::new();
     let mut ignored = Vec::new();
     for i in 0..gh {
         for j in 0..gw {
-            let px = (j as f32 + 0.5) * STRIDE;
-            let py = (i as f32 + 0.5) * STRIDE;
+            let px = (j as f32 + 0.5) * st;
+            let py = (i as f32 + 0.5) * st;
             if px >= fw || py >= fh {
                 ignored.push(i * gw + j);
                 continue;
             }
-            let (x0, x1) = (j as f32 * STRIDE, (j as f32 + 1.0) * STRIDE);
-            let (y0, y1) = (i as f32 * STRIDE, (i as f32 + 1.0) * STRIDE);
+            let (x0, x1) = (j as f32 * st, (j as f32 + 1.0) * st);
+            let (y0, y1) = (i as f32 * st, (i as f32 + 1.0) * st);
             let mut best: Option<(f32, usize)> = None;
             for (k, b) in boxes.iter().enumerate() {
                 let (cx, cy) = (b[0] * fw, b[1] * fh);
@@ -135,11 +136,14 @@ pub struct DenseImage<'a> {
     pub boxes: &'a [[f32; 4]],
 }
 
-/// The dense loss of a batch: `memory` `[B, h·w, d]` on the grid `[h, w]`, and its images.
+/// The dense loss of a batch: `memory` `[B, h·w, d]` on the grid `[h, w]` of stride `stride`
+/// px, and its images.
+#[allow(clippy::too_many_arguments)]
 pub fn dense_loss(
     head: &DenseHead,
     memory: Tensor<3>,
     grid: [usize; 2],
+    stride: usize,
     images: &[DenseImage<'_>],
     weights: DenseWeights,
     device: &Device,
@@ -156,11 +160,11 @@ pub fn dense_loss(
     let mut tboxes = Vec::new();
     for (n, im) in images.iter().enumerate() {
         let (iw, ih) = im.size;
-        let a = assign(grid, iw, ih, im.labels, im.boxes);
+        let a = assign(grid, stride, iw, ih, im.labels, im.boxes);
         for &cell in &a.ignored {
             w[n * s + cell] = 0.0;
         }
-        let (sx, sy) = (STRIDE / iw as f32, STRIDE / ih as f32);
+        let (sx, sy) = (stride as f32 / iw as f32, stride as f32 / ih as f32);
         for &(cell, label, bx) in &a.positives {
             let k = n * s + cell;
             target[k] = label as i64;
@@ -218,7 +222,7 @@ mod tests {
         let big = [0.5, 0.5, 1.0, 1.0];
         // 16 × 16 px box centred at (40, 40): inside cell (1, 1) only.
         let small = [0.5, 40.0 / 64.0, 0.2, 0.25];
-        let a = assign([3, 3], 80, 64, &[0, 1], &[big, small]);
+        let a = assign([3, 3], 32, 80, 64, &[0, 1], &[big, small]);
         assert_eq!(a.ignored, vec![2, 5, 6, 7, 8]);
         // cell (1,1): centre (48, 48) is outside the small box (32..48 edge), but the small
         // box's centre (40, 40) lies in the cell, and it is the smaller one.
@@ -249,7 +253,7 @@ mod tests {
                 giou: 2.0,
                 absolute,
             };
-            let l = dense_loss(&head, memory.clone(), [2, 3], &[im], w, &dev);
+            let l = dense_loss(&head, memory.clone(), [2, 3], 32, &[im], w, &dev);
             let v: f32 = l.clone().into_scalar();
             assert!(v.is_finite() && v > 0.0, "{v}");
             let g = l.backward();
@@ -260,7 +264,7 @@ mod tests {
 
     #[test]
     fn no_boxes_means_all_background() {
-        let a = assign([2, 2], 64, 64, &[], &[]);
+        let a = assign([2, 2], 32, 64, 64, &[], &[]);
         assert!(a.positives.is_empty() && a.ignored.is_empty());
     }
 }

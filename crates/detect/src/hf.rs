@@ -614,13 +614,20 @@ pub fn parse_config(v: &Value, path: &Path) -> Result<DetrConfig> {
                     expected: "\"relu\"".into(),
                 });
             }
+            // DETR reads the last stage only; HF names stages `stage1…stageN` after `depths`,
+            // so a 3-stage ResNet (stride 16) is `out_features: ["stage3"]`.
+            let stages = b
+                .get("depths")
+                .and_then(Value::as_array)
+                .map_or(4, Vec::len);
+            let last = format!("stage{stages}");
             if let Some(of) = b.get("out_features").and_then(Value::as_array)
-                && of.last().and_then(Value::as_str) != Some("stage4")
+                && of.last().and_then(Value::as_str) != Some(last.as_str())
             {
                 return Err(Error::Invalid {
                     what: "backbone_config.out_features".into(),
                     value: format!("{of:?}"),
-                    expected: "ending with \"stage4\"".into(),
+                    expected: format!("ending with \"{last}\" (the last of {stages} stages)"),
                 });
             }
             let block = match b
@@ -743,9 +750,11 @@ pub fn config_json(cfg: &DetrConfig) -> Value {
             "downsample_in_bottleneck": b.downsample_in_bottleneck,
             "hidden_act": "relu",
             "num_channels": 3,
-            "out_features": ["stage4"],
-            "out_indices": [4],
-            "stage_names": ["stem", "stage1", "stage2", "stage3", "stage4"],
+            "out_features": [format!("stage{}", b.depths.len())],
+            "out_indices": [b.depths.len()],
+            "stage_names": std::iter::once("stem".to_string())
+                .chain((1..=b.depths.len()).map(|s| format!("stage{s}")))
+                .collect::<Vec<_>>(),
         }),
         BackboneLayout::Timm => {
             let depth = match (b.block, b.depths.as_slice()) {
@@ -862,4 +871,53 @@ pub fn save_folder(
     let ppath = dir.join("preprocessor_config.json");
     let text = serde_json::to_string_pretty(&processor.to_json()).unwrap_or_default();
     write_atomic(&ppath, text.as_bytes())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::train::{ModelSpec, TrainConfig};
+
+    fn three_stage() -> DetrConfig {
+        let cfg = TrainConfig {
+            model: ModelSpec {
+                hidden_sizes: vec![8, 16, 32],
+                depths: vec![1, 1, 2],
+                ..ModelSpec::default()
+            },
+            ..TrainConfig::default()
+        };
+        cfg.detr_config_for(&["a".into(), "b".into()])
+    }
+
+    #[test]
+    fn a_three_stage_backbone_round_trips_as_transformers_names_it() {
+        let cfg = three_stage();
+        cfg.validate().unwrap();
+        let v = config_json(&cfg);
+        let b = &v["backbone_config"];
+        assert_eq!(b["out_features"], json!(["stage3"]));
+        assert_eq!(b["out_indices"], json!([3]));
+        assert_eq!(
+            b["stage_names"],
+            json!(["stem", "stage1", "stage2", "stage3"])
+        );
+        assert_eq!(parse_config(&v, Path::new("config.json")).unwrap(), cfg);
+        // stride 16 on the device too: 4 (stem + pool) · 2 · 2
+        let model = cfg.init(&Device::default()).unwrap();
+        assert_eq!(model.backbone.stride(), 16);
+    }
+
+    #[test]
+    fn an_out_feature_other_than_the_last_stage_is_refused() {
+        let mut v = config_json(&three_stage());
+        v["backbone_config"]["out_features"] = json!(["stage4"]);
+        let e = parse_config(&v, Path::new("config.json"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("backbone_config.out_features") && e.contains("stage3"),
+            "{e}"
+        );
+    }
 }

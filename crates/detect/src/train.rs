@@ -660,7 +660,8 @@ fn batch_loss(
             giou: cfg.loss_giou as f32,
             absolute: cfg.dense_absolute,
         };
-        let d = dense_loss(head, enc.memory, enc.grid, &images, w, device);
+        let stride = model.backbone.stride();
+        let d = dense_loss(head, enc.memory, enc.grid, stride, &images, w, device);
         total = total + d.mul_scalar(cfg.dense_aux as f32);
     }
     Ok(LossParts {

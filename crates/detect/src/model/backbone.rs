@@ -7,7 +7,9 @@
 //! Basic block: `relu(FBN(conv3×3(relu(FBN(conv3×3_stride(x))))) + shortcut(x))`; bottleneck:
 //! 1×1 (to `out/4`) → 3×3 (stride here unless `downsample_in_bottleneck`) → 1×1 (to `out`).
 //! The shortcut is `FBN(conv1×1_stride(x))` when the stride or channel count changes, else `x`.
-//! Output: the last stage's map, `[batch, hidden_sizes[3], ⌈H/32⌉, ⌈W/32⌉]` (roughly).
+//! Output: the last stage's map, `[batch, hidden_sizes[3], ⌈H/32⌉, ⌈W/32⌉]` (roughly). Fewer
+//! stages are allowed in transformers' layout (`out_features: ["stage3"]`): three stages give
+//! a stride-16 map, four times the tokens, for small objects.
 //!
 //! Frozen batch-norm (DETR's `FrozenBatchNorm2d`): `y = (x − mean)·w·rsqrt(var + 1e-5) + b`,
 //! computed as `x·scale + (b − mean·scale)`. Mean and variance are never trained; `w` and `b`
@@ -334,11 +336,25 @@ impl Block {
 pub struct ResNet {
     /// 7×7 stride-2 stem (followed by ReLU and max-pool).
     pub stem: ConvBn,
-    /// Four stages of blocks.
+    /// The stages of blocks (four in the standard ResNets).
     pub stages: Vec<Vec<Block>>,
 }
 
 impl ResNet {
+    /// The output map's stride in pixels: 4 from the stem and its max-pool, times every
+    /// block's convolution strides (32 for the standard 4-stage ResNets, 16 for 3 stages).
+    #[must_use]
+    pub fn stride(&self) -> usize {
+        let blocks: usize = self
+            .stages
+            .iter()
+            .flatten()
+            .flat_map(|b| &b.layers)
+            .map(|l| l.conv.stride[0])
+            .product();
+        4 * blocks
+    }
+
     /// Train every batch-norm with batch statistics (`true`) or keep them frozen.
     #[must_use]
     pub fn with_batch_statistics(mut self, on: bool) -> Self {

@@ -115,11 +115,15 @@ impl DetrConfig {
             })
         };
         let b = &self.backbone;
-        if b.hidden_sizes.len() != 4 || b.depths.len() != 4 {
+        let stages_ok = match b.layout {
+            BackboneLayout::Timm => b.depths.len() == 4,
+            BackboneLayout::Hf => (1..=4).contains(&b.depths.len()),
+        };
+        if !stages_ok || b.hidden_sizes.len() != b.depths.len() {
             return bad(
                 "backbone.hidden_sizes/depths",
                 format!("{:?}/{:?}", b.hidden_sizes, b.depths),
-                "four stages",
+                "four stages (timm), or one to four of equal length (transformers' ResNet)",
             );
         }
         if b.depths.contains(&0) || b.hidden_sizes.contains(&0) || b.embedding_size == 0 {
