@@ -13,7 +13,8 @@
 //!   extrapolated) and projected into the current camera pose `w_m_c(q)`: latency
 //!   compensation; the predicted velocity `v̂` gives the feed-forward `∂e/∂t = L_v (−ᶜR_w v̂)`;
 //! - the IBVS law `q̇ = −λ J⁺ e − J⁺ ∂e/∂t`, `J = L̂ c_J(q)` (`vservo_servo::arm::ArmController`,
-//!   with its singularity and joint-limit stages).
+//!   with its singularity and joint-limit stages), `L̂` as `control.law.interaction` in the servo
+//!   phase and `control.track_interaction` (default `L(s*)`) while tracking.
 //!
 //! Boxes are `[u0, v0, u1, v1]` in continuous pixel coordinates (pixel `(i, j)` spans
 //! `[i, i+1) × [j, j+1)`), depths in metres along the optical axis, poses `a_m_b`, the world
@@ -31,6 +32,7 @@ use vservo_robot::{Chain, Frame};
 use vservo_servo::arm::{ArmConfig, ArmController};
 use vservo_servo::features::{BoundingBox, Feature, PointFeature};
 use vservo_servo::task::{LawInput, Task, Workspace};
+use vservo_servo::{InteractionKind, LawConfig};
 use vservo_vision::{Camera, Intrinsics};
 
 /// The desired view of the target: `s*`.
@@ -216,6 +218,12 @@ pub struct BoxServo {
     still_within: f64,
     task: Task,
     ws: Workspace,
+    desired_bb: BoundingBox,
+    interaction: InteractionKind,
+    track_interaction: InteractionKind,
+    /// The track phase's task (`control.track_interaction`) and its workspace.
+    track_task: Task,
+    track_ws: Workspace,
     controller: ArmController,
     predictor: Option<Box<dyn Predictor>>,
     compensates: bool,
@@ -245,6 +253,14 @@ impl BoxServo {
         };
         let task = Task::new(vec![desired_feature], control.law)?;
         let ws = task.workspace();
+        let track_task = Task::new(
+            vec![desired_feature],
+            LawConfig {
+                interaction: control.track_interaction,
+                ..control.law
+            },
+        )?;
+        let track_ws = track_task.workspace();
         let controller = ArmController::new(
             chain.clone(),
             ArmConfig {
@@ -261,8 +277,13 @@ impl BoxServo {
             features: control.features,
             feed_forward: control.feed_forward,
             still_within: control.still_within,
+            desired_bb,
+            interaction: control.law.interaction,
+            track_interaction: control.track_interaction,
             task,
             ws,
+            track_task,
+            track_ws,
             controller,
             predictor: None,
             compensates: false,
@@ -286,6 +307,18 @@ impl BoxServo {
         self.compensates = true;
         self.units = units;
         self
+    }
+
+    /// The interaction matrix of the box features at `bb`.
+    fn interaction_of(&self, bb: &BoundingBox) -> nalgebra::DMatrix<f64> {
+        match self.features {
+            BoxFeatures::Corners => {
+                nalgebra::DMatrix::from_column_slice(8, 6, bb.corners_interaction().as_slice())
+            }
+            BoxFeatures::Compact => {
+                nalgebra::DMatrix::from_column_slice(4, 6, bb.compact_interaction().as_slice())
+            }
+        }
     }
 
     /// The desired view.
@@ -445,17 +478,19 @@ impl BoxServo {
         let de_dt: Option<Vec<f64>> = match (self.feed_forward, velocity) {
             (true, Some(v)) => {
                 let c_v = w_m_c_now.rotation.inverse() * Vec3::from(v);
-                let l: nalgebra::DMatrix<f64> = match self.features {
-                    BoxFeatures::Corners => nalgebra::DMatrix::from_column_slice(
-                        8,
-                        6,
-                        bb.corners_interaction().as_slice(),
-                    ),
-                    BoxFeatures::Compact => nalgebra::DMatrix::from_column_slice(
-                        4,
-                        6,
-                        bb.compact_interaction().as_slice(),
-                    ),
+                // the law's own L̂, so that J⁺ turns the feed-forward into the camera's
+                // translation −ᶜv exactly when L̂ has full rank
+                let kind = if track {
+                    self.track_interaction
+                } else {
+                    self.interaction
+                };
+                let l = match kind {
+                    InteractionKind::Current => self.interaction_of(&bb),
+                    InteractionKind::Desired => self.interaction_of(&self.desired_bb),
+                    InteractionKind::Mean => {
+                        (self.interaction_of(&bb) + self.interaction_of(&self.desired_bb)) * 0.5
+                    }
                 };
                 let lv = l.columns(0, 3);
                 Some((lv * (-c_v)).iter().copied().collect())
@@ -463,9 +498,14 @@ impl BoxServo {
             _ => None,
         };
         let tl = Instant::now();
+        let (task, ws) = if track {
+            (&self.track_task, &mut self.track_ws)
+        } else {
+            (&self.task, &mut self.ws)
+        };
         let cmd = self.controller.command(
             q,
-            &self.task,
+            task,
             std::slice::from_ref(&feature),
             &LawInput {
                 t: t - self.servo_start,
@@ -473,7 +513,7 @@ impl BoxServo {
                 de_dt: de_dt.as_deref(),
                 c_j: None,
             },
-            &mut self.ws,
+            ws,
         );
         times.law.add(tl.elapsed());
         match cmd {
@@ -488,7 +528,7 @@ impl BoxServo {
                     rank: c.law.rank,
                     singular_values: c.law.singular_values.into(),
                 });
-                out.feature_error = self.ws.error().to_vec();
+                out.feature_error = ws.error().to_vec();
                 out.singularity_scaled = c.singularity_scale < 1.0;
                 out.limit_scaled = c.position_scale < 1.0 || c.velocity_scale < 1.0;
             }

@@ -16,7 +16,10 @@
 //!    - *servo*: eye-in-hand IBVS on the box, `q̇ = −λ J⁺ e − J⁺ ∂e/∂t`, `J = L̂ c_J`
 //!      (`vservo_servo::arm`, with its singularity and joint-limit stages), until the RMS corner
 //!      error stays below `converged_px` for `converged_frames` control steps;
-//!    - *track*: the same law while the target moves (its motion clock starts here).
+//!    - *track*: the same law while the target moves (its motion clock starts at the first
+//!      convergence and never restarts: a target lost in the track phase and found again by
+//!      the side camera is tracked again as soon as the approach ends, without a second
+//!      servo phase). The report's tracking phase runs from the first convergence to the end.
 //!
 //!    With a predictor (anything but `none`), the latest measurement is moved to the present
 //!    (in the servo phase with zero target motion, as `hold`; the predictor itself runs in the
@@ -660,17 +663,24 @@ pub fn run_observed(
                         cmd = v;
                         if done && q_dot.amax() < 0.05 {
                             cmd = JointVec::zeros();
-                            let next = if st.phase == Phase::Retract {
-                                Phase::Acquire
-                            } else {
-                                Phase::Servo
+                            // Once the target moves (the first convergence started its
+                            // clock), a re-acquired target is tracked at once: the clock runs
+                            // on, and waiting for a sub-pixel convergence on a moving target
+                            // would leave the predictor out.
+                            let next = match (st.phase, st.track_start) {
+                                (Phase::Retract, _) => Phase::Acquire,
+                                (_, None) => Phase::Servo,
+                                (_, Some(_)) => Phase::Track,
                             };
                             st.phase = next;
                             st.goal = None;
-                            if next == Phase::Servo {
+                            if next != Phase::Acquire {
                                 st.below = 0;
                                 pending.clear();
                                 servo.start_servo(t);
+                            }
+                            if next == Phase::Track {
+                                servo.start_track();
                             }
                             events.push(Event::new(t, "phase", next.name()));
                         }
@@ -810,7 +820,8 @@ pub fn run_observed(
                             }
                             if st.below >= sc.phases.converged_frames {
                                 st.phase = Phase::Track;
-                                st.track_start = Some(t);
+                                // the first convergence starts the target's motion clock
+                                st.track_start.get_or_insert(t);
                                 events.push(Event::new(t, "phase", "track"));
                                 servo.start_track();
                             } else if t - servo.servo_start() > sc.phases.servo_timeout

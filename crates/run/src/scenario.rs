@@ -191,6 +191,13 @@ pub struct ControlConfig {
     /// The law (its period is `clocks.control_period`). Default: mean interaction, ViSP's adaptive
     /// gain (λ(0) = 4, λ(∞) = 1.5, slope 30).
     pub law: LawConfig,
+    /// The interaction matrix of the track phase (the law is otherwise `law`). Default
+    /// [`InteractionKind::Desired`]: once converged the camera stays near the desired view, where
+    /// `L(s*)` is the model, and it is constant: with `L(s)` or the mean, the measured box's
+    /// errors (a 3-D object's box is not four rigid points) enter the weakly observed pairs
+    /// `(v_x, ω_y)`, `(v_y, ω_x)` through `L̂⁺` and the camera swings off a moving target
+    /// (moving preset, latency 2, 10 seeds: see the README's closed-loop section).
+    pub track_interaction: InteractionKind,
     /// The controller's singularity and joint-limit stages (`dt` is overridden by the control
     /// period).
     pub arm: ArmConfig,
@@ -213,6 +220,7 @@ impl Default for ControlConfig {
                 gain: Gain::adaptive(4.0, 1.5, 30.0),
                 ..LawConfig::default()
             },
+            track_interaction: InteractionKind::Desired,
             arm: ArmConfig::default(),
             feed_forward: true,
             still_within: 0.001,

@@ -252,6 +252,72 @@ fn a_target_that_leaves_the_view_is_recorded_as_lost_and_the_run_finishes() {
 }
 
 #[test]
+fn a_target_lost_while_tracked_is_found_again_and_its_motion_does_not_restart() {
+    let d = tmp("hop");
+    let f = d.join("hop.toml");
+    // Once tracked, the bottle hops 0.6 m sideways at 4 m/s and stays there: the hand camera
+    // loses it, the side camera finds it again.
+    std::fs::write(
+        &f,
+        "name = \"hop\"\nseconds = 16\n[target.motion]\nkind = \"waypoints\"\npoints = [[1.2, 0.6, 0.75]]\nspeed = 4.0\n",
+    )
+    .unwrap();
+    let out = d.join("run");
+    let r = report(&vservo(&[
+        "run",
+        "--scenario",
+        f.to_str().unwrap(),
+        "--no-animation",
+        "--out",
+        out.to_str().unwrap(),
+        "--json",
+    ]));
+    let events = r["events"].as_array().unwrap();
+    let phases: Vec<(f64, &str)> = events
+        .iter()
+        .filter(|e| e["kind"] == "phase")
+        .map(|e| (e["t"].as_f64().unwrap(), e["detail"].as_str().unwrap()))
+        .collect();
+    let tracks: Vec<f64> = phases
+        .iter()
+        .filter(|p| p.1 == "track")
+        .map(|p| p.0)
+        .collect();
+    assert!(events.iter().any(|e| e["kind"] == "lost"), "{r}");
+    assert_eq!(tracks.len(), 2, "tracked, lost, tracked again: {phases:?}");
+    assert_eq!(
+        phases.iter().filter(|p| p.1 == "servo").count(),
+        1,
+        "no second servo phase on a moving target: {phases:?}"
+    );
+    // the tracking phase (and the target's clock) start at the first convergence
+    assert_eq!(r["time_to_converge_s"].as_f64().unwrap(), tracks[0]);
+    // the target only ever moves forward along its path: no jump back to its start
+    let trace: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("trace.json")).unwrap()).unwrap();
+    let ys: Vec<f64> = trace["frames"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|f| f["true_target"][1].as_f64().unwrap())
+        .collect();
+    assert!(
+        ys.windows(2).all(|w| w[1] >= w[0] - 1e-9),
+        "target y went back"
+    );
+    assert!(
+        ys[ys.len() - 1] - ys[0] > 0.5,
+        "{} → {}",
+        ys[0],
+        ys[ys.len() - 1]
+    );
+    assert!(
+        r["final_error_px"].as_f64().unwrap() < 1.0,
+        "tracked again: {r}"
+    );
+}
+
+#[test]
 fn record_writes_a_ros2_bag_and_the_same_seed_gives_the_same_bytes() {
     let d = tmp("record");
     let bag = |name: &str| {
