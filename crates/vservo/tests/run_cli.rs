@@ -19,6 +19,25 @@ fn tmp(name: &str) -> PathBuf {
     d
 }
 
+/// Runs the scenario `toml` (written as `NAME.toml`) without animation; its JSON report and
+/// its run folder.
+fn run_scenario(name: &str, toml: &str) -> (serde_json::Value, PathBuf) {
+    let d = tmp(name);
+    let f = d.join(format!("{name}.toml"));
+    std::fs::write(&f, toml).unwrap();
+    let out = d.join("run");
+    let r = report(&vservo(&[
+        "run",
+        "--scenario",
+        f.to_str().unwrap(),
+        "--no-animation",
+        "--out",
+        out.to_str().unwrap(),
+        "--json",
+    ]));
+    (r, out)
+}
+
 fn report(o: &Output) -> serde_json::Value {
     assert!(
         o.status.success(),
@@ -218,24 +237,11 @@ fn a_detector_that_does_not_fit_is_a_clear_error() {
 
 #[test]
 fn a_target_that_leaves_the_view_is_recorded_as_lost_and_the_run_finishes() {
-    let d = tmp("lost");
-    let f = d.join("leave.toml");
     // Once tracked, the bottle flies off sideways at 3 m/s: no arm can follow.
-    std::fs::write(
-        &f,
+    let (r, out) = run_scenario(
+        "leave",
         "name = \"leave\"\nseconds = 11\n[target.motion]\nkind = \"waypoints\"\npoints = [[1.2, 3.5, 0.75]]\nspeed = 3.0\n",
-    )
-    .unwrap();
-    let out = d.join("run");
-    let r = report(&vservo(&[
-        "run",
-        "--scenario",
-        f.to_str().unwrap(),
-        "--no-animation",
-        "--out",
-        out.to_str().unwrap(),
-        "--json",
-    ]));
+    );
     assert_eq!(
         r["converged"], true,
         "it converged before the target left: {r}"
@@ -253,25 +259,12 @@ fn a_target_that_leaves_the_view_is_recorded_as_lost_and_the_run_finishes() {
 
 #[test]
 fn a_target_lost_while_tracked_is_found_again_and_its_motion_does_not_restart() {
-    let d = tmp("hop");
-    let f = d.join("hop.toml");
     // Once tracked, the bottle hops 0.6 m sideways at 4 m/s and stays there: the hand camera
     // loses it, the side camera finds it again.
-    std::fs::write(
-        &f,
+    let (r, out) = run_scenario(
+        "hop",
         "name = \"hop\"\nseconds = 16\n[target.motion]\nkind = \"waypoints\"\npoints = [[1.2, 0.6, 0.75]]\nspeed = 4.0\n",
-    )
-    .unwrap();
-    let out = d.join("run");
-    let r = report(&vservo(&[
-        "run",
-        "--scenario",
-        f.to_str().unwrap(),
-        "--no-animation",
-        "--out",
-        out.to_str().unwrap(),
-        "--json",
-    ]));
+    );
     let events = r["events"].as_array().unwrap();
     let phases: Vec<(f64, &str)> = events
         .iter()
