@@ -544,6 +544,48 @@ mod tests {
     use super::*;
 
     #[test]
+    fn the_track_phase_uses_its_own_interaction_matrix() {
+        // mean in the servo phase, L(s*) while tracking (the defaults)
+        let control = ControlConfig::default();
+        assert_eq!(control.track_interaction, InteractionKind::Desired);
+        let chain = Chain::er20_1780(0.1).unwrap();
+        let q = JointVec::from([0.0, -0.6, 0.5, 0.0, -1.2, 0.0]);
+        let desired = DesiredView {
+            box_px: [280.0, 190.0, 360.0, 290.0],
+            z: 0.6,
+            q: q.into(),
+        };
+        let intr = Intrinsics::default();
+        let mut bs = BoxServo::new(chain.clone(), intr, desired, &control, 0.04).unwrap();
+        let w_m_c = chain.fk_frame(&q, Frame::Camera);
+        let mut times = StageTimes::default();
+        let mut sv = |bs: &mut BoxServo, box_px: [f64; 4], z: f64, track: bool| {
+            bs.push(Measurement {
+                t: 1.0,
+                box_px,
+                z,
+                w_m_c,
+                p: [0.0; 3],
+                truncated: false,
+            });
+            let step = bs.step(1.0, &q, track, &mut times).unwrap().unwrap();
+            step.law.unwrap().singular_values
+        };
+        let (a, b) = ([250.0, 170.0, 350.0, 290.0], [300.0, 220.0, 390.0, 330.0]);
+        // J = L(s*) c_J(q): the same at one q whatever the box
+        let (ta, tb) = (sv(&mut bs, a, 0.5, true), sv(&mut bs, b, 0.8, true));
+        for (x, y) in ta.iter().zip(&tb) {
+            assert!(
+                (x - y).abs() <= 1e-12 * x.abs().max(1.0),
+                "{ta:?} vs {tb:?}"
+            );
+        }
+        // the servo phase's mean interaction follows the box
+        let (sa, sb) = (sv(&mut bs, a, 0.5, false), sv(&mut bs, b, 0.8, false));
+        assert!((sa[0] - sb[0]).abs() > 1e-3 * sa[0], "{sa:?} vs {sb:?}");
+    }
+
+    #[test]
     fn corner_rms_of_a_shifted_box() {
         let a = box_corners(&[10.0, 10.0, 20.0, 30.0]);
         let b = box_corners(&[13.0, 14.0, 23.0, 34.0]);
