@@ -8,9 +8,11 @@
 //! - without a predictor the box is used as measured, `s = s(box, Z)`;
 //! - with one, the box's corners, back-projected at `Z` in the capture pose `w_m_c`, are moved by
 //!   the predicted target motion `p̂(t) − p̂(t_capture)` (zero while `track` is false, i.e. in the
-//!   servo phase, for `hold`, and while the measured positions over the predictor's window stay
+//!   servo phase, for `hold`, while the measured positions over the predictor's window stay
 //!   within `control.still_within` of the latest: a still target's measurement noise is not
-//!   extrapolated) and projected into the current camera pose `w_m_c(q)`: latency
+//!   extrapolated, and while the newest position in the history is older than that window
+//!   before the latest measurement, the boxes since being cut by the image border: a stale
+//!   velocity is not extrapolated either) and projected into the current camera pose `w_m_c(q)`: latency
 //!   compensation; the predicted velocity `v̂` gives the feed-forward `∂e/∂t = L_v (−ᶜR_w v̂)`;
 //! - the IBVS law `q̇ = −λ J⁺ e − J⁺ ∂e/∂t`, `J = L̂ c_J(q)` (`vservo_servo::arm::ArmController`,
 //!   with its singularity and joint-limit stages), `L̂` as `control.law.interaction` in the servo
@@ -166,6 +168,14 @@ pub fn still(history: &[(f64, [f64; 3])], span: f64, radius: f64) -> bool {
                 let d: f64 = (0..3).map(|i| (p[i] - p1[i]).powi(2)).sum();
                 d.sqrt() <= radius
             })
+}
+
+/// The history's newest position is more than `span` (s) older than the latest measurement
+/// (taken at `t`): the boxes since were kept out (truncated by the image border), so a motion
+/// estimate would extrapolate a velocity the target may have long lost. Empty is stale.
+#[must_use]
+pub fn stale(history: &[(f64, [f64; 3])], t: f64, span: f64) -> bool {
+    history.last().is_none_or(|&(th, _)| t - th > span + 1e-9)
 }
 
 /// What one control step of a [`BoxServo`] decided.
@@ -399,11 +409,9 @@ impl BoxServo {
         if self.compensates
             && track
             && let Some(p) = self.predictor.as_mut()
-            && !still(
-                &self.history,
-                (p.window() - 1) as f64 * p.period() * self.units.time_scale,
-                self.still_within,
-            )
+            && let span = (p.window() - 1) as f64 * p.period() * self.units.time_scale
+            && !still(&self.history, span, self.still_within)
+            && !stale(&self.history, m.t, span)
         {
             match MotionEstimate::from_history(p.as_mut(), &self.history, self.units) {
                 Ok(Some(est)) => {
@@ -607,6 +615,24 @@ mod tests {
         assert!(still(&old, 0.5, 0.005));
         assert!(!still(&old, 0.5, 0.0), "radius 0 turns the gate off");
         assert!(!still(&[], 0.5, 0.005));
+    }
+
+    #[test]
+    fn a_history_older_than_the_span_is_stale() {
+        let h: Vec<(f64, [f64; 3])> = (0..10).map(|k| (f64::from(k) * 0.05, [0.0; 3])).collect();
+        assert!(
+            !stale(&h, 0.45, 0.45),
+            "the newest sample is the measurement's"
+        );
+        assert!(
+            !stale(&h, 0.9, 0.45),
+            "0.45 s after the newest sample: not yet"
+        );
+        assert!(
+            stale(&h, 0.95, 0.45),
+            "truncated boxes for longer than the span"
+        );
+        assert!(stale(&[], 0.0, 0.45));
     }
 
     #[test]
