@@ -72,7 +72,6 @@ pub fn assign(
     boxes: &[[f32; 4]],
 ) -> Assignment {
     let [gh, gw] = grid;
-    #[allow(clippy::cast_precision_loss)]
     let st = stride as f32;
     let (fw, fh) = (width as f32, height as f32);
     let mut positives = Vec::new();

@@ -228,9 +228,6 @@ pub struct BoxServo {
     still_within: f64,
     task: Task,
     ws: Workspace,
-    desired_bb: BoundingBox,
-    interaction: InteractionKind,
-    track_interaction: InteractionKind,
     /// The track phase's task (`control.track_interaction`) and its workspace.
     track_task: Task,
     track_ws: Workspace,
@@ -287,9 +284,6 @@ impl BoxServo {
             features: control.features,
             feed_forward: control.feed_forward,
             still_within: control.still_within,
-            desired_bb,
-            interaction: control.law.interaction,
-            track_interaction: control.track_interaction,
             task,
             ws,
             track_task,
@@ -317,18 +311,6 @@ impl BoxServo {
         self.compensates = true;
         self.units = units;
         self
-    }
-
-    /// The interaction matrix of the box features at `bb`.
-    fn interaction_of(&self, bb: &BoundingBox) -> nalgebra::DMatrix<f64> {
-        match self.features {
-            BoxFeatures::Corners => {
-                nalgebra::DMatrix::from_column_slice(8, 6, bb.corners_interaction().as_slice())
-            }
-            BoxFeatures::Compact => {
-                nalgebra::DMatrix::from_column_slice(4, 6, bb.compact_interaction().as_slice())
-            }
-        }
     }
 
     /// The desired view.
@@ -488,17 +470,23 @@ impl BoxServo {
                 let c_v = w_m_c_now.rotation.inverse() * Vec3::from(v);
                 // the law's own L̂, so that J⁺ turns the feed-forward into the camera's
                 // translation −ᶜv exactly when L̂ has full rank
-                let kind = if track {
-                    self.track_interaction
-                } else {
-                    self.interaction
+                let task = if track { &self.track_task } else { &self.task };
+                let current = || match self.features {
+                    BoxFeatures::Corners => nalgebra::DMatrix::from_column_slice(
+                        8,
+                        6,
+                        bb.corners_interaction().as_slice(),
+                    ),
+                    BoxFeatures::Compact => nalgebra::DMatrix::from_column_slice(
+                        4,
+                        6,
+                        bb.compact_interaction().as_slice(),
+                    ),
                 };
-                let l = match kind {
-                    InteractionKind::Current => self.interaction_of(&bb),
-                    InteractionKind::Desired => self.interaction_of(&self.desired_bb),
-                    InteractionKind::Mean => {
-                        (self.interaction_of(&bb) + self.interaction_of(&self.desired_bb)) * 0.5
-                    }
+                let l = match task.config().interaction {
+                    InteractionKind::Current => current(),
+                    InteractionKind::Desired => task.desired_interaction().clone(),
+                    InteractionKind::Mean => (current() + task.desired_interaction()) * 0.5,
                 };
                 let lv = l.columns(0, 3);
                 Some((lv * (-c_v)).iter().copied().collect())
