@@ -18,11 +18,27 @@
 //!    space is empty, `I − J⁺J = 0`, and the secondary task does nothing**; it acts for tasks of
 //!    lower rank (e.g. one centred point, rank 2: a 4-dimensional null space) or when the task
 //!    loses rank.
-//! 4. **Singularity**: with `κ` the 2-norm condition number of `c_J` (mixed units, metres and
-//!    radians: thresholds are for this arm and camera mount), as MoveIt Servo does: if the
-//!    command moves towards the singularity (`κ(q + q̇ Δt) > κ(q)`), it is scaled by
-//!    `1 − (κ − κ_lo)/(κ_stop − κ_lo)` for `κ_lo < κ < κ_stop` and stopped beyond `κ_stop`;
-//!    commands moving away are not scaled.
+//! 4. **Singularity**: with `c_J = U Σ Vᵀ` and `κ = σ_max/σ_min` its 2-norm condition number
+//!    (mixed units, metres and radians: thresholds are for this arm and camera mount), one of
+//!    ([`SingularityHandling`]):
+//!    - **damped** (the default): with `ε = σ_max/κ_lo`, the command's component along each
+//!      right singular vector `v_i` with `σ_i < ε` is scaled by `(σ_i/ε)²`,
+//!      `q̇ ← q̇ − Σ_{σ_i<ε} (1 − σ_i²/ε²)(v_iᵀq̇) v_i`; the other components are untouched.
+//!      That is damped least squares (Nakamura & Hanafusa 1986, Wampler 1986),
+//!      `q̇ ← c_J^# c_J q̇` with `c_J^# = Σ σ_i/(σ_i² + λ_i²) v_i u_iᵀ`, with a damping per
+//!      direction `λ_i² = ε² − σ_i²` that is 0 at `σ_i = ε` and grows towards the singularity
+//!      (variable damping as in Maciejewski & Klein 1988, per direction as in Buss & Kim's
+//!      selectively damped least squares). The joint rate along `v_i` is then at most
+//!      `|u_iᵀ v_c| σ_i/ε²` instead of `|u_iᵀ v_c|/σ_i`: near the singularity the arm gives up
+//!      only the camera motion it can hardly make and keeps the rest, so it moves on through or
+//!      away from the singularity instead of halting there.
+//!    - **slowdown** (MoveIt Servo's): if the command moves towards the singularity
+//!      (`κ(q + q̇ Δt) > κ(q)`), it is scaled by `1 − (κ − κ_lo)/(κ_stop − κ_lo)` for
+//!      `κ_lo < κ < κ_stop` and stopped beyond `κ_stop`; commands moving away are not scaled.
+//!      Safe, but it can hold the arm at `κ_stop` for good: every command that would reduce the
+//!      feature error may point further into the singularity.
+//!
+//!    The reported factor is `‖q̇_after‖/‖q̇_before‖` in both cases.
 //! 5. **Joint velocity limits**: one factor `min_i(q̇_max,i / |q̇_i|)` for the whole vector
 //!    ([`crate::saturation`]): no joint is clipped on its own.
 //! 6. **Joint position limits**: each joint moving towards a limit at distance `d_i` may move at
@@ -86,18 +102,33 @@ impl JointLimitAvoidance {
     }
 }
 
+/// How stage 4 of [`ArmController::command`] treats commands near a singularity of `c_J`
+/// (module doc).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SingularityHandling {
+    /// Damped least squares on the directions with `σ_i < σ_max/κ_lo` only (the default).
+    #[default]
+    Damped,
+    /// The whole command scaled when it moves towards the singularity, stopped at `κ_stop`.
+    Slowdown,
+}
+
 /// Configuration of the eye-in-hand controller.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ArmConfig {
     /// Control period Δt (s), `> 0`. Default 0.04.
     pub dt: f64,
-    /// Condition number of `c_J` above which commands towards the singularity slow down.
+    /// Stage 4's behaviour near a singularity. Default [`SingularityHandling::Damped`].
+    pub singularity: SingularityHandling,
+    /// `κ_lo`: the condition number of `c_J` above which stage 4 acts (damped: directions with
+    /// `σ_i < σ_max/κ_lo` are damped; slowdown: commands towards the singularity slow down).
     /// Default 30 (the ER20 with the default camera mount has κ ≈ 5–10 in its usual workspace
     /// and κ ≈ 50 at q5 = 0.1 rad).
     pub condition_slowdown: f64,
-    /// Condition number at which commands towards the singularity stop, `> condition_slowdown`.
-    /// Default 60.
+    /// `κ_stop`: with [`SingularityHandling::Slowdown`], the condition number at which commands
+    /// towards the singularity stop, `> condition_slowdown`. Default 60.
     pub condition_stop: f64,
     /// The secondary task; `None` to disable. Default enabled.
     pub joint_limit_avoidance: Option<JointLimitAvoidance>,
@@ -107,6 +138,7 @@ impl Default for ArmConfig {
     fn default() -> Self {
         Self {
             dt: 0.04,
+            singularity: SingularityHandling::Damped,
             condition_slowdown: 30.0,
             condition_stop: 60.0,
             joint_limit_avoidance: Some(JointLimitAvoidance::default()),
@@ -219,9 +251,22 @@ impl ArmController {
         };
         let mut q_dot = law.v + secondary;
         // 4. Singularity.
-        let condition = condition_number(&c_j);
-        let singularity_scale = self.singularity_scale(q, &q_dot, condition);
-        q_dot *= singularity_scale;
+        let svd = c_j.svd(false, true);
+        let condition = condition_of(&svd.singular_values);
+        let before = q_dot.norm();
+        match self.config.singularity {
+            SingularityHandling::Damped => {
+                q_dot = damp_singular_directions(&svd, &q_dot, self.config.condition_slowdown);
+            }
+            SingularityHandling::Slowdown => {
+                q_dot *= self.slowdown_scale(q, &q_dot, condition);
+            }
+        }
+        let singularity_scale = if before > 0.0 {
+            (q_dot.norm() / before).min(1.0)
+        } else {
+            1.0
+        };
         // 5. Velocity limits.
         let v_max = Vector6::from_fn(|i, _| limits[i].max_velocity);
         let velocity_scale = saturation_scale(&q_dot, &v_max);
@@ -242,7 +287,7 @@ impl ArmController {
         })
     }
 
-    fn singularity_scale(&self, q: &JointVec, q_dot: &JointVec, condition: f64) -> f64 {
+    fn slowdown_scale(&self, q: &JointVec, q_dot: &JointVec, condition: f64) -> f64 {
         let (lo, stop) = (self.config.condition_slowdown, self.config.condition_stop);
         if condition <= lo {
             return 1.0;
@@ -261,6 +306,37 @@ impl ArmController {
             1.0 - (condition - lo) / (stop - lo)
         }
     }
+}
+
+/// `σ_max/σ_min`; `∞` when `σ_min` is 0 (as `vservo_robot::kinematics::condition_number`).
+fn condition_of(s: &Vector6<f64>) -> f64 {
+    let (mx, mn) = (s.max(), s.min());
+    if mn <= 0.0 { f64::INFINITY } else { mx / mn }
+}
+
+/// Stage 4, damped: `q̇ − Σ_{σ_i<ε} (1 − σ_i²/ε²)(v_iᵀq̇) v_i` with `ε = σ_max/κ_lo`, from the
+/// SVD of `c_J` with `Vᵀ` (module doc). A NaN singular value leaves the command to the later
+/// checks unchanged.
+#[must_use]
+pub fn damp_singular_directions(
+    svd: &nalgebra::SVD<f64, nalgebra::U6, nalgebra::U6>,
+    q_dot: &JointVec,
+    condition_slowdown: f64,
+) -> JointVec {
+    let s = &svd.singular_values;
+    let Some(v_t) = &svd.v_t else {
+        return *q_dot;
+    };
+    let eps = s.max() / condition_slowdown;
+    let mut out = *q_dot;
+    for i in 0..6 {
+        if s[i] < eps {
+            let v = v_t.row(i).transpose();
+            let keep = (s[i] / eps).powi(2);
+            out -= v * ((1.0 - keep) * v.dot(q_dot));
+        }
+    }
+    out
 }
 
 /// Stage 6: the factor that keeps every joint able to stop before its position limit.

@@ -1,11 +1,13 @@
-//! The arm controller's stages: null-space secondary task, singularity slow-down, whole-vector
+//! The arm controller's stages: null-space secondary task, singularity damping or slow-down, whole-vector
 //! limit scaling, and the integrator's acceleration limit.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::needless_range_loop)]
 
 use nalgebra::{DMatrix, Point3};
 use vservo_robot::math::JointVec;
 use vservo_robot::{Chain, Frame};
-use vservo_servo::arm::{ArmConfig, ArmController, JointIntegrator, position_scale};
+use vservo_servo::arm::{
+    ArmConfig, ArmController, JointIntegrator, SingularityHandling, position_scale,
+};
 use vservo_servo::features::square_points;
 use vservo_servo::{Feature, LawConfig, LawInput, PointFeature, Task};
 
@@ -15,8 +17,13 @@ fn er20() -> Chain {
 
 /// A point 1 m in front of the camera, slightly off-centre, seen at `q`.
 fn centring_features(chain: &Chain, q: &JointVec) -> (Task, Vec<Feature>) {
+    centring_features_at(chain, q, 0.1, -0.05)
+}
+
+/// A point at `(x, y, 1)` m in the camera frame at `q`, to be centred.
+fn centring_features_at(chain: &Chain, q: &JointVec, x: f64, y: f64) -> (Task, Vec<Feature>) {
     let w_m_c = chain.fk_frame(q, Frame::Camera);
-    let w_p = w_m_c * Point3::new(0.1, -0.05, 1.0);
+    let w_p = w_m_c * Point3::new(x, y, 1.0);
     let c_p = (w_m_c.inverse() * w_p).coords;
     let desired = vec![Feature::Point(
         PointFeature::try_new(0.0, 0.0, 1.0).unwrap(),
@@ -85,30 +92,104 @@ fn a_full_rank_task_leaves_no_null_space() {
 }
 
 #[test]
-fn commands_towards_a_singularity_slow_down_and_stop() {
+fn slowdown_scales_commands_towards_a_singularity_and_stops_them_at_kappa_stop() {
     let chain = er20();
-    let ctl = ArmController::new(chain.clone(), ArmConfig::default()).unwrap();
-    // Near the wrist singularity (q5 → 0), κ(c_J) is large.
-    for (q5, expect_stop) in [(0.07, false), (0.02, true)] {
+    let config = ArmConfig {
+        singularity: SingularityHandling::Slowdown,
+        ..ArmConfig::default()
+    };
+    let ctl = ArmController::new(chain.clone(), config).unwrap();
+    // Near the wrist singularity (q5 → 0), κ(c_J) is large: between κ_lo = 30 and κ_stop = 60
+    // at q5 = 0.1, above κ_stop at q5 = 0.02. Centring a point on one side moves the arm
+    // towards the singularity (scaled, or stopped), on the other side away from it (untouched).
+    let mut towards = [0; 2];
+    for (k, q5) in [0.1, 0.02].into_iter().enumerate() {
         let q = JointVec::new(0.0, -0.2, 0.3, 0.0, q5, 0.0);
         let kappa =
             vservo_robot::kinematics::condition_number(&chain.jacobian_local(&q, Frame::Camera));
-        assert!(kappa > 30.0, "κ = {kappa}");
-        let (task, current) = centring_features(&chain, &q);
-        let mut ws = task.workspace();
-        let cmd = ctl
-            .command(&q, &task, &current, &LawInput::default(), &mut ws)
-            .unwrap();
-        assert!(cmd.q_dot.iter().all(|x| x.is_finite()));
-        if cmd.singularity_scale < 1.0 {
-            if expect_stop {
-                assert_eq!(cmd.singularity_scale, 0.0);
+        for side in [1.0, -1.0] {
+            let (task, current) = centring_features_at(&chain, &q, 0.1 * side, -0.05 * side);
+            let mut ws = task.workspace();
+            let cmd = ctl
+                .command(&q, &task, &current, &LawInput::default(), &mut ws)
+                .unwrap();
+            assert!((cmd.condition - kappa).abs() < 1e-9 * kappa);
+            let raw = cmd.law.v + cmd.secondary;
+            let ahead = vservo_robot::kinematics::condition_number(
+                &chain.jacobian_local(&(q + raw * config.dt), Frame::Camera),
+            );
+            let want = if ahead <= kappa {
+                1.0
+            } else if q5 > 0.05 {
+                assert!(kappa > 30.0 && kappa < 60.0, "κ = {kappa}");
+                1.0 - (kappa - 30.0) / 30.0
+            } else {
+                assert!(kappa >= 60.0, "κ = {kappa}");
+                0.0
+            };
+            towards[k] += usize::from(ahead > kappa);
+            assert!((cmd.singularity_scale - want).abs() < 1e-12, "q5 = {q5}");
+            let applied = cmd.q_dot / (cmd.velocity_scale * cmd.position_scale);
+            if want == 0.0 {
                 assert_eq!(cmd.q_dot, JointVec::zeros());
             } else {
-                assert!(cmd.singularity_scale > 0.0);
+                assert!((applied - raw * want).norm() < 1e-12 * raw.norm());
             }
         }
     }
+    assert_eq!(
+        towards,
+        [1, 1],
+        "one side of each pose moves towards the singularity"
+    );
+}
+
+#[test]
+fn damping_shrinks_only_the_nearly_singular_directions() {
+    let chain = er20();
+    let ctl = ArmController::new(chain.clone(), ArmConfig::default()).unwrap();
+    // Well conditioned (κ < 30): the command is not touched.
+    let q = JointVec::new(0.1, -0.2, 0.3, 0.4, -1.0, 0.2);
+    let (task, current) = centring_features(&chain, &q);
+    let mut ws = task.workspace();
+    let cmd = ctl
+        .command(&q, &task, &current, &LawInput::default(), &mut ws)
+        .unwrap();
+    assert!(cmd.condition < 30.0);
+    assert_eq!(cmd.singularity_scale, 1.0);
+    let applied = cmd.q_dot / (cmd.velocity_scale * cmd.position_scale);
+    assert!((applied - (cmd.law.v + cmd.secondary)).norm() < 1e-15 * applied.norm());
+
+    // At q5 = 0.02 (κ > κ_stop) the slowdown stops the arm; damping keeps every component along
+    // a right singular vector v_i with σ_i ≥ ε = σ_max/30 and scales the others by (σ_i/ε)².
+    let q = JointVec::new(0.0, -0.2, 0.3, 0.0, 0.02, 0.0);
+    let (task, current) = centring_features(&chain, &q);
+    let mut ws = task.workspace();
+    let cmd = ctl
+        .command(&q, &task, &current, &LawInput::default(), &mut ws)
+        .unwrap();
+    assert!(cmd.condition > 60.0, "κ = {}", cmd.condition);
+    assert!(cmd.singularity_scale > 0.0 && cmd.singularity_scale < 1.0);
+    assert!(cmd.q_dot.norm() > 1e-3 && cmd.q_dot.iter().all(|x| x.is_finite()));
+    let raw = cmd.law.v + cmd.secondary;
+    let applied = cmd.q_dot / (cmd.velocity_scale * cmd.position_scale);
+    let svd = chain.jacobian_local(&q, Frame::Camera).svd(false, true);
+    let v_t = svd.v_t.unwrap();
+    let eps = svd.singular_values.max() / 30.0;
+    let mut damped = 0;
+    for i in 0..6 {
+        let v = v_t.row(i).transpose();
+        let s = svd.singular_values[i];
+        let keep = if s < eps { (s / eps).powi(2) } else { 1.0 };
+        damped += usize::from(s < eps);
+        assert!(
+            (v.dot(&applied) - keep * v.dot(&raw)).abs() < 1e-12 * raw.norm(),
+            "direction {i}: σ = {s}"
+        );
+    }
+    assert_eq!(damped, 1, "one direction is lost at the wrist singularity");
+    // The joint rate along the lost direction is bounded by |u·v_c| σ/ε² (it was |u·v_c|/σ).
+    assert!(applied.norm() < raw.norm());
 }
 
 #[test]
