@@ -106,12 +106,15 @@ pub enum Error {
 /// The servo crate's result type.
 pub type Result<T, E = Error> = std::result::Result<T, E>;
 
-/// Checks `value` is finite.
-pub(crate) fn check_finite(what: &'static str, index: usize, value: f64) -> Result<f64> {
-    if value.is_finite() {
-        Ok(value)
-    } else {
-        Err(Error::NonFinite { what, index, value })
+/// From the workspace's one finiteness check, `vservo_robot::math::check_finite` (1-based
+/// index), into this crate's variant (0-based, as the feature indices of [`Error::InvalidDepth`]).
+impl From<vservo_robot::math::NonFinite> for Error {
+    fn from(e: vservo_robot::math::NonFinite) -> Self {
+        Error::NonFinite {
+            what: e.what,
+            index: e.index.saturating_sub(1),
+            value: e.value,
+        }
     }
 }
 

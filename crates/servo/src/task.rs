@@ -24,12 +24,13 @@
 //! The law is a function of its inputs: [`Task::compute`] takes the current features and a
 //! [`LawInput`], writes scratch data into a [`Workspace`] and returns a [`LawOutput`].
 
-use crate::error::{Error, Result, check_finite};
+use crate::error::{Error, Result};
 use crate::features::Feature;
 use crate::gain::Gain;
 use crate::linalg::{Regularization, Svd6, jacobi_svd, jacobi_svd_warm, pseudo_inverse};
 use nalgebra::{DMatrix, DVector, Matrix6, Vector6};
 use serde::{Deserialize, Serialize};
+use vservo_robot::math::check_finite;
 use vservo_robot::math::{Jacobian, Twist};
 
 /// Which interaction matrix the law inverts (ViSP's `vpServoIteractionMatrixType`).
@@ -248,8 +249,8 @@ impl Task {
             f.write(s_star.as_mut_slice(), &mut l_star, row);
             row += f.dim();
         }
-        check_all_finite("desired feature", s_star.as_slice())?;
-        check_all_finite("desired interaction entry", l_star.as_slice())?;
+        check_finite("desired feature", s_star.as_slice())?;
+        check_finite("desired interaction entry", l_star.as_slice())?;
         let desired_inverse = (config.interaction == InteractionKind::Desired).then(|| {
             let mut j = l_star.clone();
             let svd = jacobi_svd(&mut j);
@@ -331,7 +332,7 @@ impl Task {
         // Stage 2: error.
         ws.e.copy_from(&ws.s);
         ws.e -= &self.s_star;
-        check_all_finite("feature error", ws.e.as_slice())?;
+        check_finite("feature error", ws.e.as_slice())?;
         // Stage 3: the interaction matrix to invert and the task Jacobian J = L̂ c_J.
         match self.config.interaction {
             InteractionKind::Current => {}
@@ -341,11 +342,11 @@ impl Task {
                 ws.l *= 0.5;
             }
         }
-        check_all_finite("interaction entry", ws.l.as_slice())?;
+        check_finite("interaction entry", ws.l.as_slice())?;
         match input.c_j {
             None => ws.j.copy_from(&ws.l),
             Some(c_j) => {
-                check_all_finite("robot Jacobian entry", c_j.as_slice())?;
+                check_finite("robot Jacobian entry", c_j.as_slice())?;
                 ws.l.mul_to(c_j, &mut ws.j);
             }
         }
@@ -383,13 +384,13 @@ impl Task {
                     found: de_dt.len(),
                 });
             }
-            check_all_finite("de/dt", de_dt)?;
+            check_finite("de/dt", de_dt)?;
             for i in 0..6 {
                 let ff: f64 = (0..dim).map(|j| ws.j_pinv[(i, j)] * de_dt[j]).sum();
                 v[i] -= ff;
             }
         }
-        check_all_finite("command", v.as_slice())?;
+        check_finite("command", v.as_slice())?;
         Ok(LawOutput {
             v,
             e1,
@@ -399,13 +400,6 @@ impl Task {
             singular_values: svd.singular_values,
         })
     }
-}
-
-fn check_all_finite(what: &'static str, values: &[f64]) -> Result<()> {
-    for (i, &v) in values.iter().enumerate() {
-        check_finite(what, i, v)?;
-    }
-    Ok(())
 }
 
 #[cfg(test)]

@@ -10,9 +10,10 @@
 //!
 //! `Z` is in metres and must be finite and `> 0`; `x`, `y` are dimensionless.
 
-use crate::error::{Error, Result, check_finite};
+use crate::error::{Error, Result};
 use nalgebra::{Matrix2x6, Vector2};
 use vservo_robot::math::Vec3;
+use vservo_robot::math::check_finite;
 
 /// An image point in normalized coordinates with its depth.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -25,8 +26,8 @@ pub struct PointFeature {
 impl PointFeature {
     /// A point from normalized coordinates `(x, y)` and depth `z` (m, finite, `> 0`).
     pub fn try_new(x: f64, y: f64, z: f64) -> Result<Self> {
-        check_finite("point x", 0, x)?;
-        check_finite("point y", 0, y)?;
+        check_finite("point x", &[x])?;
+        check_finite("point y", &[y])?;
         if !(z.is_finite() && z > 0.0) {
             return Err(Error::InvalidDepth { index: 0, z });
         }
@@ -36,8 +37,8 @@ impl PointFeature {
     /// The feature of a camera-frame point `c_p` (m): `x = X·(1/Z)`, `y = Y·(1/Z)`, as ViSP's
     /// `vpPoint::projection` computes it.
     pub fn from_camera_point(c_p: &Vec3) -> Result<Self> {
-        check_finite("point X", 0, c_p.x)?;
-        check_finite("point Y", 0, c_p.y)?;
+        check_finite("point X", &[c_p.x])?;
+        check_finite("point Y", &[c_p.y])?;
         if !(c_p.z.is_finite() && c_p.z > 0.0) {
             return Err(Error::InvalidDepth { index: 0, z: c_p.z });
         }
