@@ -258,6 +258,92 @@ pub fn run_arm_seeded(config: &ArmScenarioConfig, seed: u64) -> Result<ArmRun> {
     run_arm_in(config, &scene, &q0)
 }
 
+/// The statistics of a campaign of seeded runs ([`run_campaign`]); its `Display` is the
+/// one-line summary `vservo servo arm --runs N` prints.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct Campaign {
+    /// The first seed; runs use `first_seed, first_seed + 1, …`.
+    pub first_seed: u64,
+    /// Runs made.
+    pub runs: usize,
+    /// Runs that converged.
+    pub converged: usize,
+    /// Runs where every point stayed visible throughout.
+    pub always_visible: usize,
+    /// Runs where a joint limit scaled the command at least once.
+    pub limit_scaled_runs: usize,
+    /// Runs where the singularity stage scaled the command at least once.
+    pub singularity_scaled_runs: usize,
+    /// Mean iterations per run.
+    pub mean_iterations: f64,
+    /// Most iterations of a run.
+    pub max_iterations: usize,
+    /// Largest κ(c_J) met in any run.
+    pub max_condition: f64,
+    /// The seeds that did not converge.
+    pub failed_seeds: Vec<u64>,
+}
+
+/// Runs `runs` seeded starts `first_seed, first_seed + 1, …` ([`run_arm_seeded`]) and
+/// gathers their statistics. `runs = 0` is an error.
+pub fn run_campaign(config: &ArmScenarioConfig, first_seed: u64, runs: usize) -> Result<Campaign> {
+    if runs == 0 {
+        return Err(Error::InvalidParameter {
+            name: "runs",
+            value: 0.0,
+            reason: "must be at least 1",
+        });
+    }
+    let scene = config.scene()?;
+    let mut c = Campaign {
+        first_seed,
+        runs,
+        ..Campaign::default()
+    };
+    let mut total = 0usize;
+    for seed in first_seed..first_seed + runs as u64 {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let q0 = draw_feasible_start(config, &scene, &mut rng)?;
+        let r = run_arm_in(config, &scene, &q0)?;
+        if r.converged {
+            c.converged += 1;
+        } else {
+            c.failed_seeds.push(seed);
+        }
+        c.always_visible += usize::from(r.always_visible);
+        c.limit_scaled_runs += usize::from(r.limit_scaled_iterations > 0);
+        c.singularity_scaled_runs += usize::from(r.singularity_scaled_iterations > 0);
+        total += r.iterations;
+        c.max_iterations = c.max_iterations.max(r.iterations);
+        c.max_condition = c.max_condition.max(r.max_condition);
+    }
+    c.mean_iterations = total as f64 / runs as f64;
+    Ok(c)
+}
+
+impl std::fmt::Display for Campaign {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{} seeded starts ({}…{}): {} converged, {} with every point always visible; mean {:.1} iterations, worst {}; command scaled by joint limits in {} runs, by the singularity stage in {}; max κ(J) {:.2}",
+            self.runs,
+            self.first_seed,
+            self.first_seed + self.runs as u64 - 1,
+            self.converged,
+            self.always_visible,
+            self.mean_iterations,
+            self.max_iterations,
+            self.limit_scaled_runs,
+            self.singularity_scaled_runs,
+            self.max_condition,
+        )?;
+        if !self.failed_seeds.is_empty() {
+            write!(f, "; failed seeds {:?}", self.failed_seeds)?;
+        }
+        Ok(())
+    }
+}
+
 fn run_arm_in(config: &ArmScenarioConfig, scene: &ArmScene, q_start: &JointVec) -> Result<ArmRun> {
     let chain = &scene.chain;
     chain.check_configuration(q_start)?;

@@ -9,11 +9,13 @@ use std::path::{Path, PathBuf};
 use vservo_robot::math::JointVec;
 use vservo_run::StepRecord;
 use vservo_run::experiments::PoseSpec;
-use vservo_run::experiments::arm::{ArmRun, ArmScenarioConfig, run_arm, run_arm_seeded};
+use vservo_run::experiments::arm::{
+    ArmRun, ArmScenarioConfig, run_arm, run_arm_seeded, run_campaign,
+};
 use vservo_run::experiments::figures::write_step_figures;
 use vservo_run::experiments::four_points::{FourPointsConfig, FourPointsRun, run_four_points};
 use vservo_servo::gain::Gain;
-use vservo_servo::task::InteractionKind;
+use vservo_servo::task::{InteractionKind, LawConfig};
 
 /// Interaction matrix choice.
 #[derive(Copy, Clone, Debug, ValueEnum)]
@@ -51,10 +53,11 @@ pub struct LawArgs {
     /// Continuous start (Mansard): subtract λ L⁺e(0) e^(−μt), with this μ (1/s).
     #[arg(long, value_parser = positive, value_name = "MU")]
     continuous: Option<f64>,
-    /// Iterations to run (a cap when --until is given).
+    /// Iterations: how many to run (four-points, default 700) or the most to run (arm, which
+    /// stops at convergence: default 1500); with --until, the most to run (default 100000).
     #[arg(long)]
     iterations: Option<usize>,
-    /// Stop when ‖e‖₂ falls below EPS.
+    /// Converged once ‖e‖₂ < EPS, and stop there (both scenes; arm's default is 1e-5).
     #[arg(long, value_parser = positive, value_name = "EPS")]
     until: Option<f64>,
     /// Per iteration, one line of JSON; then a summary line.
@@ -65,7 +68,38 @@ pub struct LawArgs {
     plot: Option<PathBuf>,
 }
 
+/// The iteration budget of a scene, which `--iterations` and `--until` set.
+struct Budget<'a> {
+    iterations: &'a mut usize,
+    converged_below: &'a mut f64,
+    stop_when_converged: &'a mut bool,
+}
+
 impl LawArgs {
+    /// The one mapping of the law flags onto a scene's settings, the same for both scenes:
+    /// `--until EPS` sets the threshold and stops there, with `--iterations` (default 100,000)
+    /// as the cap; `--iterations` alone sets the scene's count or cap.
+    fn apply(&self, law: &mut LawConfig, budget: Budget<'_>) -> anyhow::Result<()> {
+        if let Some(i) = self.interaction {
+            law.interaction = i.into();
+        }
+        if let Some(g) = self.gain()? {
+            law.gain = g;
+        }
+        law.continuous_mu = self.continuous;
+        if let Some(eps) = self.until {
+            *budget.converged_below = eps;
+            *budget.stop_when_converged = true;
+            *budget.iterations = self.iterations.unwrap_or(100_000);
+        } else if let Some(n) = self.iterations {
+            *budget.iterations = n;
+        }
+        if *budget.iterations == 0 {
+            bail!("--iterations must be at least 1");
+        }
+        Ok(())
+    }
+
     fn gain(&self) -> anyhow::Result<Option<Gain>> {
         if let Some(a) = &self.adaptive {
             let v = floats(a, 3, "--adaptive")?;
@@ -139,29 +173,20 @@ pub fn run(cmd: ServoCommand) -> anyhow::Result<()> {
             dt,
         } => {
             let mut cfg = FourPointsConfig::default();
-            if let Some(i) = law.interaction {
-                cfg.law.interaction = i.into();
-            }
-            if let Some(g) = law.gain()? {
-                cfg.law.gain = g;
-            }
-            cfg.law.continuous_mu = law.continuous;
+            law.apply(
+                &mut cfg.law,
+                Budget {
+                    iterations: &mut cfg.iterations,
+                    converged_below: &mut cfg.converged_below,
+                    stop_when_converged: &mut cfg.stop_when_converged,
+                },
+            )?;
             cfg.robot.dt = dt;
             if let Some(p) = &c_m_o {
                 cfg.c_m_o = pose_spec(p, "--cMo")?;
             }
             if let Some(p) = &cd_m_o {
                 cfg.cd_m_o = pose_spec(p, "--cdMo")?;
-            }
-            if let Some(eps) = law.until {
-                cfg.converged_below = eps;
-                cfg.stop_when_converged = true;
-                cfg.iterations = law.iterations.unwrap_or(100_000);
-            } else if let Some(n) = law.iterations {
-                cfg.iterations = n;
-            }
-            if cfg.iterations == 0 {
-                bail!("--iterations must be at least 1");
             }
             let run = run_four_points(&cfg)?;
             print_four_points(&run, law.json)?;
@@ -172,24 +197,21 @@ pub fn run(cmd: ServoCommand) -> anyhow::Result<()> {
         }
         ServoCommand::Arm { law, seed, q, runs } => {
             let mut cfg = ArmScenarioConfig::default();
-            if let Some(i) = law.interaction {
-                cfg.law.interaction = i.into();
-            }
-            if let Some(g) = law.gain()? {
-                cfg.law.gain = g;
-            }
-            cfg.law.continuous_mu = law.continuous;
-            if let Some(eps) = law.until {
-                cfg.converged_below = eps;
-            }
-            if let Some(n) = law.iterations {
-                if n == 0 {
-                    bail!("--iterations must be at least 1");
-                }
-                cfg.iterations = n;
-            }
+            law.apply(
+                &mut cfg.law,
+                Budget {
+                    iterations: &mut cfg.iterations,
+                    converged_below: &mut cfg.converged_below,
+                    stop_when_converged: &mut cfg.stop_when_converged,
+                },
+            )?;
             if let Some(n) = runs {
-                return campaign(&cfg, seed, n, law.json);
+                let c = run_campaign(&cfg, seed, n)?;
+                return if law.json {
+                    out::json(&c)
+                } else {
+                    out::text(&format!("{c}\n"))
+                };
             }
             let run = match &q {
                 Some(q) => run_arm(&cfg, &JointVec::from_column_slice(&floats(q, 6, "--q")?))?,
@@ -328,63 +350,4 @@ fn print_arm(run: &ArmRun, json: bool) -> anyhow::Result<()> {
         }
     );
     out::text(&s)
-}
-
-fn campaign(cfg: &ArmScenarioConfig, seed: u64, n: usize, json: bool) -> anyhow::Result<()> {
-    if n == 0 {
-        bail!("--runs must be at least 1");
-    }
-    #[derive(Serialize, Default)]
-    struct Campaign {
-        runs: usize,
-        converged: usize,
-        always_visible: usize,
-        limit_scaled_runs: usize,
-        singularity_scaled_runs: usize,
-        mean_iterations: f64,
-        max_iterations: usize,
-        max_condition: f64,
-        failed_seeds: Vec<u64>,
-    }
-    let mut c = Campaign {
-        runs: n,
-        ..Campaign::default()
-    };
-    let mut total = 0usize;
-    for k in 0..n as u64 {
-        let r = run_arm_seeded(cfg, seed + k)?;
-        if r.converged {
-            c.converged += 1;
-        } else {
-            c.failed_seeds.push(seed + k);
-        }
-        c.always_visible += usize::from(r.always_visible);
-        c.limit_scaled_runs += usize::from(r.limit_scaled_iterations > 0);
-        c.singularity_scaled_runs += usize::from(r.singularity_scaled_iterations > 0);
-        total += r.iterations;
-        c.max_iterations = c.max_iterations.max(r.iterations);
-        c.max_condition = c.max_condition.max(r.max_condition);
-    }
-    c.mean_iterations = total as f64 / n as f64;
-    if json {
-        return out::json(&c);
-    }
-    out::text(&format!(
-        "{} seeded starts ({}…{}): {} converged, {} with every point always visible; mean {:.1} iterations, worst {}; command scaled by joint limits in {} runs, by the singularity stage in {}; max κ(J) {:.2}{}\n",
-        n,
-        seed,
-        seed + n as u64 - 1,
-        c.converged,
-        c.always_visible,
-        c.mean_iterations,
-        c.max_iterations,
-        c.limit_scaled_runs,
-        c.singularity_scaled_runs,
-        c.max_condition,
-        if c.failed_seeds.is_empty() {
-            String::new()
-        } else {
-            format!("; failed seeds {:?}", c.failed_seeds)
-        }
-    ))
 }
