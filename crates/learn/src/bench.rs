@@ -522,10 +522,11 @@ pub fn markdown(r: &BenchReport) -> String {
     s
 }
 
-/// Write `bench.md` and `bench.json` into `dir` atomically.
+/// Write `bench.md`, `bench.json` and the figures ([`crate::figures::BENCH_FIGURES`]) into
+/// `dir`, each atomically.
 pub fn write_bench(r: &BenchReport, dir: &Path) -> Result<()> {
     std::fs::create_dir_all(dir).map_err(crate::error::io_err(dir))?;
     vservo_io::write_atomic(&dir.join("bench.md"), markdown(r).as_bytes())?;
     vservo_io::write_atomic(&dir.join("bench.json"), &serde_json::to_vec_pretty(r)?)?;
-    Ok(())
+    crate::figures::write_bench_figures(dir, r)
 }

@@ -17,6 +17,9 @@ pub enum Error {
     /// An atomic file write (`vservo_io::write_atomic`) failed.
     #[error(transparent)]
     File(#[from] vservo_io::Error),
+    /// A figure could not be drawn.
+    #[error(transparent)]
+    Plot(#[from] vservo_plot::Error),
     /// The dataset file breaks the plan crate's schema (file, line, column named).
     #[error(transparent)]
     Plan(#[from] vservo_plan::Error),

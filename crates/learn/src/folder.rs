@@ -1,9 +1,11 @@
 //! A trained model folder end to end: train (resuming from the folder's checkpoint), save the
 //! model ([`crate::train::save_model`]), evaluate it on the test split beside the baselines,
-//! and write `history.json` and `eval.json`; what `vservo learn train` calls.
+//! and write `history.json`, `eval.json` and the figures; what `vservo learn train` calls.
 //!
 //! Folder layout: `model.safetensors`, `model.json`, `checkpoint.ckpt` (resume state),
-//! `history.json` (per-epoch statistics), `eval.json` ([`crate::eval::ModelEval`]).
+//! `history.json` (per-epoch statistics), `eval.json` ([`crate::eval::ModelEval`]),
+//! `curves.png` (training curves) and `prediction.png` (predicted vs true position on a test
+//! trajectory, when the evaluation has one).
 
 use std::ops::ControlFlow;
 use std::path::Path;
@@ -52,5 +54,12 @@ pub fn train_folder(
         &dir.join("eval.json"),
         serde_json::to_string_pretty(&ev)?.as_bytes(),
     )?;
+    let name = &ev.model.name;
+    crate::figures::training_curves(
+        &dir.join("curves.png"),
+        &format!("{name}: training curves"),
+        &[(name.clone(), tm.history.clone())],
+    )?;
+    crate::figures::prediction_plot(&dir.join("prediction.png"), &ev.model)?;
     Ok((tm, ev))
 }

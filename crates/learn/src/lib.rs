@@ -31,6 +31,7 @@ pub mod bench;
 pub mod data;
 pub mod error;
 pub mod eval;
+pub mod figures;
 pub mod folder;
 pub mod fused;
 pub mod host;

@@ -7,13 +7,12 @@ use clap::{Args, Subcommand, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
-use vservo_learn::bench::{BenchConfig, BenchProgress, BenchReport, bench, markdown, write_bench};
+use vservo_learn::bench::{BenchConfig, BenchProgress, bench, markdown, write_bench};
 use vservo_learn::data::{DataConfig, Dataset, InputKind, TargetKind, load_dataset};
 use vservo_learn::eval::{EvalReport, eval_on_dataset};
 use vservo_learn::folder::train_folder;
 use vservo_learn::models::ModelConfig;
-use vservo_learn::train::{EpochStats, Progress, TrainConfig, load_model};
-use vservo_plot::{Panel, Series, figure};
+use vservo_learn::train::{Progress, TrainConfig, load_model};
 
 /// Prediction target.
 #[derive(Copy, Clone, Debug, ValueEnum)]
@@ -288,12 +287,6 @@ pub fn run(cmd: LearnCommand) -> anyhow::Result<()> {
                 },
             )?;
             pb.finish_and_clear();
-            curves(
-                &dir.join("curves.png"),
-                &format!("{model}: training curves"),
-                &[(model.clone(), tm.history.clone())],
-            )?;
-            prediction_plot(&dir.join("prediction.png"), &ev.model)?;
             let mut all = vec![&ev.model];
             all.extend(&ev.baselines);
             out::text(&format!(
@@ -378,11 +371,11 @@ pub fn run(cmd: LearnCommand) -> anyhow::Result<()> {
             })?;
             pb.finish_and_clear();
             write_bench(&report, &dir)?;
-            draw_bench(&dir, &report)?;
             out::text(&format!(
-                "{}\nwrote {}/{{bench.md, bench.json, mse_curves.png, r2_curves.png, prediction.png}}\n",
+                "{}\nwrote {}/{{bench.md, bench.json, {}}}\n",
                 markdown(&report),
-                dir.display()
+                dir.display(),
+                vservo_learn::figures::BENCH_FIGURES.join(", ")
             ))
         }
     }
@@ -401,139 +394,4 @@ fn table(reports: &[&EvalReport]) -> String {
         }
     }
     s
-}
-
-fn curves(path: &Path, title: &str, runs: &[(String, Vec<EpochStats>)]) -> anyhow::Result<()> {
-    let mut mse = Panel::new("MSE (standardised) per epoch", "epoch", "MSE").log_y();
-    let mut r2 = Panel::new("validation R² per epoch", "epoch", "R²");
-    for (name, h) in runs {
-        mse = mse
-            .with(Series::line(
-                format!("{name} train"),
-                h.iter()
-                    .map(|s| (s.epoch as f64 + 1.0, s.train_mse))
-                    .collect(),
-            ))
-            .with(Series::line(
-                format!("{name} val"),
-                h.iter()
-                    .map(|s| (s.epoch as f64 + 1.0, s.val_mse))
-                    .collect(),
-            ));
-        r2 = r2
-            .with(Series::line(
-                format!("{name} R² displacement"),
-                h.iter()
-                    .map(|s| (s.epoch as f64 + 1.0, s.val_r2_disp))
-                    .collect(),
-            ))
-            .with(Series::line(
-                format!("{name} R² position"),
-                h.iter()
-                    .map(|s| (s.epoch as f64 + 1.0, s.val_r2_pos))
-                    .collect(),
-            ));
-    }
-    figure(path, title, &[mse, r2], 2, (620, 420))?;
-    Ok(())
-}
-
-fn prediction_plot(path: &Path, report: &EvalReport) -> anyhow::Result<()> {
-    let Some(s) = &report.series else {
-        return Ok(());
-    };
-    let h = s.truth.len();
-    let dt = if s.t.len() > 1 { s.t[1] - s.t[0] } else { 0.05 };
-    let axes = ["x", "y", "z"];
-    let panels: Vec<Panel> = (0..3)
-        .map(|k| {
-            Panel::new(
-                format!(
-                    "{} of trajectory {}, {:.2} s ahead",
-                    axes[k],
-                    s.traj_id,
-                    h as f64 * dt
-                ),
-                "t (s)",
-                format!("{} (m)", axes[k]),
-            )
-            .with(Series::line(
-                "true",
-                s.t.iter()
-                    .zip(&s.truth[h - 1])
-                    .map(|(t, p)| (t + h as f64 * dt, p[k]))
-                    .collect(),
-            ))
-            .with(Series::line(
-                "predicted",
-                s.t.iter()
-                    .zip(&s.pred[h - 1])
-                    .map(|(t, p)| (t + h as f64 * dt, p[k]))
-                    .collect(),
-            ))
-        })
-        .collect();
-    figure(
-        path,
-        &format!("{}: predicted vs true position (Fig. 45)", report.name),
-        &panels,
-        3,
-        (520, 380),
-    )?;
-    Ok(())
-}
-
-fn draw_bench(dir: &Path, r: &BenchReport) -> anyhow::Result<()> {
-    let mut mse = Vec::new();
-    let mut r2 = Vec::new();
-    let mut names: Vec<&str> = r.runs.iter().map(|x| x.model.as_str()).collect();
-    names.dedup();
-    for name in &names {
-        let mut m = Panel::new(format!("{name}: val MSE"), "epoch", "MSE (std)").log_y();
-        let mut q = Panel::new(format!("{name}: val R² (displacement)"), "epoch", "R²");
-        for run in r.runs.iter().filter(|x| x.model == *name) {
-            m = m.with(Series::line(
-                format!("seed {}", run.seed),
-                run.history
-                    .iter()
-                    .map(|s| (s.epoch as f64 + 1.0, s.val_mse))
-                    .collect(),
-            ));
-            q = q.with(Series::line(
-                format!("seed {}", run.seed),
-                run.history
-                    .iter()
-                    .map(|s| (s.epoch as f64 + 1.0, s.val_r2_disp))
-                    .collect(),
-            ));
-        }
-        mse.push(m);
-        r2.push(q);
-    }
-    if !mse.is_empty() {
-        figure(
-            &dir.join("mse_curves.png"),
-            "Validation MSE over epochs (Figs. 38-44)",
-            &mse,
-            4,
-            (420, 320),
-        )?;
-        figure(
-            &dir.join("r2_curves.png"),
-            "Validation R² over epochs (Figs. 38-44)",
-            &r2,
-            4,
-            (420, 320),
-        )?;
-    }
-    let pick = r
-        .runs
-        .iter()
-        .filter(|x| x.report.is_some())
-        .find(|x| x.model == "bilstm-kan")
-        .or_else(|| r.runs.iter().find(|x| x.report.is_some()));
-    if let Some(report) = pick.and_then(|x| x.report.as_ref()) {
-        prediction_plot(&dir.join("prediction.png"), report)?;
-    }
-    Ok(())
 }
