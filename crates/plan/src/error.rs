@@ -155,6 +155,9 @@ pub enum Error {
     /// An atomic file write (`vservo_io::write_atomic`) failed.
     #[error(transparent)]
     File(#[from] vservo_io::Error),
+    /// A figure could not be drawn.
+    #[error(transparent)]
+    Plot(#[from] vservo_plot::Error),
 }
 
 /// The plan crate's result type.

@@ -12,6 +12,7 @@
 pub mod cost;
 pub mod dataset;
 pub mod error;
+pub mod figures;
 pub mod motion;
 pub mod plan;
 pub mod pso;

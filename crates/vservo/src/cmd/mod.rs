@@ -8,5 +8,3 @@ pub mod ros;
 pub mod run;
 pub mod servo;
 pub mod sim;
-
-pub use plan::source as plan_source;

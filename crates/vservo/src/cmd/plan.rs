@@ -5,14 +5,13 @@ use crate::out;
 use anyhow::bail;
 use clap::{Subcommand, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use vservo_plan::dataset::{self, DatasetConfig};
-use vservo_plan::plan::{PlanConfig, PlannedTrajectory, Samples, Solver, plan_random};
+use vservo_plan::figures::{TRAJECTORY_FILES, write_trajectory_folder};
+use vservo_plan::plan::{PlanConfig, Solver, plan_random};
 use vservo_plan::pso::PsoConfig;
 use vservo_plan::waypoints::WaypointConfig;
-use vservo_plot::{Panel, Series, Series3, Style, figure, projection_panels};
 use vservo_robot::Chain;
-use vservo_robot::math::Vec3;
 
 /// Who sets the segment durations.
 #[derive(Copy, Clone, Debug, ValueEnum)]
@@ -117,11 +116,7 @@ pub fn run(cmd: PlanCommand) -> anyhow::Result<()> {
             };
             let (plan, rejections) =
                 plan_random(&chain, &limits, &WaypointConfig::default(), &cfg, seed)?;
-            vservo_io::write_atomic(
-                &dir.join("trajectory.json"),
-                serde_json::to_string_pretty(&plan)?.as_bytes(),
-            )?;
-            draw_trajectory(&dir, &plan)?;
+            write_trajectory_folder(&dir, &plan)?;
             if json {
                 #[derive(serde::Serialize)]
                 struct S<'a> {
@@ -172,8 +167,9 @@ pub fn run(cmd: PlanCommand) -> anyhow::Result<()> {
                 );
             }
             s += &format!(
-                "wrote {}/{{trajectory.json, route.png, pso.png, joints.png}}\n",
-                dir.display()
+                "wrote {}/{{{}}}\n",
+                dir.display(),
+                TRAJECTORY_FILES.join(", ")
             );
             out::text(&s)
         }
@@ -219,100 +215,5 @@ pub fn run(cmd: PlanCommand) -> anyhow::Result<()> {
                 m.rejections.total()
             ))
         }
-    }
-}
-
-fn joint_panels(samples: &Samples, title: &str) -> [Panel; 3] {
-    let mut p = Panel::new(format!("position, {title}"), "t (s)", "q (rad)");
-    let mut v = Panel::new(format!("velocity, {title}"), "t (s)", "q̇ (rad/s)");
-    let mut a = Panel::new(format!("acceleration, {title}"), "t (s)", "q̈ (rad/s²)");
-    for k in 0..6 {
-        let col = |x: &[vservo_robot::math::JointVec]| {
-            samples
-                .t
-                .iter()
-                .zip(x)
-                .map(|(t, q)| (*t, q[k]))
-                .collect::<Vec<_>>()
-        };
-        p = p.with(Series::line(format!("q{}", k + 1), col(&samples.q)));
-        v = v.with(Series::line(format!("q{}", k + 1), col(&samples.qd)));
-        a = a.with(Series::line(format!("q{}", k + 1), col(&samples.qdd)));
-    }
-    [p, v, a]
-}
-
-fn draw_trajectory(dir: &Path, plan: &PlannedTrajectory) -> anyhow::Result<()> {
-    let as_array = |v: &[Vec3]| v.iter().map(|p| [p.x, p.y, p.z]).collect::<Vec<_>>();
-    let panels = projection_panels(
-        &[
-            Series3 {
-                name: "route".into(),
-                points: as_array(&plan.route),
-                style: Style::Line,
-            },
-            Series3 {
-                name: "start, vias, end".into(),
-                points: as_array(&plan.waypoint_positions),
-                style: Style::Points,
-            },
-        ],
-        "m",
-    );
-    figure(
-        &dir.join("route.png"),
-        "Planned flange route (Fig. 35)",
-        &panels,
-        3,
-        (480, 460),
-    )?;
-    if let Some(pso) = &plan.pso {
-        let hist = Panel::new(
-            "best cost per iteration",
-            "iteration",
-            "best cost (s, penalised)",
-        )
-        .with(Series::line(
-            "gbest",
-            pso.history
-                .iter()
-                .enumerate()
-                .map(|(i, c)| (i as f64, *c))
-                .collect(),
-        ));
-        figure(
-            &dir.join("pso.png"),
-            "PSO best-cost history (Fig. 36)",
-            &[hist],
-            1,
-            (720, 420),
-        )?;
-    }
-    let before = joint_panels(&plan.before_samples, "equal split");
-    let after = joint_panels(&plan.after_samples, "optimised");
-    let grid: Vec<Panel> = before
-        .into_iter()
-        .zip(after)
-        .flat_map(|(b, a)| [b, a])
-        .collect();
-    figure(
-        &dir.join("joints.png"),
-        "Joints before and after optimisation (Fig. 37)",
-        &grid,
-        2,
-        (620, 360),
-    )?;
-    Ok(())
-}
-
-/// The planner's trajectories as target motions for the simulator
-/// ([`vservo_plan::motion::random_flange_motion`]).
-pub fn source() -> impl Fn(u64) -> vservo_sim::Result<(f64, Vec<Vec3>)> {
-    |seed| {
-        vservo_plan::motion::random_flange_motion(seed)
-            .map(|m| (m.period, m.displacements))
-            .map_err(|e| {
-                vservo_sim::Error::Invalid(format!("trajectory353 motion, seed {seed}: {e}"))
-            })
     }
 }

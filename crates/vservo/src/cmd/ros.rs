@@ -215,7 +215,7 @@ pub fn run(c: RosCommand) -> anyhow::Result<()> {
             spec.config.domain_id = domain;
             spec.detector = node_detector(&detector)?;
             vservo_ros::live::log_to_stderr();
-            let world = World::default_world(Some(&crate::cmd::plan_source()))?;
+            let world = World::default_world(Some(&vservo_run::target::displacement_source))?;
             let r = vservo_ros::bench::latency_bench(world, &spec, frames, rate)?;
             if json {
                 return out::json(&r);
@@ -360,7 +360,7 @@ pub fn run(c: RosCommand) -> anyhow::Result<()> {
             if no_dds && record.is_none() {
                 anyhow::bail!("--no-dds without --record would do nothing");
             }
-            let trajectories = crate::cmd::plan_source();
+            let trajectories = vservo_run::target::displacement_source;
             let world = match &scene {
                 Some(p) => World::new(SceneConfig::from_file(p)?, p, Some(&trajectories))?,
                 None => World::default_world(Some(&trajectories))?,

@@ -97,7 +97,7 @@ pub enum SimCommand {
 }
 
 fn load(scene: Option<&Path>) -> anyhow::Result<World> {
-    let trajectories = crate::cmd::plan_source();
+    let trajectories = vservo_run::target::displacement_source;
     Ok(match scene {
         Some(p) => World::new(SceneConfig::from_file(p)?, p, Some(&trajectories))?,
         None => World::default_world(Some(&trajectories))?,
