@@ -135,3 +135,66 @@ fn dataset_writes_jpeg_by_default_and_png_on_request() {
     }
     std::fs::remove_dir_all(&d).unwrap();
 }
+
+#[test]
+fn a_dataset_folder_loads_through_the_detection_crates_voc_reader() {
+    // What torchvision's VOCDetection does: ImageSets/Main/<split>.txt, then
+    // Annotations/<id>.xml and JPEGImages/<filename> by name.
+    let d = tmp("dataset-voc");
+    let o = vservo(&[
+        "sim",
+        "dataset",
+        "--images",
+        "10",
+        "--seed",
+        "5",
+        "--out",
+        d.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.join("summary.json")).unwrap()).unwrap();
+    let mut ids = std::collections::BTreeSet::new();
+    let mut objects = 0;
+    for (k, split) in ["train", "val", "test"].into_iter().enumerate() {
+        let voc = vservo_detect::voc::VocSplit::load(&d, split).unwrap();
+        assert_eq!(
+            voc.annotations.len() as u64,
+            summary["split"][k].as_u64().unwrap(),
+            "{split}"
+        );
+        for ann in &voc.annotations {
+            assert!(ids.insert(ann.id.clone()), "{} in two splits", ann.id);
+            let path = voc.image_path(ann).unwrap();
+            assert_eq!(path, d.join("JPEGImages").join(format!("{}.jpg", ann.id)));
+            let img = image::open(&path).unwrap();
+            assert_eq!((img.width(), img.height()), (ann.width, ann.height));
+            for obj in &ann.objects {
+                assert!(
+                    summary["objects"][&obj.name].as_u64().unwrap() > 0,
+                    "{}",
+                    obj.name
+                );
+                let [x0, y0, x1, y1] = obj.bbox;
+                assert!(
+                    0.0 <= x0 && x0 < x1 && x1 <= f64::from(ann.width),
+                    "{obj:?}"
+                );
+                assert!(
+                    0.0 <= y0 && y0 < y1 && y1 <= f64::from(ann.height),
+                    "{obj:?}"
+                );
+                objects += 1;
+            }
+        }
+    }
+    assert_eq!(ids.len(), 10);
+    let total: u64 = summary["objects"]
+        .as_object()
+        .unwrap()
+        .values()
+        .map(|v| v.as_u64().unwrap())
+        .sum();
+    assert_eq!(objects, total);
+    std::fs::remove_dir_all(&d).unwrap();
+}

@@ -209,17 +209,26 @@ mod tests {
             proj.push([pr.pixel.x, pr.pixel.y]);
         }
         let hull = convex_hull(proj);
-        let mut covered = 0;
+        let (mut covered, mut compared, mut inside) = (0, 0, 0);
         for y in 0..frame.height {
             for x in 0..frame.width {
                 let got = frame.ids[y * frame.width + x] == 7;
                 covered += usize::from(got);
+                // Pixel centres within 1e-6 px of an edge are left out (either answer is right).
                 if let Some(want) = inside_convex(&hull, x as f64 + 0.5, y as f64 + 0.5, 1e-6) {
                     assert_eq!(got, want, "pixel ({x}, {y})");
+                    compared += 1;
+                    inside += usize::from(want);
                 }
             }
         }
-        assert!(covered > 1000, "{covered}");
+        // Every pixel but the few on an edge is compared, and the silhouette is large.
+        let total = frame.width * frame.height;
+        assert!(compared + 10 >= total, "{compared} of {total} compared");
+        assert!(
+            inside > 1000 && covered >= inside,
+            "{inside} inside, {covered} covered"
+        );
     }
 
     #[test]
