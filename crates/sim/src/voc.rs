@@ -2,7 +2,8 @@
 //! `JPEGImages/<id>.jpg` (baseline JPEG, quality [`JPEG_QUALITY`]; `<id>.png`, lossless, with
 //! [`ImageFormat::Png`]), `Annotations/<id>.xml` (`<filename>` naming that image, its size, and
 //! per object its name, `bndbox` in 1-based inclusive pixels, `truncated`, `difficult`),
-//! `ImageSets/Main/{train,val,test}.txt`. Ids are six digits, `000000`, `000001`, … So the
+//! `ImageSets/Main/{train,val,test}.txt`, and `summary.json` (the [`DatasetSummary`]: object
+//! counts per class, difficult count, split sizes). Ids are six digits, `000000`, `000001`, … So the
 //! folder opens as it is in torchvision's `VOCDetection` and detectron2's VOC loader, which
 //! read `JPEGImages/<id>.jpg` by name.
 //!
@@ -227,7 +228,7 @@ pub fn render_sample(seed: u64, index: u64) -> Result<(Frame, Vec<Annotation>)> 
         .filter_map(|t| {
             let b = t.bbox?;
             Some(Annotation {
-                name: t.class.clone(),
+                name: t.class.name().to_owned(),
                 bndbox: [b[0] + 1, b[1] + 1, b[2] + 1, b[3] + 1],
                 truncated: b[0] == 0 || b[1] == 0 || b[2] + 1 == w || b[3] + 1 == h,
                 difficult: t.visible_fraction < 0.5,
@@ -271,7 +272,8 @@ impl Default for DatasetConfig {
     }
 }
 
-/// Writes the data set of `cfg` under `dir`; `progress(done)` is called after each image.
+/// Writes the data set of `cfg` under `dir` (module doc: images, annotations, image sets and
+/// `summary.json`); `progress(done)` is called after each image.
 ///
 /// # Errors
 /// [`Error::Invalid`] for zero images; render and write errors naming the file.
@@ -346,5 +348,8 @@ pub fn write_dataset(
         )?;
         summary.split[k] = ids.len();
     }
+    let json = serde_json::to_string_pretty(&summary)
+        .map_err(|e| Error::Invalid(format!("summary.json: {e}")))?;
+    vservo_io::write_atomic(&dir.join("summary.json"), json.as_bytes())?;
     Ok(summary)
 }

@@ -6,7 +6,7 @@
 
 use crate::error::{Error, Result};
 use crate::objects::{self, Part};
-use crate::scene::{CameraConfig, MotionConfig, SceneConfig};
+use crate::scene::{CameraConfig, MotionConfig, ObjectClass, SceneConfig};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr_free::gaussian;
@@ -37,8 +37,8 @@ pub enum CameraId {
 pub struct ObjectTruth {
     /// Instance name.
     pub name: String,
-    /// Class (VOC label).
-    pub class: String,
+    /// Class (its name is the VOC label).
+    pub class: ObjectClass,
     /// Visible pixels.
     pub pixels: usize,
     /// Bounding box of the visible pixels, `[x_min, y_min, x_max, y_max]`, 0-based inclusive pixel
@@ -55,7 +55,7 @@ pub struct ObjectTruth {
 
 struct SimObject {
     name: String,
-    class: String,
+    class: ObjectClass,
     parts: Vec<Part>,
     start: Vec3,
     yaw: f64,
@@ -268,7 +268,7 @@ impl World {
             };
             objects.push(SimObject {
                 name: c.name.clone(),
-                class: c.class.name().to_owned(),
+                class: c.class,
                 parts: objects::build(c, scene_path)?,
                 start,
                 yaw: c.yaw,
@@ -306,6 +306,18 @@ impl World {
             Path::new("default-scene.toml"),
             trajectories,
         )
+    }
+
+    /// The world of the scene file `scene`, or the built-in one when `None` (what every command
+    /// with a `--scene FILE` option loads).
+    ///
+    /// # Errors
+    /// The file's read, parse and validation errors, naming it (and the line when known).
+    pub fn load(scene: Option<&Path>, trajectories: Option<TrajectorySource<'_>>) -> Result<Self> {
+        match scene {
+            Some(p) => Self::new(SceneConfig::from_file(p)?, p, trajectories),
+            None => Self::default_world(trajectories),
+        }
     }
 
     /// Segment lengths between consecutive joint origins, base first (constant for a rigid arm).
@@ -638,7 +650,7 @@ impl World {
             let t = c_m_o.translation.vector;
             out.push(ObjectTruth {
                 name: self.objects[k].name.clone(),
-                class: self.objects[k].class.clone(),
+                class: self.objects[k].class,
                 pixels: count[k],
                 bbox: (count[k] > 0).then_some(bbox[k]),
                 visible_fraction: fraction,

@@ -9,7 +9,7 @@ use vservo_ros::config::RosConfig;
 use vservo_ros::live::{SimSpec, run_sim};
 use vservo_ros::servo_node::{CommandKind, DesiredChoice, NodeDetector, ServoSpec, run_servo};
 use vservo_run::{DetectorChoice, PredictorChoice, Scenario};
-use vservo_sim::{SceneConfig, World};
+use vservo_sim::World;
 
 /// `vservo ros` subcommands.
 #[derive(Subcommand)]
@@ -257,25 +257,14 @@ pub fn run(c: RosCommand) -> anyhow::Result<()> {
             if let Some(d) = domain {
                 cfg.domain_id = d;
             }
-            let t = &mut cfg.topics;
-            if let Some(img) = image_topic {
-                if let Some(ns) = img.strip_suffix("/image_raw") {
-                    t.hand_camera = vservo_ros::config::CameraTopics::under(ns);
-                }
-                t.hand_camera.image = img;
+            vservo_ros::config::TopicOverrides {
+                image: image_topic,
+                depth: depth_topic,
+                camera_info: camera_info_topic,
+                joint_states: joint_topic,
+                detections: detections_topic,
             }
-            if let Some(d) = depth_topic {
-                t.hand_camera.depth = d;
-            }
-            if let Some(c) = camera_info_topic {
-                t.hand_camera.camera_info = c;
-            }
-            if let Some(j) = joint_topic {
-                t.joint_states = j;
-            }
-            if let Some(d) = detections_topic {
-                t.detections = d;
-            }
+            .apply(&mut cfg.topics);
             cfg.validate()?;
             let detector = node_detector(&detector)?;
             let desired = match (desired_box, desired_depth) {
@@ -360,11 +349,10 @@ pub fn run(c: RosCommand) -> anyhow::Result<()> {
             if no_dds && record.is_none() {
                 anyhow::bail!("--no-dds without --record would do nothing");
             }
-            let trajectories = vservo_run::target::displacement_source;
-            let world = match &scene {
-                Some(p) => World::new(SceneConfig::from_file(p)?, p, Some(&trajectories))?,
-                None => World::default_world(Some(&trajectories))?,
-            };
+            let world = World::load(
+                scene.as_deref(),
+                Some(&vservo_run::target::displacement_source),
+            )?;
             vservo_ros::live::log_to_stderr();
             let spec = SimSpec {
                 config: cfg,

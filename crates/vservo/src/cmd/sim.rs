@@ -97,11 +97,10 @@ pub enum SimCommand {
 }
 
 fn load(scene: Option<&Path>) -> anyhow::Result<World> {
-    let trajectories = vservo_run::target::displacement_source;
-    Ok(match scene {
-        Some(p) => World::new(SceneConfig::from_file(p)?, p, Some(&trajectories))?,
-        None => World::default_world(Some(&trajectories))?,
-    })
+    Ok(World::load(
+        scene,
+        Some(&vservo_run::target::displacement_source),
+    )?)
 }
 
 /// Runs one `vservo sim` command.
@@ -225,10 +224,6 @@ pub fn run(cmd: SimCommand) -> anyhow::Result<()> {
             };
             let summary = voc::write_dataset(&dir, &cfg, &|_| bar.inc(1))?;
             bar.finish_and_clear();
-            vservo_io::write_atomic(
-                &dir.join("summary.json"),
-                serde_json::to_string_pretty(&summary)?.as_bytes(),
-            )?;
             let per: Vec<String> = summary
                 .objects
                 .iter()
