@@ -98,6 +98,48 @@ impl Default for Topics {
     }
 }
 
+/// Topic names given one by one (the servo node's `--image-topic`, … options), laid over a
+/// [`Topics`] by [`TopicOverrides::apply`].
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct TopicOverrides {
+    /// The hand camera's colour image. One ending in `/image_raw` also moves the camera's other
+    /// topics under the same namespace (`/arm/cam/image_raw` → `/arm/cam/camera_info`,
+    /// `/arm/cam/depth/image_raw`, …), as a camera driver publishes them.
+    pub image: Option<String>,
+    /// The hand camera's depth image.
+    pub depth: Option<String>,
+    /// The hand camera's calibration.
+    pub camera_info: Option<String>,
+    /// The joint states.
+    pub joint_states: Option<String>,
+    /// The detections.
+    pub detections: Option<String>,
+}
+
+impl TopicOverrides {
+    /// Lays the given names over `t`: the image (and its namespace) first, then the others.
+    pub fn apply(self, t: &mut Topics) {
+        if let Some(img) = self.image {
+            if let Some(ns) = img.strip_suffix("/image_raw") {
+                t.hand_camera = CameraTopics::under(ns);
+            }
+            t.hand_camera.image = img;
+        }
+        if let Some(d) = self.depth {
+            t.hand_camera.depth = d;
+        }
+        if let Some(c) = self.camera_info {
+            t.hand_camera.camera_info = c;
+        }
+        if let Some(j) = self.joint_states {
+            t.joint_states = j;
+        }
+        if let Some(d) = self.detections {
+            t.detections = d;
+        }
+    }
+}
+
 /// DDS reliability of a class of topics.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -315,6 +357,36 @@ mod tests {
         assert_eq!(dds_topic("/joint_states"), "rt/joint_states");
         let json = serde_json::to_string(&c).unwrap();
         assert_eq!(serde_json::from_str::<RosConfig>(&json).unwrap(), c);
+    }
+
+    #[test]
+    fn topic_overrides_move_the_camera_namespace_with_an_image_raw_topic() {
+        let mut t = Topics::default();
+        TopicOverrides {
+            image: Some("/arm/cam/image_raw".into()),
+            camera_info: Some("/calib".into()),
+            joint_states: Some("/js".into()),
+            ..TopicOverrides::default()
+        }
+        .apply(&mut t);
+        assert_eq!(t.hand_camera.image, "/arm/cam/image_raw");
+        assert_eq!(t.hand_camera.depth, "/arm/cam/depth/image_raw");
+        assert_eq!(
+            t.hand_camera.depth_camera_info,
+            "/arm/cam/depth/camera_info"
+        );
+        assert_eq!(t.hand_camera.camera_info, "/calib");
+        assert_eq!(t.joint_states, "/js");
+        assert_eq!(t.detections, Topics::default().detections);
+        // Any other image name changes only the image topic.
+        let mut t = Topics::default();
+        TopicOverrides {
+            image: Some("/rgb".into()),
+            ..TopicOverrides::default()
+        }
+        .apply(&mut t);
+        assert_eq!(t.hand_camera.image, "/rgb");
+        assert_eq!(t.hand_camera.depth, Topics::default().hand_camera.depth);
     }
 
     #[test]
