@@ -20,6 +20,10 @@ use serde::Serialize;
 use std::fmt::{self, Write as _};
 use std::path::Path;
 
+/// Points the projections' PNG shows at most ([`Cloud::for_plot`]): enough to see the shape,
+/// fast to draw.
+pub const PLOT_POINTS: usize = 50_000;
+
 /// The files of a workspace folder: CSV, PLY, the projections' PNG and the JSON summary.
 pub const FILES: [&str; 4] = [
     "workspace.csv",
@@ -49,6 +53,19 @@ pub struct Summary {
     pub max_radius: Real,
     /// The folder's files ([`FILES`] under the folder).
     pub files: Vec<String>,
+}
+
+impl Summary {
+    /// The title of the projections' PNG.
+    #[must_use]
+    pub fn plot_title(&self) -> String {
+        format!(
+            "{} workspace of the {} ({} samples)",
+            self.robot,
+            self.frame.name(),
+            self.samples
+        )
+    }
 }
 
 impl fmt::Display for Summary {
@@ -152,6 +169,12 @@ impl Cloud {
             max_radius: self.max_radius,
             files: FILES.map(|f| dir.join(f).display().to_string()).to_vec(),
         }
+    }
+
+    /// The points the projections' PNG draws: [`Cloud::thinned`] to [`PLOT_POINTS`].
+    #[must_use]
+    pub fn for_plot(&self) -> Vec<[Real; 3]> {
+        self.thinned(PLOT_POINTS)
     }
 
     /// Every `⌈n / max⌉`-th point (at most about `max`, the first always), e.g. for a scatter plot

@@ -244,7 +244,7 @@ impl SimBridge {
                 .into_iter()
                 .filter_map(|o| {
                     o.bbox
-                        .map(|b| convert::detection(header.clone(), &o.class, 1.0, b))
+                        .map(|b| convert::detection(header.clone(), o.class.name(), 1.0, b))
                 })
                 .collect();
             out.push(Outgoing::new(

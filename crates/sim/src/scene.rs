@@ -235,8 +235,9 @@ impl<'de> Deserialize<'de> for ObjectClass {
 }
 
 impl std::fmt::Display for ObjectClass {
+    /// The name, padded as the format asks (`{:<12}`).
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.name())
+        f.pad(self.name())
     }
 }
 

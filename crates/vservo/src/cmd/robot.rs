@@ -352,15 +352,10 @@ pub fn run(cmd: RobotCommand) -> anyhow::Result<()> {
             let frame = Frame::from(frame);
             let cloud = workspace::sample(&chain, samples, seed, frame)?;
             let summary = cloud.summary(chain.name(), frame, seed, &dir);
-            // The PNG shows at most 50 000 points: enough to see the shape, fast to draw.
             vservo_plot::projections(
                 &dir.join(workspace::FILES[2]),
-                &format!(
-                    "{} workspace of the {} ({samples} samples)",
-                    chain.name(),
-                    frame.name()
-                ),
-                &cloud.thinned(50_000),
+                &summary.plot_title(),
+                &cloud.for_plot(),
                 "m",
             )?;
             cloud.write_folder(&summary, &dir)?;
