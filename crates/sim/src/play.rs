@@ -1,5 +1,5 @@
 //! `sim play`: a scene played for a while at the cameras' rate, written as image sequences and
-//! one animation.
+//! one animation; and `sim render`'s single view ([`snapshot`]).
 //!
 //! Frame `k` is rendered at time `t_k = k / rate` (the hand camera's rate, Table 5: 30 Hz), from
 //! both cameras, into `DIR/hand/NNNNN.png` and `DIR/side/NNNNN.png`; `DIR/play.png` is an
@@ -21,6 +21,51 @@ pub struct PlaySummary {
     pub rate_hz: f64,
     /// The animation, `DIR/play.png`.
     pub animation: PathBuf,
+}
+
+/// What [`snapshot`] wrote and saw.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Snapshot {
+    /// The camera.
+    pub camera: CameraId,
+    /// The world time of the view (s).
+    pub time: f64,
+    /// The colour PNG written.
+    pub image: PathBuf,
+    /// Image width (px).
+    pub width: usize,
+    /// Image height (px).
+    pub height: usize,
+    /// The ground truth of every object in the view ([`World::truth`]).
+    pub objects: Vec<crate::world::ObjectTruth>,
+}
+
+/// One view of `world` as it stands (joints and time already set): camera `cam` rendered into
+/// the RGB PNG `image` and, when given, the 16-bit depth PNG `depth` (mm), with the objects'
+/// ground truth in that frame.
+///
+/// # Errors
+/// Render and write errors naming the file.
+pub fn snapshot(
+    world: &mut World,
+    cam: CameraId,
+    image: &Path,
+    depth: Option<&Path>,
+) -> Result<Snapshot> {
+    let mut frame = Frame::new(&world.intrinsics(cam)?);
+    world.render(cam, &mut frame)?;
+    output::write_rgb_png(image, &frame)?;
+    if let Some(d) = depth {
+        output::write_depth_png(d, &frame)?;
+    }
+    Ok(Snapshot {
+        camera: cam,
+        time: world.time(),
+        image: image.to_path_buf(),
+        width: frame.width,
+        height: frame.height,
+        objects: world.truth(cam, &frame)?,
+    })
 }
 
 /// Plays `world` for `seconds` (s, > 0) from t = 0 and writes the frames under `dir`;

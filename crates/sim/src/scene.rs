@@ -196,7 +196,7 @@ impl ObjectClass {
 
     /// The class name of scene files and VOC annotations (`"tvmonitor"`).
     #[must_use]
-    pub fn name(self) -> &'static str {
+    pub const fn name(self) -> &'static str {
         match self {
             Self::Bottle => "bottle",
             Self::TvMonitor => "tvmonitor",
@@ -241,17 +241,17 @@ impl std::fmt::Display for ObjectClass {
     }
 }
 
-/// The names of every [`ObjectClass`].
-pub const CLASSES: [&str; 8] = [
-    "bottle",
-    "tvmonitor",
-    "chair",
-    "pottedplant",
-    "box",
-    "cylinder",
-    "sphere",
-    "mesh",
-];
+/// The names of every [`ObjectClass`], in the order of [`ObjectClass::ALL`] (from
+/// [`ObjectClass::name`], so a name is spelled in one place).
+pub const CLASSES: [&str; ObjectClass::ALL.len()] = {
+    let mut names = [""; ObjectClass::ALL.len()];
+    let mut i = 0;
+    while i < names.len() {
+        names[i] = ObjectClass::ALL[i].name();
+        i += 1;
+    }
+    names
+};
 
 /// One target object.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -4,11 +4,9 @@ use crate::out;
 use anyhow::{Context, bail};
 use clap::{Subcommand, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
-use serde::Serialize;
 use std::path::{Path, PathBuf};
 use vservo_robot::math::JointVec;
-use vservo_sim::{CameraId, SceneConfig, World, output, voc};
-use vservo_vision::render::Frame;
+use vservo_sim::{CameraId, SceneConfig, World, voc};
 
 /// A camera, for --camera.
 #[derive(Copy, Clone, Debug, ValueEnum)]
@@ -125,36 +123,22 @@ pub fn run(cmd: SimCommand) -> anyhow::Result<()> {
                     .context("--q")?;
             }
             world.set_time(time)?;
-            let cam = CameraId::from(camera);
-            let mut frame = Frame::new(&world.intrinsics(cam)?);
-            world.render(cam, &mut frame)?;
-            output::write_rgb_png(&path, &frame)?;
-            if let Some(d) = &depth {
-                output::write_depth_png(d, &frame)?;
-            }
-            let truth = world.truth(cam, &frame)?;
+            let shot = vservo_sim::play::snapshot(
+                &mut world,
+                CameraId::from(camera),
+                &path,
+                depth.as_deref(),
+            )?;
             if json {
-                #[derive(Serialize)]
-                struct R<'a> {
-                    camera: CameraId,
-                    time: f64,
-                    image: String,
-                    objects: &'a [vservo_sim::ObjectTruth],
-                }
-                return out::json(&R {
-                    camera: cam,
-                    time,
-                    image: path.display().to_string(),
-                    objects: &truth,
-                });
+                return out::json(&shot);
             }
             let mut s = format!(
                 "wrote {} ({}×{})\n",
                 path.display(),
-                frame.width,
-                frame.height
+                shot.width,
+                shot.height
             );
-            for t in &truth {
+            for t in &shot.objects {
                 match t.bbox {
                     Some(b) => {
                         s += &format!(
