@@ -80,7 +80,7 @@ pub enum DetectorChoice {
     /// The renderer's ground truth, with the scenario's corruption.
     Oracle,
     /// A DETR folder (Hugging Face layout, see `vservo_detect::hf`): `small-detr` names
-    /// `models/small-detr` of this repository (when trained there), any other value is a folder.
+    /// `models/small-detr` of this repository, any other value is a folder.
     Detr(std::path::PathBuf),
 }
 

@@ -40,9 +40,12 @@ pub struct SuiteConfig {
 }
 
 impl SuiteConfig {
-    /// The default matrix: the three presets, latency 0/1/2/4, every predictor, the oracle (and
-    /// `small-detr` when present), 3 seeds (20 for the static convergence row). `models_dir`
-    /// holds `bilstm-kan` and `small-detr` when present.
+    /// The default matrix: the three presets, latency 0/1/2/4, every predictor, the oracle
+    /// detector, 3 seeds (20 for the static convergence row). `models_dir` holds `bilstm-kan`
+    /// when present. A learned detector joins only when named (`detectors`): the committed
+    /// `small-detr` does not acquire the target yet (`models/small-detr/README.md`), and each of
+    /// its runs costs the whole scenario at a real-time factor below 1, which would make the
+    /// default matrix several times longer for rows that only say so.
     #[must_use]
     pub fn standard(models_dir: &Path) -> Self {
         let mut predictors = vec![
@@ -56,11 +59,7 @@ impl SuiteConfig {
         if m.is_dir() {
             predictors.push(PredictorChoice::Model(m));
         }
-        let mut detectors = vec![DetectorChoice::Oracle];
-        let d = models_dir.join("small-detr");
-        if d.join("config.json").is_file() {
-            detectors.push(DetectorChoice::Detr(d));
-        }
+        let detectors = vec![DetectorChoice::Oracle];
         Self {
             scenarios: crate::scenario::PRESETS
                 .iter()

@@ -27,7 +27,8 @@ pub struct RunArgs {
     #[arg(long, default_value = "static")]
     scenario: String,
     /// Detector: oracle (renderer ground truth with the scenario's corruption), small-detr
-    /// (models/small-detr, once trained there), or any DETR folder in Hugging Face layout.
+    /// (models/small-detr: test mAP 0.157, it does not find the bottle yet), or any DETR folder
+    /// in Hugging Face layout.
     #[arg(long, default_value = "oracle")]
     detector: String,
     /// Predictor: none, hold, const-vel, const-acc, kalman, ridge, bilstm-kan (models/), or a
@@ -78,7 +79,7 @@ pub struct RunArgs {
     /// Suite predictors (default none,hold,const-vel,kalman,ridge and bilstm-kan when present).
     #[arg(long, value_delimiter = ',')]
     predictors: Vec<String>,
-    /// Suite detectors (default oracle, and small-detr when models/small-detr exists).
+    /// Suite detectors (comma-separated: oracle, small-detr, DETR folders; default oracle).
     #[arg(long, value_delimiter = ',')]
     detectors: Vec<String>,
     /// Seeds of the static convergence row (predictor none).
