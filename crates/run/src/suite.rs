@@ -7,7 +7,9 @@
 //! the matrix with no scheduler of ours, and [`merge`] joins the shards' `suite.json` into the same
 //! table. Within one process cases run in parallel on rayon. The static scenario with predictor
 //! `none` runs `static_seeds` seeds (the convergence goal needs ≥ 20 starts); every other
-//! combination runs `seeds`.
+//! combination runs `seeds`. A *probe* detector ([`SuiteConfig::probe_detectors`]) runs only the
+//! static scenario with predictor `none`, `seeds` seeds at each latency: the question a detector
+//! answers first is whether the loop converges with it at all.
 //!
 //! A row of the table aggregates one (scenario, latency, detector, predictor) over its seeds:
 //! converged runs, and the mean ± sample standard deviation over seeds of the tracking-phase RMS
@@ -31,8 +33,11 @@ pub struct SuiteConfig {
     pub latencies: Vec<u32>,
     /// Predictors.
     pub predictors: Vec<PredictorChoice>,
-    /// Detectors.
+    /// Detectors, over the whole matrix.
     pub detectors: Vec<DetectorChoice>,
+    /// Detectors on the static convergence row only (module doc).
+    #[serde(default)]
+    pub probe_detectors: Vec<DetectorChoice>,
     /// Seeds per combination (0…seeds−1).
     pub seeds: u64,
     /// Seeds of the static scenario with predictor `none`.
@@ -41,11 +46,12 @@ pub struct SuiteConfig {
 
 impl SuiteConfig {
     /// The default matrix: the three presets, latency 0/1/2/4, every predictor, the oracle
-    /// detector, 3 seeds (20 for the static convergence row). `models_dir` holds `bilstm-kan`
-    /// when present. A learned detector joins only when named (`detectors`): the committed
-    /// `small-detr` does not acquire the target yet (`models/small-detr/README.md`), and each of
-    /// its runs costs the whole scenario at a real-time factor below 1, which would make the
-    /// default matrix several times longer for rows that only say so.
+    /// detector, 3 seeds (20 for the static convergence row), and `small-detr` as a probe
+    /// detector when `models_dir` has it (`bilstm-kan` joins the predictors when present). The
+    /// committed `small-detr` does not acquire the target yet (`models/small-detr/README.md`),
+    /// and each of its runs costs the whole scenario at a real-time factor below 1: over the
+    /// whole matrix it would make the default suite several times longer for rows that could
+    /// only say so again.
     #[must_use]
     pub fn standard(models_dir: &Path) -> Self {
         let mut predictors = vec![
@@ -60,6 +66,12 @@ impl SuiteConfig {
             predictors.push(PredictorChoice::Model(m));
         }
         let detectors = vec![DetectorChoice::Oracle];
+        let d = models_dir.join("small-detr");
+        let probe_detectors = if d.join("config.json").is_file() {
+            vec![DetectorChoice::Detr(d)]
+        } else {
+            Vec::new()
+        };
         Self {
             scenarios: crate::scenario::PRESETS
                 .iter()
@@ -68,6 +80,7 @@ impl SuiteConfig {
             latencies: vec![0, 1, 2, 4],
             predictors,
             detectors,
+            probe_detectors,
             seeds: 3,
             static_seeds: 20,
         }
@@ -97,6 +110,24 @@ impl SuiteConfig {
                             });
                         }
                     }
+                }
+            }
+        }
+        for d in self
+            .probe_detectors
+            .iter()
+            .filter(|d| !self.detectors.contains(d))
+        {
+            for &l in &self.latencies {
+                for seed in 0..self.seeds {
+                    out.push(Case {
+                        index: out.len(),
+                        scenario: "static".into(),
+                        latency: l,
+                        detector: d.clone(),
+                        predictor: PredictorChoice::None,
+                        seed,
+                    });
                 }
             }
         }
@@ -582,6 +613,7 @@ mod tests {
         let cfg = SuiteConfig::standard(Path::new("no-models"));
         let all = cfg.cases();
         assert_eq!(all.len(), 3 * 4 * 5 * 3 + 4 * 17);
+        assert!(cfg.probe_detectors.is_empty());
         let mut seen = vec![0; all.len()];
         for k in 1..=4 {
             let s = Shard::parse(&format!("{k}/4")).unwrap();
@@ -595,6 +627,24 @@ mod tests {
                 && Shard::parse("4/3").is_err()
                 && Shard::parse("x").is_err()
         );
+    }
+
+    #[test]
+    fn a_probe_detector_runs_the_static_row_only() {
+        let mut cfg = SuiteConfig::standard(Path::new("no-models"));
+        let n = cfg.cases().len();
+        let probe = DetectorChoice::Detr("models/small-detr".into());
+        cfg.probe_detectors = vec![probe.clone()];
+        let all = cfg.cases();
+        let extra: Vec<_> = all[n..].iter().collect();
+        assert_eq!(extra.len(), 4 * 3);
+        assert!(extra.iter().all(|c| c.detector == probe
+            && c.scenario == "static"
+            && c.predictor == PredictorChoice::None));
+        assert!(all.iter().enumerate().all(|(i, c)| c.index == i));
+        // A detector of the whole matrix is not probed again.
+        cfg.detectors.push(probe);
+        assert_eq!(cfg.cases().len(), 2 * n);
     }
 
     #[test]

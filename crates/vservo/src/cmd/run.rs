@@ -79,7 +79,9 @@ pub struct RunArgs {
     /// Suite predictors (default none,hold,const-vel,kalman,ridge and bilstm-kan when present).
     #[arg(long, value_delimiter = ',')]
     predictors: Vec<String>,
-    /// Suite detectors (comma-separated: oracle, small-detr, DETR folders; default oracle).
+    /// Suite detectors over the whole matrix (comma-separated: oracle, small-detr, DETR
+    /// folders). Default: oracle, with models/small-detr (when present) on the static
+    /// convergence row only.
     #[arg(long, value_delimiter = ',')]
     detectors: Vec<String>,
     /// Seeds of the static convergence row (predictor none).
@@ -141,6 +143,7 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
                 .iter()
                 .map(|d| DetectorChoice::parse(d))
                 .collect::<Result<_, _>>()?;
+            cfg.probe_detectors.clear();
         }
         let shard = a.shard.as_deref().map(Shard::parse).transpose()?;
         let pb = bar(0, "runs");
