@@ -50,9 +50,10 @@ fn trajectory_writes_the_figures_and_meets_the_optimum() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
-/// The header names and the numeric rows of a dataset CSV (`#` comment lines skipped).
+/// The header names and the numeric rows of a dataset CSV, read as a plain CSV reader does:
+/// the first line is the header, every other line a row (a comment line fails).
 fn read_csv(text: &str) -> (Vec<String>, Vec<Vec<f64>>) {
-    let mut lines = text.lines().filter(|l| !l.starts_with('#'));
+    let mut lines = text.lines();
     let names: Vec<String> = lines
         .next()
         .unwrap()
