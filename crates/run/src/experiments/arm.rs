@@ -252,10 +252,13 @@ pub fn run_arm(config: &ArmScenarioConfig, q_start: &JointVec) -> Result<ArmRun>
 
 /// Draws a feasible start from `seed` (ChaCha8) and runs the scenario.
 pub fn run_arm_seeded(config: &ArmScenarioConfig, seed: u64) -> Result<ArmRun> {
-    let scene = config.scene()?;
+    run_seeded_in(config, &config.scene()?, seed)
+}
+
+fn run_seeded_in(config: &ArmScenarioConfig, scene: &ArmScene, seed: u64) -> Result<ArmRun> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let q0 = draw_feasible_start(config, &scene, &mut rng)?;
-    run_arm_in(config, &scene, &q0)
+    let q0 = draw_feasible_start(config, scene, &mut rng)?;
+    run_arm_in(config, scene, &q0)
 }
 
 /// The statistics of a campaign of seeded runs ([`run_campaign`]); its `Display` is the
@@ -302,9 +305,7 @@ pub fn run_campaign(config: &ArmScenarioConfig, first_seed: u64, runs: usize) ->
     };
     let mut total = 0usize;
     for seed in first_seed..first_seed + runs as u64 {
-        let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let q0 = draw_feasible_start(config, &scene, &mut rng)?;
-        let r = run_arm_in(config, &scene, &q0)?;
+        let r = run_seeded_in(config, &scene, seed)?;
         if r.converged {
             c.converged += 1;
         } else {

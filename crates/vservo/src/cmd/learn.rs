@@ -7,7 +7,7 @@ use clap::{Args, Subcommand, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
-use vservo_learn::bench::{BenchConfig, BenchProgress, bench, markdown, write_bench};
+use vservo_learn::bench::{BenchConfig, BenchProgress, bench, markdown};
 use vservo_learn::data::{DataConfig, Dataset, InputKind, TargetKind, load_dataset};
 use vservo_learn::eval::{EvalReport, eval_on_dataset};
 use vservo_learn::folder::train_folder;
@@ -369,8 +369,8 @@ pub fn run(cmd: LearnCommand) -> anyhow::Result<()> {
                 }
                 ControlFlow::Continue(())
             })?;
+            // `bench` wrote the folder itself (`out_dir`).
             pb.finish_and_clear();
-            write_bench(&report, &dir)?;
             out::text(&format!(
                 "{}\nwrote {}/{{bench.md, bench.json, {}}}\n",
                 markdown(&report),
