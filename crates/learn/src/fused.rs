@@ -45,6 +45,58 @@ pub fn fusable(l: &Lstm) -> bool {
 /// `[B, T, d]`: `[B, K·H]`. Every LSTM must be [`fusable`] and of the same width.
 #[must_use]
 pub fn final_hidden(dirs: &[&Lstm], reverse: &[bool], x: Tensor<3>) -> Tensor<2> {
+    #[cfg(feature = "flex")]
+    if let Some(out) = flex_op(dirs, reverse, &x) {
+        return out;
+    }
+    tensor_ops(dirs, reverse, x)
+}
+
+/// [`final_hidden`] as the single autodiff operation of [`crate::fused_flex`] (burn-flex
+/// tensors), on the weights stacked `[K, d, 4H]`, `[K, H, 4H]` and biases `[K, 4H]`.
+#[cfg(feature = "flex")]
+fn flex_op(dirs: &[&Lstm], reverse: &[bool], x: &Tensor<3>) -> Option<Tensor<2>> {
+    let h = dirs[0].d_hidden;
+    let mut wx = Vec::with_capacity(dirs.len());
+    let mut wh = Vec::with_capacity(dirs.len());
+    let mut bias = Vec::with_capacity(dirs.len());
+    for l in dirs {
+        let g = gates(l);
+        wx.push(Tensor::cat(
+            g.iter().map(|g| g.input_transform.weight.val()).collect(),
+            1,
+        ));
+        wh.push(Tensor::cat(
+            g.iter().map(|g| g.hidden_transform.weight.val()).collect(),
+            1,
+        ));
+        bias.push(Tensor::cat(
+            g.iter()
+                .map(|g| {
+                    let bi = g.input_transform.bias.as_ref().map(|p| p.val());
+                    let bh = g.hidden_transform.bias.as_ref().map(|p| p.val());
+                    match (bi, bh) {
+                        (Some(a), Some(c)) => a + c,
+                        (Some(a), None) | (None, Some(a)) => a,
+                        (None, None) => Tensor::zeros([h], &x.device()),
+                    }
+                })
+                .collect(),
+            0,
+        ));
+    }
+    crate::fused_flex::final_hidden(
+        x,
+        &Tensor::stack(wx, 0),
+        &Tensor::stack(wh, 0),
+        &Tensor::stack(bias, 0),
+        reverse,
+    )
+}
+
+/// [`final_hidden`] through burn's tensor operations (any backend).
+#[must_use]
+pub fn tensor_ops(dirs: &[&Lstm], reverse: &[bool], x: Tensor<3>) -> Tensor<2> {
     let [b, t, _] = x.dims();
     let k = dirs.len();
     let h = dirs[0].d_hidden;

@@ -34,6 +34,8 @@ pub mod eval;
 pub mod figures;
 pub mod folder;
 pub mod fused;
+#[cfg(feature = "flex")]
+mod fused_flex;
 pub mod host;
 pub mod kan;
 pub mod metrics;
