@@ -52,7 +52,7 @@ pub fn final_hidden(dirs: &[&Lstm], reverse: &[bool], x: Tensor<3>) -> Tensor<2>
     tensor_ops(dirs, reverse, x)
 }
 
-/// [`final_hidden`] as the single autodiff operation of [`crate::fused_flex`] (burn-flex
+/// [`final_hidden`] as the single autodiff operation of [`crate::flex_ops::lstm`] (burn-flex
 /// tensors), on the weights stacked `[K, d, 4H]`, `[K, H, 4H]` and biases `[K, 4H]`.
 #[cfg(feature = "flex")]
 fn flex_op(dirs: &[&Lstm], reverse: &[bool], x: &Tensor<3>) -> Option<Tensor<2>> {
@@ -85,7 +85,7 @@ fn flex_op(dirs: &[&Lstm], reverse: &[bool], x: &Tensor<3>) -> Option<Tensor<2>>
             0,
         ));
     }
-    crate::fused_flex::final_hidden(
+    crate::flex_ops::lstm::final_hidden(
         x,
         &Tensor::stack(wx, 0),
         &Tensor::stack(wh, 0),

@@ -312,8 +312,19 @@ impl KanLinear {
         })
     }
 
-    /// B-spline bases: `[batch, in] → [batch, in, G + k]`.
+    /// B-spline bases: `[batch, in] → [batch, in, G + k]`. On burn-flex one operation with
+    /// its own backward pass (`flex_ops::bspline`), else [`Self::b_splines_tensor_ops`].
     pub fn b_splines(&self, x: Tensor<2>) -> Tensor<3> {
+        #[cfg(feature = "flex")]
+        if let Some(b) = crate::flex_ops::bspline::bases(&x, &self.grid.val(), self.spline_order) {
+            return b;
+        }
+        self.b_splines_tensor_ops(x)
+    }
+
+    /// [`Self::b_splines`] by the Cox–de Boor recursion in burn tensor operations (any
+    /// backend; the reference the fused operation is tested against).
+    pub fn b_splines_tensor_ops(&self, x: Tensor<2>) -> Tensor<3> {
         let [b, n_in] = x.dims();
         let grid = self.grid.val();
         let n = grid.dims()[1];

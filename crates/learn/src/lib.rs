@@ -32,10 +32,10 @@ pub mod data;
 pub mod error;
 pub mod eval;
 pub mod figures;
+#[cfg(feature = "flex")]
+mod flex_ops;
 pub mod folder;
 pub mod fused;
-#[cfg(feature = "flex")]
-mod fused_flex;
 pub mod host;
 pub mod kan;
 pub mod metrics;

@@ -38,21 +38,19 @@
 //! [`final_hidden`] returns `None` where this operation does not apply (another backend, a
 //! checkpointing autodiff, another float type); the caller keeps the tensor-API pass.
 
-use std::borrow::Cow;
 use std::sync::Arc;
 
+use burn::backend::Flex;
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::NoCheckpointing;
 use burn::backend::autodiff::grads::Gradients;
 use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
 use burn::backend::flex::FlexTensor;
 use burn::backend::flex::ops::matmul::matmul;
-use burn::backend::{Autodiff, Flex};
-use burn::tensor::{DType, Tensor, TensorData};
+use burn::tensor::{DType, Tensor};
 
+use super::{Ad, AdTensor, tensor, values, vectorised};
 use crate::host::{sigmoid, tanh};
-
-type Ad = Autodiff<Flex, NoCheckpointing>;
 
 /// Sizes of one call: `k` directions, batch `b`, `t` steps, `d` inputs, `h` hidden units.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -124,8 +122,6 @@ pub(crate) fn final_hidden(
     None
 }
 
-type AdTensor = <Ad as burn::backend::BackendTypes>::FloatTensorPrimitive;
-
 fn tracked(x: AdTensor, wx: AdTensor, wh: AdTensor, bias: AdTensor, reverse: &[bool]) -> AdTensor {
     let (x, gx) = x.into_parts();
     let (wx, gwx) = wx.into_parts();
@@ -172,34 +168,6 @@ impl Backward<Flex, 4> for FusedLstm {
         put(pwh.map(|n| n.id), g.dwh, vec![s.k, s.h, 4 * s.h]);
         put(pb.map(|n| n.id), g.db, vec![s.k, 4 * s.h]);
     }
-}
-
-fn tensor(v: Vec<f32>, shape: Vec<usize>) -> FlexTensor {
-    FlexTensor::from_data(TensorData::new(v, shape))
-}
-
-/// The values of an f32 tensor in row-major order (a copy only for a strided view).
-fn values(t: &FlexTensor) -> Cow<'_, [f32]> {
-    match t.as_slice::<f32>() {
-        Some(s) => Cow::Borrowed(s),
-        None => {
-            let n = t.layout().num_elements();
-            Cow::Owned(t.to_contiguous().storage::<f32>()[..n].to_vec())
-        }
-    }
-}
-
-/// Runs `f` compiled for the CPU's widest vector unit (AVX-512 / AVX2 + FMA where present).
-fn vectorised<R>(f: impl FnOnce() -> R) -> R {
-    struct Op<F>(F);
-    impl<R, F: FnOnce() -> R> pulp::WithSimd for Op<F> {
-        type Output = R;
-        #[inline(always)]
-        fn with_simd<S: pulp::Simd>(self, _: S) -> R {
-            (self.0)()
-        }
-    }
-    pulp::Arch::new().dispatch(Op(f))
 }
 
 fn forward(

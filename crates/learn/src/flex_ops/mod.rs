@@ -1,0 +1,54 @@
+//! Operations of our own in burn's autodiff graph on the burn-flex CPU backend, each with
+//! its backward pass written out: the fused (Bi)LSTM ([`lstm`]) and the KAN layers' B-spline
+//! bases ([`bspline`]).
+//!
+//! Why: through burn's tensor API these are tens to hundreds of small operations per
+//! training step, each with an allocation, a graph node and a backward closure, and that
+//! bookkeeping, not arithmetic, was where burn spent its BiLSTM-KAN training step (2-3× PyTorch's).
+//! burn 0.22 lets a crate register an operation on the primitive tensors
+//! (`burn::backend::autodiff::ops::Backward`); no crate provides these two. Each entry point
+//! returns `None` where it does not apply (another backend, a checkpointing autodiff, a
+//! float type other than f32), and the caller keeps its tensor-API path, which the tests use
+//! as the reference.
+
+pub(crate) mod bspline;
+pub(crate) mod lstm;
+
+use std::borrow::Cow;
+
+use burn::backend::autodiff::checkpoint::strategy::NoCheckpointing;
+use burn::backend::flex::FlexTensor;
+use burn::backend::{Autodiff, Flex};
+use burn::tensor::TensorData;
+
+/// The autodiff backend these operations register on (`Device::default().autodiff()`).
+type Ad = Autodiff<Flex, NoCheckpointing>;
+type AdTensor = <Ad as burn::backend::BackendTypes>::FloatTensorPrimitive;
+
+fn tensor(v: Vec<f32>, shape: Vec<usize>) -> FlexTensor {
+    FlexTensor::from_data(TensorData::new(v, shape))
+}
+
+/// The values of an f32 tensor in row-major order (a copy only for a strided view).
+fn values(t: &FlexTensor) -> Cow<'_, [f32]> {
+    match t.as_slice::<f32>() {
+        Some(s) => Cow::Borrowed(s),
+        None => {
+            let n = t.layout().num_elements();
+            Cow::Owned(t.to_contiguous().storage::<f32>()[..n].to_vec())
+        }
+    }
+}
+
+/// Runs `f` compiled for the CPU's widest vector unit (AVX-512 / AVX2 + FMA where present).
+fn vectorised<R>(f: impl FnOnce() -> R) -> R {
+    struct Op<F>(F);
+    impl<R, F: FnOnce() -> R> pulp::WithSimd for Op<F> {
+        type Output = R;
+        #[inline(always)]
+        fn with_simd<S: pulp::Simd>(self, _: S) -> R {
+            (self.0)()
+        }
+    }
+    pulp::Arch::new().dispatch(Op(f))
+}
