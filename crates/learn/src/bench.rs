@@ -13,6 +13,8 @@
 
 use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
 use burn::tensor::Device;
 use serde::{Deserialize, Serialize};
@@ -41,6 +43,16 @@ pub struct BenchConfig {
     /// Use only the first N trajectories of the dataset (default all).
     #[serde(default)]
     pub trajectories: Option<usize>,
+    /// Runs trained at once, each on its own thread (default 1). burn's small per-step
+    /// operations use one core, so on a 2-core machine two runs at once nearly halve the wall
+    /// time; results are identical (every run is seeded and initialised under one lock), but
+    /// the latency column then measures a shared machine.
+    #[serde(default = "one")]
+    pub jobs: usize,
+}
+
+fn one() -> usize {
+    1
 }
 
 impl Default for BenchConfig {
@@ -73,6 +85,7 @@ impl BenchConfig {
             seeds: vec![0, 1, 2],
             out_dir: None,
             trajectories: None,
+            jobs: 1,
         }
     }
 
@@ -91,6 +104,7 @@ impl BenchConfig {
             seeds: vec![0, 1, 2],
             out_dir: None,
             trajectories: Some(150),
+            jobs: 1,
         }
     }
 }
@@ -271,7 +285,7 @@ pub fn bench(
     ds: &Dataset,
     cfg: &BenchConfig,
     device: &Device,
-    hook: &mut dyn FnMut(&BenchProgress<'_>) -> ControlFlow<()>,
+    hook: &mut (dyn FnMut(&BenchProgress<'_>) -> ControlFlow<()> + Send),
 ) -> Result<BenchReport> {
     let t0 = std::time::Instant::now();
     let mut head;
@@ -290,70 +304,116 @@ pub fn bench(
         .map(|b| evaluate_baseline(b, &prep, &ids))
         .collect();
     let total = cfg.models.len() * cfg.seeds.len();
-    let mut runs = Vec::with_capacity(total);
-    let mut stopped = false;
-    'outer: for (mi, m) in cfg.models.iter().enumerate() {
-        let m = m.for_data(&cfg.data);
-        let name = m.name();
-        for (si, &seed) in cfg.seeds.iter().enumerate() {
-            if hook(&BenchProgress::Run {
+    let tasks: Vec<(ModelConfig, u64)> = cfg
+        .models
+        .iter()
+        .flat_map(|m| cfg.seeds.iter().map(move |&s| (m.for_data(&cfg.data), s)))
+        .collect();
+    let stop = AtomicBool::new(false);
+    let next = AtomicUsize::new(0);
+    let hook = Mutex::new(hook);
+    let call = |p: &BenchProgress<'_>| -> ControlFlow<()> {
+        let r = hook.lock().map_or(ControlFlow::Break(()), |mut h| (*h)(p));
+        if r.is_break() {
+            stop.store(true, Ordering::SeqCst);
+        }
+        r
+    };
+    // one run: Ok(None) when the bench was stopped before it started
+    let run_one = |index: usize| -> Result<Option<BenchRun>> {
+        let (m, seed) = &tasks[index];
+        let (name, seed) = (m.name(), *seed);
+        if stop.load(Ordering::SeqCst)
+            || call(&BenchProgress::Run {
                 model: &name,
                 seed,
-                index: mi * cfg.seeds.len() + si,
+                index,
                 total,
             })
             .is_break()
-            {
-                stopped = true;
-                break 'outer;
+        {
+            return Ok(None);
+        }
+        let mut tc = cfg.train.clone();
+        tc.seed = seed;
+        tc.checkpoint = cfg
+            .out_dir
+            .as_ref()
+            .map(|d| d.join("ckpt").join(format!("{name}-s{seed}.ckpt")));
+        let trained = train(&prep, m, &tc, device, &mut |p| {
+            if stop.load(Ordering::SeqCst) {
+                return ControlFlow::Break(());
             }
-            let mut tc = cfg.train.clone();
-            tc.seed = seed;
-            tc.checkpoint = cfg
-                .out_dir
-                .as_ref()
-                .map(|d| d.join("ckpt").join(format!("{name}-s{seed}.ckpt")));
-            let mut brk = false;
-            let trained = train(&prep, &m, &tc, device, &mut |p| {
-                let r = hook(&BenchProgress::Train(p));
-                brk |= r.is_break();
-                r
-            });
-            let tm = match trained {
-                Ok(tm) => tm,
-                Err(e @ Error::Diverged { .. }) => {
-                    runs.push(BenchRun {
-                        model: name.clone(),
-                        seed,
-                        outcome: RunOutcome::Diverged(e.to_string()),
-                        history: Vec::new(),
-                        best_epoch: 0,
-                        report: None,
-                    });
-                    continue;
+            call(&BenchProgress::Train(p))
+        });
+        let tm = match trained {
+            Ok(tm) => tm,
+            Err(e @ Error::Diverged { .. }) => {
+                return Ok(Some(BenchRun {
+                    model: name,
+                    seed,
+                    outcome: RunOutcome::Diverged(e.to_string()),
+                    history: Vec::new(),
+                    best_epoch: 0,
+                    report: None,
+                }));
+            }
+            Err(e) => return Err(e),
+        };
+        if let Some(d) = &cfg.out_dir
+            && tm.stop != StopReason::Interrupted
+        {
+            save_model(&tm, &d.join("models").join(format!("{name}-s{seed}")))?;
+        }
+        let report = evaluate_model(&tm, &prep, &ids, device)?;
+        Ok(Some(BenchRun {
+            model: name,
+            seed,
+            outcome: RunOutcome::Finished(tm.stop),
+            history: tm.history,
+            best_epoch: tm.best_epoch,
+            report: Some(report),
+        }))
+    };
+    let worker = || -> Result<Vec<(usize, BenchRun)>> {
+        let mut done = Vec::new();
+        loop {
+            let i = next.fetch_add(1, Ordering::SeqCst);
+            if i >= total || stop.load(Ordering::SeqCst) {
+                return Ok(done);
+            }
+            match run_one(i) {
+                Ok(Some(r)) => done.push((i, r)),
+                Ok(None) => return Ok(done),
+                Err(e) => {
+                    stop.store(true, Ordering::SeqCst);
+                    return Err(e);
                 }
-                Err(e) => return Err(e),
-            };
-            if let Some(d) = &cfg.out_dir
-                && tm.stop != StopReason::Interrupted
-            {
-                save_model(&tm, &d.join("models").join(format!("{name}-s{seed}")))?;
-            }
-            let report = evaluate_model(&tm, &prep, &ids, device)?;
-            runs.push(BenchRun {
-                model: name.clone(),
-                seed,
-                outcome: RunOutcome::Finished(tm.stop),
-                history: tm.history,
-                best_epoch: tm.best_epoch,
-                report: Some(report),
-            });
-            if brk {
-                stopped = true;
-                break 'outer;
             }
         }
+    };
+    let jobs = cfg.jobs.clamp(1, total.max(1));
+    let results: Vec<Result<Vec<(usize, BenchRun)>>> = if jobs == 1 {
+        vec![worker()]
+    } else {
+        std::thread::scope(|sc| {
+            let hs: Vec<_> = (0..jobs).map(|_| sc.spawn(worker)).collect();
+            hs.into_iter()
+                .map(|h| {
+                    h.join()
+                        .unwrap_or_else(|_| Err(Error::Dataset("a bench worker panicked".into())))
+                })
+                .collect()
+        })
+    };
+    let mut indexed = Vec::with_capacity(total);
+    for r in results {
+        indexed.extend(r?);
     }
+    // in task order, whatever order the workers finished in
+    indexed.sort_by_key(|(i, _)| *i);
+    let stopped = stop.load(Ordering::SeqCst);
+    let runs: Vec<BenchRun> = indexed.into_iter().map(|(_, r)| r).collect();
     let mut rows: Vec<BenchRow> = baselines.iter().map(|b| aggregate(&b.name, &[b])).collect();
     for m in &cfg.models {
         let name = m.name();

@@ -597,7 +597,6 @@ pub fn train(
         });
     }
     let ad = device.clone().autodiff();
-    ad.seed(cfg.seed);
     let st = &prep.standardizer;
     let base = if model_cfg.ridge_residual {
         Some(fit_ridge(&prep.train, &prep.val, prep.dt)?)
@@ -608,7 +607,16 @@ pub fn train(
     let val_ws = prep
         .val
         .subset(&evenly_spaced(prep.val.len(), cfg.max_val_windows));
-    let mut model = model_cfg.init(&ad)?;
+    // The device's generator is shared: seeding and drawing the initial weights under one
+    // lock keeps a run's initialisation its own when several train at once (bench jobs).
+    let mut model = {
+        static INIT: std::sync::Mutex<()> = std::sync::Mutex::new(());
+        let _guard = INIT
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        ad.seed(cfg.seed);
+        model_cfg.init(&ad)?
+    };
     let params = model.trainable_params();
     let mut optim = AdamWConfig::new()
         .with_weight_decay(cfg.weight_decay as f32)

@@ -1,4 +1,4 @@
-//! Bench and eval end to end on tiny data; step-time measurement (ignored by default).
+//! Bench and eval end to end on tiny data (step times are in `benches/step.rs`).
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::ops::ControlFlow;
@@ -31,6 +31,31 @@ fn cfg(dir: &std::path::Path) -> BenchConfig {
         seeds: vec![0, 1],
         out_dir: Some(dir.to_path_buf()),
         trajectories: None,
+        jobs: 1,
+    }
+}
+
+#[test]
+fn two_jobs_train_the_same_runs_as_one() {
+    let ds = synthetic(30, 40, 0.05, 4);
+    let device = Device::default();
+    let run = |jobs| {
+        let mut c = cfg(std::path::Path::new("unused"));
+        c.out_dir = None;
+        c.jobs = jobs;
+        bench(&ds, &c, &device, &mut |_| ControlFlow::Continue(())).unwrap()
+    };
+    let (a, b) = (run(1), run(2));
+    assert_eq!(a.runs.len(), 4);
+    assert_eq!(b.runs.len(), 4);
+    for (x, y) in a.runs.iter().zip(&b.runs) {
+        assert_eq!((&x.model, x.seed), (&y.model, y.seed), "runs in task order");
+        let losses = |r: &vservo_learn::bench::BenchRun| -> Vec<(f64, f64)> {
+            r.history.iter().map(|e| (e.train_mse, e.val_mse)).collect()
+        };
+        assert_eq!(losses(x), losses(y), "{} seed {}", x.model, x.seed);
+        let (rx, ry) = (x.report.as_ref().unwrap(), y.report.as_ref().unwrap());
+        assert_eq!(rx.metrics, ry.metrics);
     }
 }
 
@@ -90,43 +115,4 @@ fn bench_writes_tables_and_resumes() {
     let e = prepare_for(&tm, &other).unwrap_err().to_string();
     assert!(e.contains("differ"), "{e}");
     let _ = std::fs::remove_dir_all(&dir);
-}
-
-/// Step time of a BiLSTM (batch 256, length 30, hidden 64) on this backend:
-/// `cargo test -p vservo-learn --release --test bench -- --ignored --nocapture`.
-#[test]
-#[ignore = "timing, run by hand"]
-fn step_time_bilstm() {
-    use burn::module::Module;
-    use burn::optim::{AdamWConfig, GradientsParams};
-    use burn::tensor::{Distribution, Tensor};
-    let device = Device::default().autodiff();
-    for head in [HeadKind::Mlp, HeadKind::Kan] {
-        let mcfg = ModelConfig::new(EncoderKind::BiLstm, head)
-            .with_window(30)
-            .with_hidden(64);
-        let mut model = mcfg.init(&device).unwrap();
-        let mut opt = AdamWConfig::new().init();
-        let x = Tensor::<3>::random([256, 30, 6], Distribution::Normal(0.0, 1.0), &device);
-        let y = Tensor::<3>::random([256, 10, 3], Distribution::Normal(0.0, 1.0), &device);
-        let mut times = Vec::new();
-        for i in 0..8 {
-            let t = std::time::Instant::now();
-            let loss = (model.forward(x.clone()) - y.clone()).powi_scalar(2).mean();
-            let g = GradientsParams::from_grads(loss.backward(), &model);
-            model = opt.step(1e-3, model, g);
-            let _ = model.num_params();
-            let _: f32 = loss.into_scalar();
-            if i >= 2 {
-                times.push(t.elapsed().as_secs_f64() * 1e3);
-            }
-        }
-        times.sort_by(f64::total_cmp);
-        println!(
-            "bilstm-{} params {} step median {:.1} ms",
-            head.name(),
-            model.num_params(),
-            times[times.len() / 2]
-        );
-    }
 }

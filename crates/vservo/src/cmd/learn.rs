@@ -210,6 +210,10 @@ pub enum LearnCommand {
         /// Comma-separated seeds.
         #[arg(long, default_value = "0,1,2")]
         seeds: String,
+        /// Runs trained at once, one thread each: 2 on a 2-core machine nearly halves the
+        /// wall time with identical results (the latency column then times a busy machine).
+        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u16).range(1..))]
+        jobs: u16,
         #[command(flatten)]
         protocol: ProtocolArgs,
     },
@@ -316,6 +320,7 @@ pub fn run(cmd: LearnCommand) -> anyhow::Result<()> {
             quick,
             models,
             seeds,
+            jobs,
             protocol,
         } => {
             let preset = if quick {
@@ -346,6 +351,7 @@ pub fn run(cmd: LearnCommand) -> anyhow::Result<()> {
                 seeds,
                 out_dir: Some(dir.clone()),
                 trajectories: protocol.trajectories.or(preset.trajectories),
+                jobs: usize::from(jobs),
             };
             let runs = (cfg.models.len() * cfg.seeds.len()) as u64;
             let pb = bar(runs);
