@@ -13,9 +13,18 @@ burn_json="$(mktemp)"
 torch_json="$(mktemp)"
 trap 'rm -f "$burn_json" "$torch_json"' EXIT
 echo "{}" >"$burn_json"
+# build once, then run that binary at each thread count (an edit to the tree during the run
+# cannot change what is measured)
+exe="$(cargo bench --workspace --bench step --no-run --message-format=json 2>/dev/null |
+  python3 -c 'import json,sys
+for l in sys.stdin:
+    m = json.loads(l)
+    if m.get("reason") == "compiler-artifact" and m.get("executable") and m["target"]["name"] == "step":
+        print(m["executable"])')"
+[ -x "$exe" ] || { echo "could not build the step bench" >&2; exit 1; }
 for t in 1 2; do
   # flex's matmuls use the rayon pool: RAYON_NUM_THREADS is burn's thread count
-  RAYON_NUM_THREADS=$t cargo bench --workspace --bench step -- --noplot
+  RAYON_NUM_THREADS=$t CRITERION_HOME="$crit" "$exe" --bench --noplot
   python3 - "$crit" "$t" "$burn_json" <<'EOF'
 import glob, json, os, sys
 crit, threads, path = sys.argv[1], sys.argv[2], sys.argv[3]

@@ -32,7 +32,7 @@ use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
 use burn::backend::flex::FlexTensor;
 use burn::tensor::{DType, Tensor};
 
-use super::{Ad, tensor, values, vectorised};
+use super::{Ad, Kernel, tensor, values, vectorised};
 
 /// Knots of every input and the reciprocal spans the recursion divides by.
 #[derive(Debug)]
@@ -53,6 +53,7 @@ impl Knots {
 
     /// Degree-`p` bases of input `i` at `x` (one value per batch row), `[n − 1 − p, B]`
     /// row-major, written into `basis` (length ≥ `(n − 1)·B`).
+    #[inline(always)]
     fn bases(&self, i: usize, x: &[f32], p: usize, basis: &mut [f32]) {
         let t = &self.t[i * self.n..(i + 1) * self.n];
         let b = x.len();
@@ -113,9 +114,27 @@ pub(crate) fn bases(x: &Tensor<2>, grid: &Tensor<2>, degree: usize) -> Option<Te
 
 fn forward(k: &Knots, x: &[f32]) -> FlexTensor {
     let b = x.len() / k.n_in;
-    let c = k.count();
-    let mut out = vec![0.0_f32; b * k.n_in * c];
-    vectorised(|| {
+    let mut out = vec![0.0_f32; b * k.n_in * k.count()];
+    vectorised(Forward {
+        k,
+        x,
+        out: &mut out,
+    });
+    tensor(out, vec![b, k.n_in, k.count()])
+}
+
+struct Forward<'a> {
+    k: &'a Knots,
+    x: &'a [f32],
+    out: &'a mut [f32],
+}
+
+impl Kernel for Forward<'_> {
+    #[inline(always)]
+    fn run(self) {
+        let Self { k, x, out } = self;
+        let b = x.len() / k.n_in;
+        let c = k.count();
         let mut col = vec![0.0_f32; b];
         let mut basis = vec![0.0_f32; (k.n - 1) * b];
         for i in 0..k.n_in {
@@ -130,23 +149,42 @@ fn forward(k: &Knots, x: &[f32]) -> FlexTensor {
                 }
             }
         }
-    });
-    tensor(out, vec![b, k.n_in, c])
+    }
 }
 
 /// `∂L/∂x[r, i] = Σ_c ∂L/∂B[r, i, c] · B'_c(x[r, i])`.
 fn backward(k: &Knots, x: &[f32], dout: &[f32]) -> Vec<f32> {
-    let b = x.len() / k.n_in;
-    let c = k.count();
-    let p = k.degree;
     let mut dx = vec![0.0_f32; x.len()];
-    if p == 0 {
-        return dx;
+    if k.degree > 0 {
+        vectorised(BackwardPass {
+            k,
+            x,
+            dout,
+            dx: &mut dx,
+        });
     }
-    vectorised(|| {
+    dx
+}
+
+struct BackwardPass<'a> {
+    k: &'a Knots,
+    x: &'a [f32],
+    dout: &'a [f32],
+    dx: &'a mut [f32],
+}
+
+impl Kernel for BackwardPass<'_> {
+    #[inline(always)]
+    fn run(self) {
+        let Self { k, x, dout, dx } = self;
+        let b = x.len() / k.n_in;
+        let c = k.count();
+        let p = k.degree;
         let mut col = vec![0.0_f32; b];
         let mut basis = vec![0.0_f32; (k.n - 1) * b];
         let mut acc = vec![0.0_f32; b];
+        #[allow(clippy::cast_precision_loss)] // the degree is a small integer
+        let pf = p as f32;
         for i in 0..k.n_in {
             for (r, v) in col.iter_mut().enumerate() {
                 *v = x[r * k.n_in + i];
@@ -154,8 +192,6 @@ fn backward(k: &Knots, x: &[f32], dout: &[f32]) -> Vec<f32> {
             k.bases(i, &col, p - 1, &mut basis);
             let t = &k.t[i * k.n..(i + 1) * k.n];
             acc.fill(0.0);
-            #[allow(clippy::cast_precision_loss)] // the degree is a small integer
-            let pf = p as f32;
             for j in 0..c {
                 let il = pf * (t[j + p] - t[j]).recip();
                 let ir = pf * (t[j + p + 1] - t[j + 1]).recip();
@@ -168,8 +204,7 @@ fn backward(k: &Knots, x: &[f32], dout: &[f32]) -> Vec<f32> {
                 dx[r * k.n_in + i] = *a;
             }
         }
-    });
-    dx
+    }
 }
 
 #[derive(Debug)]

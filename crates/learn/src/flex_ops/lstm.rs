@@ -49,7 +49,9 @@ use burn::backend::flex::FlexTensor;
 use burn::backend::flex::ops::matmul::matmul;
 use burn::tensor::{DType, Tensor};
 
-use super::{Ad, AdTensor, tensor, values, vectorised};
+use rayon::prelude::*;
+
+use super::{Ad, AdTensor, Kernel, tensor, values, vectorised};
 use crate::host::{sigmoid, tanh};
 
 /// Sizes of one call: `k` directions, batch `b`, `t` steps, `d` inputs, `h` hidden units.
@@ -62,23 +64,29 @@ struct Dims {
     h: usize,
 }
 
-/// What the backward pass reads, kept by the forward pass. Per step `t`, `[K, B, ·]`.
+/// What the backward pass of one direction reads, kept by its forward pass; per step `t`,
+/// rows are the batch.
+#[derive(Debug)]
+struct Direction {
+    reverse: bool,
+    /// Inputs in this direction's step order, `[1, T·B, d]`.
+    xs: FlexTensor,
+    /// `[1, d, 4H]`, `[1, H, 4H]`.
+    wx: FlexTensor,
+    wh: FlexTensor,
+    /// Gate activations `i, f, o, g`, `[B, 4H]` per step.
+    act: Vec<Vec<f32>>,
+    /// `c_t` and `tanh c_t`, `[B, H]` per step.
+    cell: Vec<Vec<f32>>,
+    tanh_cell: Vec<Vec<f32>>,
+    /// `h_t`, `[1, B, H]` per step (tensors, for the `∂W_h` products).
+    hidden: Vec<FlexTensor>,
+}
+
 #[derive(Debug)]
 struct Saved {
     dims: Dims,
-    reverse: Vec<bool>,
-    /// Inputs in each direction's step order, `[K, T·B, d]`.
-    xs: FlexTensor,
-    /// `[K, d, 4H]`, `[K, H, 4H]`.
-    wx: FlexTensor,
-    wh: FlexTensor,
-    /// Gate activations `i, f, o, g`, `[K, B, 4H]` per step.
-    act: Vec<Vec<f32>>,
-    /// `c_t` and `tanh c_t`, `[K, B, H]` per step.
-    cell: Vec<Vec<f32>>,
-    tanh_cell: Vec<Vec<f32>>,
-    /// `h_t`, `[K, B, H]` per step (tensors, for the `∂W_h` products).
-    hidden: Vec<FlexTensor>,
+    dirs: Vec<Direction>,
 }
 
 /// The final hidden state `[B, K·H]` of the directions whose stacked weights are `wx`
@@ -170,6 +178,8 @@ impl Backward<Flex, 4> for FusedLstm {
     }
 }
 
+/// Both directions, one thread each where the pool has two (`rayon::join` costs one wake-up
+/// per pass, where letting flex spread each small product would cost one per product).
 fn forward(
     x: &FlexTensor,
     wx: FlexTensor,
@@ -187,28 +197,58 @@ fn forward(
         d: xd[2],
         h: wd[1],
     };
-    let Dims { k, b, t, d, h } = dims;
-    let g4 = 4 * h;
-    // X_k: row (s·B + n) is x[n, τ_k(s), :]
+    let Dims { k, b, h, .. } = dims;
     let xv = values(x);
-    let mut xs = vec![0.0_f32; k * t * b * d];
-    for (kk, rev) in reverse.iter().enumerate().take(k) {
-        for s in 0..t {
-            let tau = if *rev { t - 1 - s } else { s };
-            for n in 0..b {
-                let dst = ((kk * t + s) * b + n) * d;
-                let src = (n * t + tau) * d;
-                xs[dst..dst + d].copy_from_slice(&xv[src..src + d]);
-            }
+    let bv = values(bias);
+    let one = |kk: usize| {
+        forward_direction(
+            dims,
+            &xv,
+            &bv[kk * 4 * h..(kk + 1) * 4 * h],
+            wx.narrow(0, kk, 1),
+            wh.narrow(0, kk, 1),
+            reverse[kk],
+            keep,
+        )
+    };
+    let per: Vec<(Vec<f32>, Direction)> = (0..k).into_par_iter().map(one).collect();
+    // [K][B, H] → [B, K·H]
+    let mut out = vec![0.0_f32; b * k * h];
+    for (kk, (hl, _)) in per.iter().enumerate() {
+        for n in 0..b {
+            out[(n * k + kk) * h..][..h].copy_from_slice(&hl[n * h..(n + 1) * h]);
         }
     }
-    let xs = tensor(xs, vec![k, t * b, d]);
-    let p = matmul(xs.clone(), wx.clone()); // [K, T·B, 4H]
+    let dirs = per.into_iter().map(|(_, d)| d).collect();
+    (tensor(out, vec![b, k * h]), Saved { dims, dirs })
+}
+
+/// One direction's pass; returns the final `h` `[B, H]`.
+fn forward_direction(
+    dims: Dims,
+    xv: &[f32],
+    bias: &[f32],
+    wx: FlexTensor,
+    wh: FlexTensor,
+    reverse: bool,
+    keep: bool,
+) -> (Vec<f32>, Direction) {
+    let Dims { b, t, d, h, .. } = dims;
+    let g4 = 4 * h;
+    // X: row (s·B + n) is x[n, τ(s), :]
+    let mut xs = vec![0.0_f32; t * b * d];
+    for s in 0..t {
+        let tau = if reverse { t - 1 - s } else { s };
+        for n in 0..b {
+            let src = (n * t + tau) * d;
+            xs[(s * b + n) * d..][..d].copy_from_slice(&xv[src..src + d]);
+        }
+    }
+    let xs = tensor(xs, vec![1, t * b, d]);
+    let p = matmul(xs.clone(), wx.clone()); // [1, T·B, 4H]
     let pv = values(&p);
-    let bv = values(bias);
-    let mut saved = Saved {
-        dims,
-        reverse: reverse.to_vec(),
+    let mut dir = Direction {
+        reverse,
         xs,
         wx,
         wh,
@@ -217,76 +257,99 @@ fn forward(
         tanh_cell: Vec::new(),
         hidden: Vec::new(),
     };
-    let mut c_prev = vec![0.0_f32; k * b * h];
+    let mut c_prev = vec![0.0_f32; b * h];
     let mut h_prev: Option<FlexTensor> = None;
     for s in 0..t {
-        let hw = h_prev
-            .as_ref()
-            .map(|hp| matmul(hp.clone(), saved.wh.clone()));
-        let hwv = hw.as_ref().map(values);
-        let mut act = vec![0.0_f32; k * b * g4];
-        let mut c = vec![0.0_f32; k * b * h];
-        let mut tc = vec![0.0_f32; k * b * h];
-        let mut hn = vec![0.0_f32; k * b * h];
-        vectorised(|| {
-            for kk in 0..k {
-                let bk = &bv[kk * g4..(kk + 1) * g4];
-                for n in 0..b {
-                    let row = kk * b + n;
-                    let pr = &pv[((kk * t + s) * b + n) * g4..][..g4];
-                    let a = &mut act[row * g4..(row + 1) * g4];
-                    for j in 0..g4 {
-                        a[j] = pr[j] + bk[j];
-                    }
-                    if let Some(hwv) = &hwv {
-                        for (a, w) in a.iter_mut().zip(&hwv[row * g4..(row + 1) * g4]) {
-                            *a += w;
-                        }
-                    }
-                    let (ifo, gg) = a.split_at_mut(3 * h);
-                    for v in ifo.iter_mut() {
-                        *v = sigmoid(*v);
-                    }
-                    for v in gg.iter_mut() {
-                        *v = tanh(*v);
-                    }
-                    let (i, f, o, g) = (&a[..h], &a[h..2 * h], &a[2 * h..3 * h], &a[3 * h..]);
-                    let r = row * h..(row + 1) * h;
-                    let (cr, tr, hr, cp) = (
-                        &mut c[r.clone()],
-                        &mut tc[r.clone()],
-                        &mut hn[r.clone()],
-                        &c_prev[r],
-                    );
-                    for j in 0..h {
-                        cr[j] = f[j] * cp[j] + i[j] * g[j];
-                        tr[j] = tanh(cr[j]);
-                        hr[j] = o[j] * tr[j];
-                    }
-                }
-            }
+        let hw = h_prev.as_ref().map(|hp| matmul(hp.clone(), dir.wh.clone()));
+        let mut act = vec![0.0_f32; b * g4];
+        let mut c = vec![0.0_f32; b * h];
+        let mut tc = vec![0.0_f32; b * h];
+        let mut hn = vec![0.0_f32; b * h];
+        vectorised(CellForward {
+            h,
+            p: &pv[s * b * g4..(s + 1) * b * g4],
+            hw: hw.as_ref().map(values).as_deref(),
+            bias,
+            c_prev: &c_prev,
+            act: &mut act,
+            c: &mut c,
+            tanh_c: &mut tc,
+            h_out: &mut hn,
         });
-        let hn = tensor(hn, vec![k, b, h]);
+        let hn = tensor(hn, vec![1, b, h]);
         if keep {
-            saved.act.push(act);
-            saved.cell.push(c.clone());
-            saved.tanh_cell.push(tc);
-            saved.hidden.push(hn.clone());
+            dir.act.push(act);
+            dir.cell.push(c.clone());
+            dir.tanh_cell.push(tc);
+            dir.hidden.push(hn.clone());
         }
         c_prev = c;
         h_prev = Some(hn);
     }
-    // [K, B, H] → [B, K·H]
-    let mut out = vec![0.0_f32; b * k * h];
-    if let Some(hl) = &h_prev {
-        let hv = values(hl);
-        for kk in 0..k {
-            for n in 0..b {
-                out[(n * k + kk) * h..][..h].copy_from_slice(&hv[(kk * b + n) * h..][..h]);
+    let last = h_prev.map_or_else(|| vec![0.0; b * h], |hl| values(&hl).into_owned());
+    (last, dir)
+}
+
+/// One step's gates and cell update over the batch rows.
+struct CellForward<'a> {
+    h: usize,
+    /// `x_t W_x`, `[B, 4H]`; `h_{t−1} W_h` (none at the first step); `b`, `[4H]`
+    p: &'a [f32],
+    hw: Option<&'a [f32]>,
+    bias: &'a [f32],
+    c_prev: &'a [f32],
+    act: &'a mut [f32],
+    c: &'a mut [f32],
+    tanh_c: &'a mut [f32],
+    h_out: &'a mut [f32],
+}
+
+impl Kernel for CellForward<'_> {
+    #[inline(always)]
+    fn run(self) {
+        let h = self.h;
+        let g4 = 4 * h;
+        let rows = self.c.len() / h;
+        for n in 0..rows {
+            let a = &mut self.act[n * g4..(n + 1) * g4];
+            for ((a, p), b) in a.iter_mut().zip(&self.p[n * g4..]).zip(self.bias) {
+                *a = p + b;
+            }
+            if let Some(hw) = self.hw {
+                for (a, w) in a.iter_mut().zip(&hw[n * g4..]) {
+                    *a += w;
+                }
+            }
+            let (ifo, gg) = a.split_at_mut(3 * h);
+            for v in ifo.iter_mut() {
+                *v = sigmoid(*v);
+            }
+            for v in gg.iter_mut() {
+                *v = tanh(*v);
+            }
+            let (i, rest) = a.split_at(h);
+            let (f, rest) = rest.split_at(h);
+            let (o, g) = rest.split_at(h);
+            let r = n * h..(n + 1) * h;
+            // every slice cut to exactly h, so the loop has no bounds checks and vectorises
+            let (i, f, o, g) = (&i[..h], &f[..h], &o[..h], &g[..h]);
+            let cp = &self.c_prev[r.clone()][..h];
+            let c = &mut self.c[r.clone()][..h];
+            let tc = &mut self.tanh_c[r.clone()][..h];
+            let ho = &mut self.h_out[r][..h];
+            // few slices per loop: LLVM vectorises a loop only when it can rule out
+            // overlap between its slices with a handful of run-time checks
+            for j in 0..h {
+                c[j] = f[j] * cp[j] + i[j] * g[j];
+            }
+            for j in 0..h {
+                tc[j] = tanh(c[j]);
+            }
+            for j in 0..h {
+                ho[j] = o[j] * tc[j];
             }
         }
     }
-    (tensor(out, vec![b, k * h]), saved)
 }
 
 /// Gradients of the inputs the backward pass was asked for.
@@ -297,86 +360,172 @@ struct Grads {
     dwh: Option<Vec<f32>>,
 }
 
+/// One direction's share: `∂X` in `x`'s layout `[B, T, d]`, `∂W_x` `[d, 4H]`, `∂b` `[4H]`,
+/// `∂W_h` `[H, 4H]`.
+type DirectionGrads = (
+    Option<Vec<f32>>,
+    Option<Vec<f32>>,
+    Option<Vec<f32>>,
+    Option<Vec<f32>>,
+);
+
 /// `need = [x, (W_x or b), W_h]`.
 fn backward(s: &Saved, dout: &[f32], need: [bool; 3]) -> Grads {
-    let Dims { k, b, t, d, h } = s.dims;
+    let Dims { k, b, h, .. } = s.dims;
+    let per: Vec<DirectionGrads> = s
+        .dirs
+        .par_iter()
+        .enumerate()
+        .map(|(kk, dir)| {
+            let mut dh = vec![0.0_f32; b * h];
+            for n in 0..b {
+                dh[n * h..(n + 1) * h].copy_from_slice(&dout[(n * k + kk) * h..][..h]);
+            }
+            backward_direction(s.dims, dir, dh, need)
+        })
+        .collect();
+    let mut g = Grads {
+        dx: None,
+        dwx: None,
+        db: None,
+        dwh: None,
+    };
+    let stack = |acc: &mut Option<Vec<f32>>, part: Option<Vec<f32>>| {
+        if let Some(p) = part {
+            acc.get_or_insert_with(Vec::new).extend(p);
+        }
+    };
+    for (dx, dwx, db, dwh) in per {
+        if let Some(dx) = dx {
+            match g.dx.as_mut() {
+                Some(acc) => add_row(acc, &dx),
+                None => g.dx = Some(dx),
+            }
+        }
+        // the directions stack on the leading axis of W_x, b and W_h
+        stack(&mut g.dwx, dwx);
+        stack(&mut g.db, db);
+        stack(&mut g.dwh, dwh);
+    }
+    g
+}
+
+fn backward_direction(
+    dims: Dims,
+    s: &Direction,
+    mut dh: Vec<f32>,
+    need: [bool; 3],
+) -> DirectionGrads {
+    let Dims { b, t, d, h, .. } = dims;
     let g4 = 4 * h;
     let [need_x, need_wx, need_wh] = need;
-    let mut dh = vec![0.0_f32; k * b * h];
-    for kk in 0..k {
-        for n in 0..b {
-            dh[(kk * b + n) * h..][..h].copy_from_slice(&dout[(n * k + kk) * h..][..h]);
-        }
-    }
-    let mut dc = vec![0.0_f32; k * b * h];
+    let mut dc = vec![0.0_f32; b * h];
     let mut dx = need_x.then(|| vec![0.0_f32; b * t * d]);
-    let mut dwx = need_wx.then(|| vec![0.0_f32; k * d * g4]);
-    let mut db = need_wx.then(|| vec![0.0_f32; k * g4]);
-    let mut dwh = need_wh.then(|| vec![0.0_f32; k * h * g4]);
-    let wh_t = s.wh.transpose(1, 2); // [K, 4H, H]
-    let wx_t = s.wx.transpose(1, 2); // [K, 4H, d]
-    let zeros = vec![0.0_f32; k * b * h];
+    let mut dwx = need_wx.then(|| vec![0.0_f32; d * g4]);
+    let mut db = need_wx.then(|| vec![0.0_f32; g4]);
+    let mut dwh = need_wh.then(|| vec![0.0_f32; h * g4]);
+    let wh_t = s.wh.transpose(1, 2); // [1, 4H, H]
+    let wx_t = s.wx.transpose(1, 2); // [1, 4H, d]
+    let zeros = vec![0.0_f32; b * h];
     for step in (0..t).rev() {
-        let act = &s.act[step];
-        let tc = &s.tanh_cell[step];
-        let cp = if step > 0 { &s.cell[step - 1] } else { &zeros };
-        let mut dz = vec![0.0_f32; k * b * g4];
-        vectorised(|| {
-            for row in 0..k * b {
-                let a = &act[row * g4..(row + 1) * g4];
-                let (i, f, o, g) = (&a[..h], &a[h..2 * h], &a[2 * h..3 * h], &a[3 * h..]);
-                let r = row * h..(row + 1) * h;
-                let (dhr, tcr, cpr) = (&dh[r.clone()], &tc[r.clone()], &cp[r.clone()]);
-                let dcr = &mut dc[r];
-                let z = &mut dz[row * g4..(row + 1) * g4];
-                let (zi, rest) = z.split_at_mut(h);
-                let (zf, rest) = rest.split_at_mut(h);
-                let (zo, zg) = rest.split_at_mut(h);
-                for j in 0..h {
-                    let dcc = dcr[j] + dhr[j] * o[j] * (1.0 - tcr[j] * tcr[j]);
-                    zi[j] = dcc * g[j] * i[j] * (1.0 - i[j]);
-                    zf[j] = dcc * cpr[j] * f[j] * (1.0 - f[j]);
-                    zo[j] = dhr[j] * tcr[j] * o[j] * (1.0 - o[j]);
-                    zg[j] = dcc * i[j] * (1.0 - g[j] * g[j]);
-                    dcr[j] = dcc * f[j];
-                }
-            }
+        let mut dz = vec![0.0_f32; b * g4];
+        vectorised(CellBackward {
+            h,
+            act: &s.act[step],
+            tanh_c: &s.tanh_cell[step],
+            c_prev: if step > 0 { &s.cell[step - 1] } else { &zeros },
+            dh: &dh,
+            dc: &mut dc,
+            dz: &mut dz,
         });
         if let Some(db) = db.as_mut() {
-            for kk in 0..k {
-                let acc = &mut db[kk * g4..(kk + 1) * g4];
-                for n in 0..b {
-                    add_row(acc, &dz[(kk * b + n) * g4..][..g4]);
-                }
+            for n in 0..b {
+                add_row(db, &dz[n * g4..(n + 1) * g4]);
             }
         }
-        let dzt = tensor(dz, vec![k, b, g4]);
+        let dzt = tensor(dz, vec![1, b, g4]);
         if let Some(dwx) = dwx.as_mut() {
-            let xt = s.xs.narrow(1, step * b, b).transpose(1, 2); // [K, d, B]
+            let xt = s.xs.narrow(1, step * b, b).transpose(1, 2); // [1, d, B]
             add_row(dwx, &values(&matmul(xt, dzt.clone())));
         }
         if step > 0 {
             if let Some(dwh) = dwh.as_mut() {
-                let hp = s.hidden[step - 1].transpose(1, 2); // [K, H, B]
+                let hp = s.hidden[step - 1].transpose(1, 2); // [1, H, B]
                 add_row(dwh, &values(&matmul(hp, dzt.clone())));
             }
             dh = values(&matmul(dzt.clone(), wh_t.clone())).into_owned();
         }
         if let Some(dx) = dx.as_mut() {
-            let dxs = matmul(dzt, wx_t.clone()); // [K, B, d]
+            let dxs = matmul(dzt, wx_t.clone()); // [1, B, d]
             let dxv = values(&dxs);
-            for (kk, rev) in s.reverse.iter().enumerate().take(k) {
-                let tau = if *rev { t - 1 - step } else { step };
-                for n in 0..b {
-                    add_row(
-                        &mut dx[(n * t + tau) * d..][..d],
-                        &dxv[(kk * b + n) * d..][..d],
-                    );
-                }
+            let tau = if s.reverse { t - 1 - step } else { step };
+            for n in 0..b {
+                add_row(&mut dx[(n * t + tau) * d..][..d], &dxv[n * d..(n + 1) * d]);
             }
         }
     }
-    Grads { dx, dwx, db, dwh }
+    (dx, dwx, db, dwh)
+}
+
+/// One step of back-propagation through the cell (module doc), over the batch rows.
+struct CellBackward<'a> {
+    h: usize,
+    act: &'a [f32],
+    tanh_c: &'a [f32],
+    c_prev: &'a [f32],
+    dh: &'a [f32],
+    /// `∂c` in (from step t + 1), out (to step t − 1)
+    dc: &'a mut [f32],
+    dz: &'a mut [f32],
+}
+
+impl Kernel for CellBackward<'_> {
+    #[inline(always)]
+    fn run(self) {
+        let h = self.h;
+        let g4 = 4 * h;
+        let rows = self.dc.len() / h;
+        for n in 0..rows {
+            let a = &self.act[n * g4..(n + 1) * g4];
+            let (i, rest) = a.split_at(h);
+            let (f, rest) = rest.split_at(h);
+            let (o, g) = rest.split_at(h);
+            let r = n * h..(n + 1) * h;
+            let (dh, tc, cp) = (
+                &self.dh[r.clone()],
+                &self.tanh_c[r.clone()],
+                &self.c_prev[r.clone()],
+            );
+            let dc = &mut self.dc[r][..h];
+            let z = &mut self.dz[n * g4..(n + 1) * g4];
+            let (zi, rest) = z.split_at_mut(h);
+            let (zf, rest) = rest.split_at_mut(h);
+            let (zo, zg) = rest.split_at_mut(h);
+            // every slice cut to exactly h, so the loop has no bounds checks and vectorises
+            let (i, f, o, g) = (&i[..h], &f[..h], &o[..h], &g[..h]);
+            let (dh, tc, cp) = (&dh[..h], &tc[..h], &cp[..h]);
+            let (zi, zf, zo, zg) = (&mut zi[..h], &mut zf[..h], &mut zo[..h], &mut zg[..h]);
+            // few slices per loop (see CellForward)
+            for j in 0..h {
+                dc[j] += dh[j] * o[j] * (1.0 - tc[j] * tc[j]);
+            }
+            for j in 0..h {
+                zo[j] = dh[j] * tc[j] * o[j] * (1.0 - o[j]);
+            }
+            for j in 0..h {
+                zi[j] = dc[j] * g[j] * i[j] * (1.0 - i[j]);
+            }
+            for j in 0..h {
+                zg[j] = dc[j] * i[j] * (1.0 - g[j] * g[j]);
+            }
+            for j in 0..h {
+                zf[j] = dc[j] * cp[j] * f[j] * (1.0 - f[j]);
+            }
+            for j in 0..h {
+                dc[j] *= f[j];
+            }
+        }
+    }
 }
 
 fn add_row(acc: &mut [f32], v: &[f32]) {

@@ -40,15 +40,23 @@ fn values(t: &FlexTensor) -> Cow<'_, [f32]> {
     }
 }
 
-/// Runs `f` compiled for the CPU's widest vector unit (AVX-512 / AVX2 + FMA where present).
-fn vectorised<R>(f: impl FnOnce() -> R) -> R {
-    struct Op<F>(F);
-    impl<R, F: FnOnce() -> R> pulp::WithSimd for Op<F> {
-        type Output = R;
+/// An element-wise loop compiled for the CPU's widest vectors: [`vectorised`] calls
+/// [`Kernel::run`] inside `pulp`'s run-time dispatch, where (every `run` is
+/// `#[inline(always)]`) it is inlined into a function built with AVX2 + FMA and
+/// auto-vectorised. A closure would not do: it stays a function of its own, compiled for the
+/// SSE2 baseline.
+trait Kernel {
+    fn run(self);
+}
+
+fn vectorised<K: Kernel>(k: K) {
+    struct Op<K>(K);
+    impl<K: Kernel> pulp::WithSimd for Op<K> {
+        type Output = ();
         #[inline(always)]
-        fn with_simd<S: pulp::Simd>(self, _: S) -> R {
-            (self.0)()
+        fn with_simd<S: pulp::Simd>(self, _: S) {
+            self.0.run();
         }
     }
-    pulp::Arch::new().dispatch(Op(f))
+    pulp::Arch::new().dispatch(Op(k));
 }
