@@ -1,10 +1,15 @@
-//! A fused (Bi)LSTM forward pass over burn's own `nn::Lstm` parameters: what PyTorch's CPU
-//! LSTM does, on the same weights, so checkpoints are unchanged.
+//! A fused (Bi)LSTM pass over burn's own `nn::Lstm` parameters: what PyTorch's CPU LSTM
+//! does, on the same weights, so checkpoints are unchanged; only the final `h` is returned,
+//! `[B, K·H]` (forward then reverse, as the BiLSTM encoder concatenates them).
 //!
 //! burn's `Lstm::forward` runs, per time step and direction, eight small matmuls (input and
 //! hidden transform of four gates), four activations, and writes every step's hidden state
-//! into an output buffer this model never reads. Here, with gates stacked in the order
-//! `[i, f, o, g]` and directions stacked on a leading axis (`k = 0` forward, `k = 1` reverse):
+//! into an output buffer this model never reads. [`final_hidden`] instead takes, on the
+//! burn-flex backend (the default), **one** autodiff operation with a handwritten backward
+//! pass (`crate::flex_ops::lstm`: all steps' input projection in one product, one `h W_h`
+//! product per step, both directions on two threads). Elsewhere it falls back to
+//! [`tensor_ops`], the same arithmetic in burn tensor operations, with gates stacked in the
+//! order `[i, f, o, g]` and directions on a leading axis (`k = 0` forward, `k = 1` reverse):
 //!
 //! ```text
 //! for t in 0..T:                          (the reverse direction reads x at T − 1 − t)
@@ -13,16 +18,13 @@
 //!                                         one batched matmul per gate for both directions
 //!     c = f ⊙ c + i ⊙ g,  h = o ⊙ tanh(c)
 //! ```
-//! PyTorch projects the inputs of all steps in one matmul first; here that is slower in
-//! training, because burn's autodiff takes the gradient of a slice by writing it into a zero
-//! tensor of the sliced tensor's full size: one step's view of an all-steps projection
-//! `[K, B, T, 4H]` would cost a full-size tensor per step in the backward pass, while the
-//! slice of the raw input `[K, B, T, d]` (d = 6 here) costs little. For the same reason the
-//! four gates are four matmuls rather than one `[.., 4H]` product sliced four ways.
-//! and only the final `h` is returned, `[B, K·H]` (forward then reverse, as the BiLSTM
-//! encoder concatenates them). `b` is the sum of each gate's input and hidden biases. Equal
-//! to `nn::Lstm` / `nn::BiLstm` to float rounding (a test checks 1e-5); LSTMs with a coupled
-//! forget gate, a cell clip or non-default activations are not fused ([`fusable`]).
+//! There the inputs are sliced per step rather than projected all at once, and the four gates
+//! are four matmuls rather than one `[.., 4H]` product sliced four ways, because burn's
+//! autodiff takes the gradient of a slice by writing it into a zero tensor of the sliced
+//! tensor's full size. `b` is the sum of each gate's input and hidden biases. Both paths equal
+//! `nn::Lstm` / `nn::BiLstm` to float rounding (tests check 1e-5, values and every gradient);
+//! LSTMs with a coupled forget gate, a cell clip or non-default activations are not fused
+//! ([`fusable`]).
 
 use burn::nn::activation::Activation;
 use burn::nn::{GateController, Lstm};

@@ -1,14 +1,8 @@
 //! The fused (Bi)LSTM of [`crate::fused`] as **one** operation of burn's autodiff graph on the
 //! burn-flex CPU backend, with its backward pass (back-propagation through time) written out.
 //!
-//! Why by hand: through burn's tensor API a training step records ~14 operations per time
-//! step and direction (slices, concatenations, four gate products, activations, the cell
-//! update), each with its own allocation, graph node and backward closure, and the gradient
-//! of every slice is written into a zero tensor of the sliced tensor's full size. That graph,
-//! not arithmetic, is where burn spent its BiLSTM training step (2-3× PyTorch's). PyTorch's
-//! CPU LSTM is likewise one operator with a handwritten backward. burn 0.22 lets a crate
-//! register such an operation (`burn::backend::autodiff::ops::Backward` on the primitive
-//! tensors); no crate provides an LSTM one.
+//! Why by hand: see [`super`]; PyTorch's CPU LSTM is likewise one operator with a
+//! handwritten backward.
 //!
 //! Rows are batch samples, gates are stacked `[i, f, o, g]` along the columns, `K`
 //! directions (`k = 0` forward; a reverse direction reads `x` at `τ_k(t) = T − 1 − t`):
@@ -16,7 +10,7 @@
 //! ```text
 //! forward, per direction k, from h₋₁ = c₋₁ = 0:
 //!     P_k = X_k W_x,k + b_k                       every step's input projection at once
-//!     z_t = P_k[t] + h_{t−1} W_h,k                one [K, B, H]·[K, H, 4H] product per step
+//!     z_t = P_k[t] + h_{t−1} W_h,k                one [B, H]·[H, 4H] product per step
 //!     i, f, o = σ(z_{i,f,o}),  g = tanh(z_g)
 //!     c_t = f ⊙ c_{t−1} + i ⊙ g,   h_t = o ⊙ tanh(c_t)          output h_{T−1}: [B, K·H]
 //! backward, from ∂h = ∂L/∂h_{T−1}, ∂c = 0, for t = T − 1 … 0:
@@ -27,9 +21,10 @@
 //!     ∂W_h += h_{t−1}ᵀ ∂z_t,  ∂W_x += X_tᵀ ∂z_t,  ∂b += Σ_rows ∂z_t,  ∂X_t = ∂z_t W_xᵀ
 //! ```
 //!
-//! The products are burn-flex's own (the `gemm` crate, batched over the directions, which
-//! flex spreads over its rayon pool); the element-wise work is one pass per step over
-//! `[K, B, H]`, compiled for the CPU's widest vectors by `pulp`'s run-time dispatch, with
+//! The products are burn-flex's own (the `gemm` crate); the two directions run on two
+//! threads (`rayon::join`: one wake-up per pass, where letting flex spread each small product
+//! over the pool would cost one per product); the element-wise work is one pass per step over
+//! `[B, H]`, compiled for AVX2 + FMA inside `pulp`'s run-time dispatch ([`super::Kernel`]), with
 //! [`crate::host`]'s branch-free `σ` and `tanh`. The activations the backward pass needs
 //! (`i, f, o, g`, `c_t`, `tanh c_t`, `h_t`) are kept from the forward pass: `K·T·B·7H`
 //! floats, 3.7 MB at the bench's size. Equal in value and gradient to `nn::Lstm` /
