@@ -3,7 +3,7 @@
 //! End-to-end tests of `vservo learn …` on a tiny planner dataset: the plan → learn round
 //! trip (`vservo plan dataset` → `vservo learn train --epochs 1`), the model folder
 //! (safetensors + JSON), `eval --json` with its baselines, resume with more epochs, a corrupt
-//! weights file, and `bench --quick` with a ridge-residual model.
+//! weights file, and `bench --quick --jobs 2` with a ridge-residual model.
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -193,6 +193,8 @@ fn plan_dataset_to_train_eval_resume_and_bench() {
         "lstm-mlp,lstm-mlp+ridge",
         "--seeds",
         "0",
+        "--jobs",
+        "2",
     ];
     args.extend(TRAIN);
     let md = ok(&vservo(&args));
@@ -209,5 +211,19 @@ fn plan_dataset_to_train_eval_resume_and_bench() {
             .join("model.safetensors")
             .is_file()
     );
+    // no runs at once is refused before anything is read
+    let o = vservo(&[
+        "learn",
+        "bench",
+        "--data",
+        s(&pq),
+        "--out",
+        s(&b),
+        "--jobs",
+        "0",
+    ]);
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("--jobs"), "{err}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
