@@ -615,7 +615,17 @@ pub fn train(
             .lock()
             .unwrap_or_else(std::sync::PoisonError::into_inner);
         ad.seed(cfg.seed);
-        model_cfg.init(&ad)?
+        let m = model_cfg.init(&ad)?;
+        // burn draws a parameter's initial values lazily, at its first use: draw them all
+        // now, while the lock is held
+        struct Draw;
+        impl burn::module::ModuleVisitor for Draw {
+            fn visit_float<const D: usize>(&mut self, param: &burn::module::Param<Tensor<D>>) {
+                let _ = param.val();
+            }
+        }
+        burn::module::Module::visit(&m, &mut Draw);
+        m
     };
     let params = model.trainable_params();
     let mut optim = AdamWConfig::new()
