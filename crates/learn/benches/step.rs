@@ -2,6 +2,8 @@
 //! Step time of BiLSTM-KAN / BiLSTM-MLP (batch 256, W = 10, hidden 64): one training step
 //! (forward + MSE + backward + AdamW update) and single-window (batch 1) inference.
 //!
+//! The LSTM, TCN and transformer encoders' training step with the MLP head (`encoder_step`).
+//!
 //! Also all eight models' single-window inference, tensor path against `vservo_learn::host`.
 //!
 //! `RAYON_NUM_THREADS=1 cargo bench -p vservo-learn --bench step` (flex's matmuls use the
@@ -28,37 +30,64 @@ fn config(head: HeadKind) -> ModelConfig {
         .with_hidden(HIDDEN)
 }
 
-fn train_step(c: &mut Criterion) {
+/// One training step (forward + MSE + backward + AdamW update) of `cfg` on random data.
+fn bench_step(
+    group: &mut criterion::BenchmarkGroup<'_, criterion::measurement::WallTime>,
+    cfg: &ModelConfig,
+) {
     let device = Device::default().autodiff();
+    let model = cfg.init(&device).unwrap();
+    eprintln!(
+        "{}: {} trainable params (head {})",
+        cfg.name(),
+        model.trainable_params(),
+        model.head_params()
+    );
+    let mut opt = AdamWConfig::new().with_weight_decay(1e-4).init();
+    let x = Tensor::<3>::random([BATCH, WINDOW, 6], Distribution::Normal(0.0, 1.0), &device);
+    let y = Tensor::<3>::random([BATCH, 10, 3], Distribution::Normal(0.0, 1.0), &device);
+    let mut slot = Some(model);
+    group.bench_function(cfg.name(), |b| {
+        b.iter(|| {
+            let m = slot.take().unwrap();
+            let loss = (m.forward(x.clone()) - y.clone()).powi_scalar(2).mean();
+            let grads = GradientsParams::from_grads(loss.backward(), &m);
+            let m = opt.step(1e-3, m, grads);
+            let l: f32 = loss.into_scalar();
+            slot = Some(m);
+            black_box(l)
+        });
+    });
+}
+
+fn train_step(c: &mut Criterion) {
     let mut group = c.benchmark_group("train_step_b256_w10_h64");
     group
         .sample_size(10)
         .warm_up_time(Duration::from_secs(2))
         .measurement_time(Duration::from_secs(8));
     for head in HeadKind::ALL {
-        let cfg = config(head);
-        let model = cfg.init(&device).unwrap();
-        eprintln!(
-            "{}: {} trainable params (head {})",
-            cfg.name(),
-            model.trainable_params(),
-            model.head_params()
-        );
-        let mut opt = AdamWConfig::new().with_weight_decay(1e-4).init();
-        let x = Tensor::<3>::random([BATCH, WINDOW, 6], Distribution::Normal(0.0, 1.0), &device);
-        let y = Tensor::<3>::random([BATCH, 10, 3], Distribution::Normal(0.0, 1.0), &device);
-        let mut slot = Some(model);
-        group.bench_function(cfg.name(), |b| {
-            b.iter(|| {
-                let m = slot.take().unwrap();
-                let loss = (m.forward(x.clone()) - y.clone()).powi_scalar(2).mean();
-                let grads = GradientsParams::from_grads(loss.backward(), &m);
-                let m = opt.step(1e-3, m, grads);
-                let l: f32 = loss.into_scalar();
-                slot = Some(m);
-                black_box(l)
-            });
-        });
+        bench_step(&mut group, &config(head));
+    }
+    group.finish();
+}
+
+/// The other encoders' training step (MLP head), the same batch: what the full bench pays.
+fn encoder_step(c: &mut Criterion) {
+    let mut group = c.benchmark_group("encoder_step_b256_w10_h64");
+    group
+        .sample_size(10)
+        .warm_up_time(Duration::from_secs(2))
+        .measurement_time(Duration::from_secs(8));
+    for enc in [
+        EncoderKind::Lstm,
+        EncoderKind::Tcn,
+        EncoderKind::Transformer,
+    ] {
+        let cfg = ModelConfig::new(enc, HeadKind::Mlp)
+            .with_window(WINDOW)
+            .with_hidden(HIDDEN);
+        bench_step(&mut group, &cfg);
     }
     group.finish();
 }
@@ -151,6 +180,7 @@ fn host_inference(c: &mut Criterion) {
 criterion_group!(
     benches,
     train_step,
+    encoder_step,
     inference,
     fused_encoder,
     host_inference

@@ -42,6 +42,7 @@ pub mod metrics;
 pub mod models;
 pub mod store;
 pub mod train;
+pub mod transformer;
 
 pub use error::{Error, Result};
 

@@ -42,6 +42,7 @@ use burn::tensor::{Device, Tensor};
 use crate::error::{Error, Result};
 use crate::fused;
 use crate::kan::{Kan, KanConfig};
+use crate::transformer;
 
 /// Sequence encoder family.
 #[derive(Config, Debug, Copy, PartialEq, Eq, Hash)]
@@ -430,9 +431,15 @@ impl Encoder {
                 y.narrow(2, w - 1, 1).reshape([b, c])
             }
             Self::Transformer(t) => {
-                let e = t.pos.forward(t.embed.forward(x));
+                // the embedding on the [B·W, d] matrix: one product (see crate::transformer)
+                let d = x.dims()[2];
+                let c = t.encoder.d_model;
+                let e = t.embed.forward(x.reshape([b * w, d])).reshape([b, w, c]);
+                let e = t.pos.forward(e);
+                if transformer::fusable(&t.encoder) && !t.encoder.layers.is_empty() {
+                    return transformer::last_token(&t.encoder, e);
+                }
                 let y = t.encoder.forward(TransformerEncoderInput::new(e));
-                let c = y.dims()[2];
                 y.narrow(1, w - 1, 1).reshape([b, c])
             }
         }

@@ -1,16 +1,17 @@
 //! Operations of our own in burn's autodiff graph on the burn-flex CPU backend, each with
-//! its backward pass written out: the fused (Bi)LSTM ([`lstm`]) and the KAN layers' B-spline
-//! bases ([`bspline`]).
+//! its backward pass written out: the fused (Bi)LSTM ([`lstm`]), the KAN layers' B-spline
+//! bases ([`bspline`]) and the transformer's multi-head attention ([`attention`]).
 //!
 //! Why: through burn's tensor API these are tens to hundreds of small operations per
 //! training step, each with an allocation, a graph node and a backward closure, and that
 //! bookkeeping, not arithmetic, was where burn spent its BiLSTM-KAN training step (2-3× PyTorch's).
 //! burn 0.22 lets a crate register an operation on the primitive tensors
-//! (`burn::backend::autodiff::ops::Backward`); no crate provides these two. Each entry point
+//! (`burn::backend::autodiff::ops::Backward`); no crate provides these. Each entry point
 //! returns `None` where it does not apply (another backend, a checkpointing autodiff, a
 //! float type other than f32), and the caller keeps its tensor-API path, which the tests use
 //! as the reference.
 
+pub(crate) mod attention;
 pub(crate) mod bspline;
 pub(crate) mod lstm;
 
