@@ -41,6 +41,7 @@ pub mod kan;
 pub mod metrics;
 pub mod models;
 pub mod store;
+pub mod tcn;
 pub mod train;
 pub mod transformer;
 

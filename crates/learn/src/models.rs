@@ -42,7 +42,7 @@ use burn::tensor::{Device, Tensor};
 use crate::error::{Error, Result};
 use crate::fused;
 use crate::kan::{Kan, KanConfig};
-use crate::transformer;
+use crate::{tcn, transformer};
 
 /// Sequence encoder family.
 #[derive(Config, Debug, Copy, PartialEq, Eq, Hash)]
@@ -422,6 +422,8 @@ impl Encoder {
                 let h = hid.dims()[2];
                 hid.swap_dims(0, 1).reshape([b, 2 * h])
             }
+            // each causal convolution as one product (see crate::tcn)
+            Self::Tcn(t) if tcn::fusable(t) => tcn::last_step(t, x),
             Self::Tcn(t) => {
                 let mut y = x.swap_dims(1, 2);
                 for blk in &t.blocks {
