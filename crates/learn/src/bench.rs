@@ -399,10 +399,8 @@ pub fn bench(
         std::thread::scope(|sc| {
             let hs: Vec<_> = (0..jobs).map(|_| sc.spawn(worker)).collect();
             hs.into_iter()
-                .map(|h| {
-                    h.join()
-                        .unwrap_or_else(|_| Err(Error::Dataset("a bench worker panicked".into())))
-                })
+                // a worker's panic is a bug, not a bench result: raise it again here
+                .map(|h| h.join().unwrap_or_else(|p| std::panic::resume_unwind(p)))
                 .collect()
         })
     };

@@ -62,7 +62,7 @@ fn unsupported(what: &'static str) -> Error {
 
 /// `y += a · x` over equal lengths.
 #[inline]
-fn axpy(y: &mut [f32], a: f32, x: &[f32]) {
+pub(crate) fn axpy(y: &mut [f32], a: f32, x: &[f32]) {
     for (y, x) in y.iter_mut().zip(x) {
         *y += a * x;
     }

@@ -47,7 +47,7 @@ use burn::tensor::{DType, Tensor};
 use rayon::prelude::*;
 
 use super::{Ad, AdTensor, Kernel, tensor, values, vectorised};
-use crate::host::{sigmoid, tanh};
+use crate::host::{axpy, sigmoid, tanh};
 
 /// Sizes of one call: `k` directions, batch `b`, `t` steps, `d` inputs, `h` hidden units.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -523,10 +523,10 @@ impl Kernel for CellBackward<'_> {
     }
 }
 
+/// `acc += v` (exact: host's `y += a·x` with `a = 1`).
+#[inline]
 fn add_row(acc: &mut [f32], v: &[f32]) {
-    for (a, v) in acc.iter_mut().zip(v) {
-        *a += v;
-    }
+    axpy(acc, 1.0, v);
 }
 
 #[cfg(test)]
