@@ -42,7 +42,7 @@ for r in $(seq "$rounds"); do
     # flex's matmuls and the LSTM's two directions use the rayon pool: RAYON_NUM_THREADS is
     # burn's thread count
     rm -rf "$work/crit"
-    RAYON_NUM_THREADS=$t CRITERION_HOME="$work/crit" "$exe" --bench --noplot train_step
+    RAYON_NUM_THREADS=$t CRITERION_HOME="$work/crit" "$exe" --bench --noplot "train_step|encoder_step"
     collect "$work/crit" "r${r}_threads_$t" "$work/burn_train.json"
   done
   bash "$root/tools/learn/torch_bench.sh" "$work/torch_r$r.json"
@@ -63,16 +63,18 @@ med = statistics.median
 def fmt(ns, unit):
     return f"{ns / 1e6:.2f} ms" if unit == "ms" else f"{ns / 1e3:.0f} µs"
 rows, spread = [], {}
-for name in ("bilstm-kan", "bilstm-mlp"):
+for name in ("bilstm-kan", "bilstm-mlp", "lstm-mlp", "tcn-mlp", "transformer-mlp"):
+    group = "train_step" if name.startswith("bilstm") else "encoder_step"
     for t in (1, 2):
-        b = [train[f"train_step_b256_w10_h64/{name}"][f"r{r}_threads_{t}"] for r in range(1, rounds + 1)]
+        b = [train[f"{group}_b256_w10_h64/{name}"][f"r{r}_threads_{t}"] for r in range(1, rounds + 1)]
         p = [tr["models"][name][f"threads_{t}"]["train_step_ms_median"] * 1e6 for tr in torch_rounds]
         spread[f"{name}/threads_{t}"] = {"burn_ns": b, "torch_ns": p}
         ratio = med(b) / med(p)
         rows.append((f"{name} training step", t, fmt(med(b), "ms"), fmt(med(p), "ms"),
                      f"{ratio:.2f}× slower" if ratio > 1.0 else f"{1 / ratio:.2f}× faster"))
-    for what, bid in (("inference, one window", f"infer_b1_w10_h64/{name}"),
-                      ("inference, one window, host path", f"infer_b1_w10_all/{name}/host")):
+    infers = [("inference, one window", f"infer_b1_w10_h64/{name}")] if group == "train_step" else []
+    infers.append(("inference, one window, host path", f"infer_b1_w10_all/{name}/host"))
+    for what, bid in infers:
         for t in (1, 2):
             b = infer[bid][f"threads_{t}"]
             p = torch_rounds[0]["models"][name][f"threads_{t}"]["infer_us_median"] * 1e3
@@ -81,7 +83,7 @@ for name in ("bilstm-kan", "bilstm-mlp"):
                          f"{ratio:.2f}× slower" if ratio > 1.0 else f"{1 / ratio:.2f}× faster"))
 json.dump({"rounds": rounds, "burn_train_median_ns": train, "burn_infer_median_ns": infer,
            "torch": torch_rounds, "train_spread": spread, "rows": rows}, open(out, "w"), indent=1)
-print(f"| BiLSTM (batch 256 for training, W = 10, hidden 64) | threads | vservo | PyTorch {torch_version} | vservo vs PyTorch |")
+print(f"| model (batch 256 for training, W = 10, hidden 64) | threads | vservo | PyTorch {torch_version} | vservo vs PyTorch |")
 print("|---|---:|---:|---:|---|")
 for r in rows:
     print(f"| {r[0]} | {r[1]} | {r[2]} | {r[3]} | {r[4]} |")

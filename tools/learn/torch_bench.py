@@ -4,7 +4,9 @@ BiLSTM (6 -> 64 per direction, W = 10) whose final forward/reverse hidden states
 concatenated (F = 128), then LayerNorm(128) and either
   KAN  [128, 8, 30] (efficient-kan KANLinear, grid 5, spline order 3), or
   MLP  Linear(128, 79) -> GELU -> Linear(79, 30)  (width matched as in models.rs),
-output reshaped to [batch, 10, 3]. Times one training step (forward + MSE + backward +
+output reshaped to [batch, 10, 3]; and the LSTM, TCN (two levels of dilated causal
+convolutions, kernel 3) and pre-norm transformer (2 layers, 4 heads, FFN 128, GELU; the
+standard nn.TransformerEncoder over every token) encoders (F = 64) with the MLP head. Times one training step (forward + MSE + backward +
 AdamW, batch 256) and batch-1 inference (no_grad) at 1 and 2 threads, best-of-N.
 
 Usage: python torch_bench.py [out.json]   (default: tools/learn/torch_timings.json)
@@ -80,6 +82,62 @@ class Predictor(nn.Module):
         return self.head(self.norm(f)).view(b, HORIZON, 3)
 
 
+class Encoders(nn.Module):
+    """LSTM / TCN / transformer encoder (F = HIDDEN) + LayerNorm + the MLP head, as
+    crates/learn/src/models.rs builds them (benches/step.rs `encoder_step`)."""
+
+    def __init__(self, kind):
+        super().__init__()
+        self.kind = kind
+        if kind == "lstm":
+            self.lstm = nn.LSTM(D_IN, HIDDEN, batch_first=True)
+        elif kind == "tcn":
+            k, levels = 3, 1
+            while 1 + 2 * (k - 1) * (2**levels - 1) < W:
+                levels += 1
+            self.k = k
+            self.blocks = nn.ModuleList()
+            for l in range(levels):
+                c_in = D_IN if l == 0 else HIDDEN
+                blk = nn.Module()
+                blk.d = 2**l
+                blk.conv1 = nn.Conv1d(c_in, HIDDEN, k, dilation=blk.d)
+                blk.conv2 = nn.Conv1d(HIDDEN, HIDDEN, k, dilation=blk.d)
+                blk.skip = nn.Conv1d(c_in, HIDDEN, 1) if c_in != HIDDEN else None
+                self.blocks.append(blk)
+        else:
+            self.embed = nn.Linear(D_IN, HIDDEN)
+            pos = torch.arange(W).unsqueeze(1)
+            div = torch.exp(torch.arange(0, HIDDEN, 2) * (-math.log(10000.0) / HIDDEN))
+            pe = torch.zeros(W, HIDDEN)
+            pe[:, 0::2], pe[:, 1::2] = torch.sin(pos * div), torch.cos(pos * div)
+            self.register_buffer("pe", pe)
+            layer = nn.TransformerEncoderLayer(
+                HIDDEN, 4, 2 * HIDDEN, dropout=0.0, activation="gelu", batch_first=True,
+                norm_first=True,
+            )
+            self.encoder = nn.TransformerEncoder(layer, 2, enable_nested_tensor=False)
+        self.norm = nn.LayerNorm(HIDDEN)
+        self.head = nn.Sequential(nn.Linear(HIDDEN, MLP_HIDDEN), nn.GELU(), nn.Linear(MLP_HIDDEN, 3 * HORIZON))
+
+    def forward(self, x):
+        b = x.size(0)
+        if self.kind == "lstm":
+            _, (h, _) = self.lstm(x)
+            f = h[0]
+        elif self.kind == "tcn":
+            y = x.transpose(1, 2)
+            for blk in self.blocks:
+                pad = ((self.k - 1) * blk.d, 0)
+                z = F.relu(blk.conv1(F.pad(y, pad)))
+                z = F.relu(blk.conv2(F.pad(z, pad)))
+                y = F.relu(z + (blk.skip(y) if blk.skip is not None else y))
+            f = y[:, :, -1]
+        else:
+            f = self.encoder(self.embed(x) + self.pe)[:, -1]
+        return self.head(self.norm(f)).view(b, HORIZON, 3)
+
+
 def timeit(fn, inner, repeats):
     """Per-call seconds of `repeats` runs of `inner` calls each: (best, median)."""
     for _ in range(max(2, inner // 4)):
@@ -108,9 +166,10 @@ def main():
         "hidden": HIDDEN,
         "models": {},
     }
-    for head in ("kan", "mlp"):
-        name = f"bilstm-{head}"
-        model = Predictor(head)
+    models = [("bilstm-kan", lambda: Predictor("kan")), ("bilstm-mlp", lambda: Predictor("mlp"))]
+    models += [(f"{k}-mlp", lambda k=k: Encoders(k)) for k in ("lstm", "tcn", "transformer")]
+    for name, make in models:
+        model = make()
         params = sum(p.numel() for p in model.parameters() if p.requires_grad)
         entry = {"params": params}
         opt = torch.optim.AdamW(model.parameters(), lr=1e-3, weight_decay=1e-4)
