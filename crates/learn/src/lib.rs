@@ -42,6 +42,8 @@ pub mod metrics;
 pub mod models;
 pub mod store;
 pub mod tcn;
+#[cfg(test)]
+mod testing;
 pub mod train;
 pub mod transformer;
 

@@ -115,27 +115,10 @@ fn conv(c: &Conv1d, x: Tensor<3>, last: bool) -> Tensor<3> {
 #[cfg(test)]
 mod tests {
     #![allow(clippy::unwrap_used)]
-    use burn::module::{Module, ModuleVisitor, Param};
-    use burn::tensor::{Device, Distribution, Gradients, Tensor};
+    use burn::tensor::{Device, Distribution, Tensor};
 
     use crate::models::{Encoder, EncoderKind, HeadKind, ModelConfig};
-
-    fn max_rel<const D: usize>(a: Tensor<D>, b: Tensor<D>) -> f32 {
-        let scale = b.clone().abs().max().into_scalar::<f32>().max(1e-3);
-        (a - b).abs().max().into_scalar::<f32>() / scale
-    }
-
-    struct Collect<'a> {
-        grads: &'a Gradients,
-        out: Vec<Tensor<1>>,
-    }
-    impl ModuleVisitor for Collect<'_> {
-        fn visit_float<const D: usize>(&mut self, p: &Param<Tensor<D>>) {
-            let g = p.val().grad(self.grads).unwrap();
-            let n = g.shape().num_elements();
-            self.out.push(g.reshape([n]));
-        }
-    }
+    use crate::testing::{max_rel, param_grads};
 
     #[test]
     fn last_step_equals_the_conv1d_blocks_in_value_and_every_gradient() {
@@ -166,15 +149,7 @@ mod tests {
             let gb = (got * r).sum().backward();
             let e = max_rel(x.grad(&gb).unwrap(), x.grad(&ga).unwrap());
             assert!(e < 1e-5, "k {k}: input gradient {e}");
-            let collect = |g| {
-                let mut c = Collect {
-                    grads: g,
-                    out: Vec::new(),
-                };
-                tcn.visit(&mut c);
-                c.out
-            };
-            let (pa, pb) = (collect(&ga), collect(&gb));
+            let (pa, pb) = (param_grads(tcn, &ga), param_grads(tcn, &gb));
             assert_eq!(pa.len(), pb.len());
             for (i, (a, b)) in pa.into_iter().zip(pb).enumerate() {
                 let e = max_rel(b, a);

@@ -149,38 +149,11 @@ pub fn attention_tensor_ops(q: Tensor<3>, k: Tensor<3>, v: Tensor<3>, heads: usi
 #[cfg(test)]
 mod tests {
     #![allow(clippy::unwrap_used)]
-    use burn::module::{Module, ModuleVisitor, Param};
     use burn::nn::transformer::{TransformerEncoderConfig, TransformerEncoderInput};
     use burn::tensor::{Device, Distribution, Tensor};
 
     use super::*;
-
-    fn max_rel<const D: usize>(a: Tensor<D>, b: Tensor<D>) -> f32 {
-        let scale = b.clone().abs().max().into_scalar::<f32>().max(1e-3);
-        (a - b).abs().max().into_scalar::<f32>() / scale
-    }
-
-    /// Every parameter's gradient, in visiting order.
-    struct Collect<'a> {
-        grads: &'a burn::tensor::Gradients,
-        out: Vec<Tensor<1>>,
-    }
-    impl ModuleVisitor for Collect<'_> {
-        fn visit_float<const D: usize>(&mut self, p: &Param<Tensor<D>>) {
-            let g = p.val().grad(self.grads).unwrap();
-            let n = g.shape().num_elements();
-            self.out.push(g.reshape([n]));
-        }
-    }
-
-    fn grads(enc: &TransformerEncoder, g: &burn::tensor::Gradients) -> Vec<Tensor<1>> {
-        let mut c = Collect {
-            grads: g,
-            out: Vec::new(),
-        };
-        enc.visit(&mut c);
-        c.out
-    }
+    use crate::testing::{max_rel, param_grads};
 
     #[test]
     fn last_token_equals_burns_encoder_in_value_and_every_gradient() {
@@ -209,7 +182,7 @@ mod tests {
             let gb = (got * w).sum().backward();
             let r = max_rel(x.grad(&gb).unwrap(), x.grad(&ga).unwrap());
             assert!(r < 1e-5, "input gradient {r}");
-            let (pa, pb) = (grads(&enc, &ga), grads(&enc, &gb));
+            let (pa, pb) = (param_grads(&enc, &ga), param_grads(&enc, &gb));
             assert_eq!(pa.len(), pb.len());
             // relative to the largest gradient: the key bias's is zero in exact arithmetic
             // (a constant added to every score of a row), rounding noise on both paths

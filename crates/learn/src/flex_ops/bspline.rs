@@ -231,11 +231,7 @@ mod tests {
     use burn::tensor::{Device, Distribution, Tensor};
 
     use crate::kan::KanLinearConfig;
-
-    fn max_rel<const D: usize>(a: Tensor<D>, b: Tensor<D>) -> f32 {
-        let scale = b.clone().abs().max().into_scalar::<f32>().max(1e-3);
-        (a - b).abs().max().into_scalar::<f32>() / scale
-    }
+    use crate::testing::max_rel;
 
     #[test]
     fn bases_and_input_gradient_equal_the_tensor_path() {

@@ -537,11 +537,7 @@ mod tests {
     use burn::tensor::{Device, Distribution, Tensor};
 
     use crate::fused;
-
-    fn max_rel(a: Tensor<3>, b: Tensor<3>) -> f32 {
-        let scale = b.clone().abs().max().into_scalar::<f32>().max(1e-3);
-        (a - b).abs().max().into_scalar::<f32>() / scale
-    }
+    use crate::testing::max_rel;
 
     /// Every weight and bias of `l`, as `[1, rows, cols]` (biases `[1, 1, n]`).
     fn params(l: &Lstm) -> Vec<Param<Tensor<2>>> {
@@ -564,12 +560,12 @@ mod tests {
         for l in dirs {
             for w in params(l) {
                 let (a, b) = (w.grad(want).unwrap(), w.grad(got).unwrap());
-                let r = max_rel(a.unsqueeze(), b.unsqueeze());
+                let r = max_rel(a, b);
                 assert!(r < 1e-5, "weight gradient differs by {r}");
             }
             for w in biases(l) {
                 let (a, b) = (w.grad(want).unwrap(), w.grad(got).unwrap());
-                let r = max_rel(a.unsqueeze(), b.unsqueeze());
+                let r = max_rel(a, b);
                 assert!(r < 1e-5, "bias gradient differs by {r}");
             }
         }
@@ -614,7 +610,7 @@ mod tests {
             .swap_dims(0, 1)
             .reshape([9, 10]);
         let got = fused::final_hidden(&[&bl.forward, &bl.reverse], &[false, true], x.clone());
-        let r = max_rel(want.clone().unsqueeze(), got.clone().unsqueeze());
+        let r = max_rel(want.clone(), got.clone());
         assert!(r < 1e-5, "values differ by {r}");
         // a loss that weighs every output differently
         let wts: Tensor<2> = Tensor::random([9, 10], Distribution::Normal(0.0, 1.0), &dev);
@@ -634,7 +630,7 @@ mod tests {
         l.reverse = true;
         let want = l.forward(x.clone(), None).1.hidden;
         let got = fused::final_hidden(&[&l], &[true], x.clone());
-        let r = max_rel(want.clone().unsqueeze(), got.clone().unsqueeze());
+        let r = max_rel(want.clone(), got.clone());
         assert!(r < 1e-5, "values differ by {r}");
         let ga = want.powi_scalar(2).sum().backward();
         let gb = got.powi_scalar(2).sum().backward();
@@ -651,6 +647,6 @@ mod tests {
         let dirs = [&bl.forward, &bl.reverse];
         let a = fused::final_hidden(&dirs, &[false, true], x.clone());
         let b = fused::tensor_ops(&dirs, &[false, true], x);
-        assert!(max_rel(a.unsqueeze(), b.unsqueeze()) < 1e-5);
+        assert!(max_rel(a, b) < 1e-5);
     }
 }
