@@ -438,7 +438,7 @@ impl Encoder {
                 let c = t.encoder.d_model;
                 let e = t.embed.forward(x.reshape([b * w, d])).reshape([b, w, c]);
                 let e = t.pos.forward(e);
-                if transformer::fusable(&t.encoder) && !t.encoder.layers.is_empty() {
+                if transformer::fusable(&t.encoder) {
                     return transformer::last_token(&t.encoder, e);
                 }
                 let y = t.encoder.forward(TransformerEncoderInput::new(e));

@@ -45,46 +45,50 @@ pub fn fusable(enc: &TransformerEncoder) -> bool {
 }
 
 /// The last token's output `[B, D]` of `enc` over `x` `[B, T, D]` (no masks). `enc` must be
-/// [`fusable`] and have at least one layer.
+/// [`fusable`].
 #[must_use]
 pub fn last_token(enc: &TransformerEncoder, x: Tensor<3>) -> Tensor<2> {
     let [b, t, d] = x.dims();
     let mut x = x.reshape([b * t, d]);
     let n = enc.layers.len();
-    for layer in &enc.layers[..n.saturating_sub(1)] {
-        x = full_layer(layer, x, b, t);
+    for (i, layer) in enc.layers.iter().enumerate() {
+        x = self_attention_layer(layer, x, b, t, i + 1 == n);
     }
-    match enc.layers.last() {
-        Some(layer) => last_layer(layer, x, b, t),
-        None => x.reshape([b, t, d]).narrow(1, t - 1, 1).reshape([b, d]),
+    if n == 0 {
+        x = last_rows(x, b, t);
     }
+    x
 }
 
-/// One layer over all `B·T` tokens, `[B·T, D]` → `[B·T, D]`.
-fn full_layer(l: &TransformerEncoderLayer, x: Tensor<2>, b: usize, t: usize) -> Tensor<2> {
+/// The rows of the last token, `[B·T, D]` → `[B, D]`.
+fn last_rows(m: Tensor<2>, b: usize, t: usize) -> Tensor<2> {
+    let d = m.dims()[1];
+    m.reshape([b, t, d]).narrow(1, t - 1, 1).reshape([b, d])
+}
+
+/// One layer, `[B·T, D]` → `[B·T, D]`; with `last`, for the last token only (queries, residual
+/// and feed-forward), `[B·T, D]` → `[B, D]`, keys and values still from every token.
+fn self_attention_layer(
+    l: &TransformerEncoderLayer,
+    x: Tensor<2>,
+    b: usize,
+    t: usize,
+    last: bool,
+) -> Tensor<2> {
     let d = x.dims()[1];
     let n = if l.norm_first {
         l.norm_2.forward(x.clone())
     } else {
         x.clone()
     };
-    let (q, k, v) = qkv(&l.mha, n.clone(), n, b, t, t);
-    let a = attention(q, k, v, l.mha.n_heads).reshape([b * t, d]);
+    let (x, nq, tq) = if last {
+        (last_rows(x, b, t), last_rows(n.clone(), b, t), 1)
+    } else {
+        (x, n.clone(), t)
+    };
+    let (q, k, v) = qkv(&l.mha, nq, n, b, tq, t);
+    let a = attention(q, k, v, l.mha.n_heads).reshape([b * tq, d]);
     finish(l, x, l.mha.output.forward(a))
-}
-
-/// The last layer for the last token only, `[B·T, D]` → `[B, D]`.
-fn last_layer(l: &TransformerEncoderLayer, x: Tensor<2>, b: usize, t: usize) -> Tensor<2> {
-    let d = x.dims()[1];
-    let n = if l.norm_first {
-        l.norm_2.forward(x.clone())
-    } else {
-        x.clone()
-    };
-    let last = |m: Tensor<2>| m.reshape([b, t, d]).narrow(1, t - 1, 1).reshape([b, d]);
-    let (q, k, v) = qkv(&l.mha, last(n.clone()), n, b, 1, t);
-    let a = attention(q, k, v, l.mha.n_heads).reshape([b, d]);
-    finish(l, last(x), l.mha.output.forward(a))
 }
 
 /// Query rows `[B, Tq, D]` from `nq` `[B·Tq, D]`, keys and values `[B, Tk, D]` from `nk`.
