@@ -57,7 +57,7 @@ use crate::matcher::{MatcherConfig, Predictions as MPred, Targets, match_image, 
 use crate::model::{
     BackboneConfig, BackboneLayout, BlockKind, DetrConfig, DetrModel, PixelMask, Predictions,
 };
-use crate::preprocess::{ProcessorConfig, SizeRule, pad_batch, preprocess};
+use crate::preprocess::{Processed, ProcessorConfig, SizeRule, pad_batch, preprocess};
 use crate::voc::VocSplit;
 
 /// The model to train from scratch (ignored with `--from`).
@@ -169,6 +169,14 @@ pub struct TrainConfig {
     pub split: String,
     /// Stop after this many images per epoch (0 = all): for quick runs.
     pub max_images: usize,
+    /// Data-parallel replicas: each step's batch is split over this many threads, each with
+    /// its own single-threaded pool and autodiff graph, and their gradients are averaged
+    /// (DETR's multi-GPU rule: box terms divided by the batch's boxes per replica). Batch-norm
+    /// statistics are then per replica, as in DETR's distributed training without synchronised
+    /// batch-norm. 1 = the whole batch on the global rayon pool. burn-flex's kernels keep a
+    /// second core idle much of a DETR training step, so on 2 cores 2 replicas train about
+    /// twice as fast.
+    pub replicas: usize,
     /// The model (from scratch).
     pub model: ModelSpec,
 }
@@ -201,6 +209,7 @@ impl Default for TrainConfig {
             seed: 0,
             split: "train".into(),
             max_images: 0,
+            replicas: 1,
             model: ModelSpec::default(),
         }
     }
@@ -228,6 +237,13 @@ impl TrainConfig {
                 expected: expected.into(),
             })
         };
+        if self.replicas == 0 || !self.batch_size.is_multiple_of(self.replicas) {
+            return bad(
+                "replicas",
+                format!("{} with batch_size {}", self.replicas, self.batch_size),
+                "positive and dividing batch_size",
+            );
+        }
         if self.epochs == 0 || self.batch_size == 0 || self.query_groups == 0 {
             return bad(
                 "epochs/batch_size/query_groups",
@@ -569,14 +585,15 @@ fn set_loss(
     Ok((total, parts))
 }
 
-fn batch_loss(
-    model: &DetrModel,
-    extras: &Extras,
+/// Labels and normalised `(cx, cy, w, h)` boxes of one image.
+type Target = (Vec<usize>, Vec<[f32; 4]>);
+
+/// A batch's augmentation (one scale, a flip per image, from `rng`) and pre-processing.
+fn prepare_batch(
     samples: &[&Sample],
     cfg: &TrainConfig,
     rng: &mut ChaCha8Rng,
-    device: &Device,
-) -> Result<LossParts> {
+) -> Result<(Vec<Processed>, Vec<Target>)> {
     let short = cfg.scales[rng.random_range(0..cfg.scales.len())];
     let proc = ProcessorConfig {
         size: SizeRule::ShortestLongest {
@@ -600,7 +617,20 @@ fn batch_loss(
         processed.push(p);
         targets.push((s.labels.clone(), boxes));
     }
-    let batch = pad_batch(&processed);
+    Ok((processed, targets))
+}
+
+/// The loss of pre-processed images, box terms divided by `num_boxes`.
+fn batch_loss(
+    model: &DetrModel,
+    extras: &Extras,
+    processed: &[Processed],
+    targets: &[Target],
+    num_boxes: f32,
+    cfg: &TrainConfig,
+    device: &Device,
+) -> Result<LossParts> {
+    let batch = pad_batch(processed);
     let x: Tensor<4> = Tensor::from_data(
         TensorData::new(
             batch.pixel_values,
@@ -616,13 +646,12 @@ fn batch_loss(
     };
     let any_pad = mask.data.iter().any(|&m| !m);
     let enc = model.encode(x, any_pad.then_some(&mask))?;
-    let nb = samples.len();
+    let nb = processed.len();
     let q = model.query_position_embeddings.val();
     let (last, aux) = model.decode(&enc, q.unsqueeze::<3>().repeat_dim(0, nb), cfg.aux_loss);
-    let num_boxes = (targets.iter().map(|t| t.0.len()).sum::<usize>()).max(1) as f32;
-    let (mut total, parts) = set_loss(&last, &targets, cfg, num_boxes, device)?;
+    let (mut total, parts) = set_loss(&last, targets, cfg, num_boxes, device)?;
     for a in &aux {
-        let (t, _) = set_loss(a, &targets, cfg, num_boxes, device)?;
+        let (t, _) = set_loss(a, targets, cfg, num_boxes, device)?;
         total = total + t;
     }
     if let Some(gq) = &extras.groups {
@@ -646,7 +675,7 @@ fn batch_loss(
     if let Some(head) = &extras.dense {
         let images: Vec<_> = processed
             .iter()
-            .zip(&targets)
+            .zip(targets)
             .map(|(p, t)| DenseImage {
                 size: (p.width, p.height),
                 labels: &t.0,
@@ -682,6 +711,9 @@ struct StepGrads {
     g_rest: GradientsParams,
 }
 
+/// One step's gradients: the batch split over `pools` (one replica each; one pool = the
+/// whole batch on the calling thread).
+#[allow(clippy::too_many_arguments)]
 fn step_grads(
     model: &DetrModel,
     extras: &Extras,
@@ -689,9 +721,98 @@ fn step_grads(
     samples: &[&Sample],
     cfg: &TrainConfig,
     rng: &mut ChaCha8Rng,
+    pools: &[rayon::ThreadPool],
     device: &Device,
 ) -> Result<StepGrads> {
-    let parts = batch_loss(model, extras, samples, cfg, rng, device)?;
+    let (processed, targets) = prepare_batch(samples, cfg, rng)?;
+    let boxes = targets.iter().map(|t| t.0.len()).sum::<usize>();
+    if pools.len() <= 1 {
+        let num_boxes = boxes.max(1) as f32;
+        return replica_grads(
+            model, extras, bb_ids, &processed, &targets, num_boxes, cfg, device,
+        );
+    }
+    // DETR's distributed rule: each replica divides its box terms by the batch's boxes per
+    // replica, and the replicas' gradients are averaged.
+    let r = pools.len();
+    let num_boxes = (boxes as f32 / r as f32).max(1.0);
+    let per = processed.len().div_ceil(r);
+    let parts: Vec<Result<StepGrads>> = std::thread::scope(|scope| {
+        let handles: Vec<_> = pools
+            .iter()
+            .zip(processed.chunks(per).zip(targets.chunks(per)))
+            .map(|(pool, (p, t))| {
+                scope.spawn(move || {
+                    pool.install(|| {
+                        // fresh autodiff leaves: each replica records its own graph
+                        let m = model.clone().fork(device);
+                        let x = extras.clone().fork(device);
+                        replica_grads(&m, &x, bb_ids, p, t, num_boxes, cfg, device)
+                    })
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| h.join().unwrap_or_else(|e| std::panic::resume_unwind(e)))
+            .collect()
+    });
+    let mut parts = parts.into_iter().collect::<Result<Vec<_>>>()?.into_iter();
+    let mut acc = parts.next().ok_or_else(|| Error::Invalid {
+        what: "batch".into(),
+        value: "0 images".into(),
+        expected: "at least one".into(),
+    })?;
+    let n = 1 + parts.len();
+    for p in parts {
+        acc.loss += p.loss;
+        for (a, b) in acc.parts.iter_mut().zip(p.parts) {
+            *a += b;
+        }
+        model.visit(&mut Accumulate {
+            into: &mut acc.g_bb,
+            from: p.g_bb,
+        });
+        model.visit(&mut Accumulate {
+            into: &mut acc.g_rest,
+            from: p.g_rest,
+        });
+        extras.visit(&mut Accumulate {
+            into: &mut acc.g_extra,
+            from: p.g_extra,
+        });
+    }
+    let inv = 1.0 / n as f32;
+    acc.loss /= n as f64;
+    for a in &mut acc.parts {
+        *a /= n as f64;
+    }
+    for g in [&mut acc.g_bb, &mut acc.g_rest] {
+        model.visit(&mut Scale {
+            grads: g,
+            factor: inv,
+        });
+    }
+    extras.visit(&mut Scale {
+        grads: &mut acc.g_extra,
+        factor: inv,
+    });
+    Ok(acc)
+}
+
+/// One replica's loss and gradients on its share of the batch.
+#[allow(clippy::too_many_arguments)]
+fn replica_grads(
+    model: &DetrModel,
+    extras: &Extras,
+    bb_ids: &[ParamId],
+    processed: &[Processed],
+    targets: &[Target],
+    num_boxes: f32,
+    cfg: &TrainConfig,
+    device: &Device,
+) -> Result<StepGrads> {
+    let parts = batch_loss(model, extras, processed, targets, num_boxes, cfg, device)?;
     let loss = f64::from(parts.total.clone().detach().into_scalar::<f32>());
     let mut grads = parts.total.backward();
     let g_bb = GradientsParams::from_params(&mut grads, model, bb_ids);
@@ -721,6 +842,23 @@ impl ModuleVisitor for SqNorm<'_> {
     fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
         if let Some(g) = self.grads.get::<D>(param.id) {
             self.sum += f64::from(g.powi_scalar(2).sum().into_scalar::<f32>());
+        }
+    }
+}
+
+/// Adds `from`'s gradient of every visited parameter to `into`'s.
+struct Accumulate<'a> {
+    into: &'a mut GradientsParams,
+    from: GradientsParams,
+}
+impl ModuleVisitor for Accumulate<'_> {
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+        if let Some(g) = self.from.remove::<D>(param.id) {
+            let sum = match self.into.remove::<D>(param.id) {
+                Some(a) => a + g,
+                None => g,
+            };
+            self.into.register(param.id, sum);
         }
     }
 }
@@ -777,6 +915,27 @@ fn param_ids(model: &DetrModel, extras: &Extras) -> Vec<u64> {
     model.visit(&mut ids);
     extras.visit(&mut ids);
     ids.0.iter().map(ParamId::val).collect()
+}
+
+/// One single-threaded rayon pool per replica (none for one replica: it runs on the global
+/// pool).
+fn replica_pools(replicas: usize) -> Result<Vec<rayon::ThreadPool>> {
+    if replicas <= 1 {
+        return Ok(Vec::new());
+    }
+    (0..replicas)
+        .map(|i| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(1)
+                .thread_name(move |_| format!("detr-replica-{i}"))
+                .build()
+                .map_err(|e| Error::Invalid {
+                    what: "replicas".into(),
+                    value: replicas.to_string(),
+                    expected: format!("a thread pool per replica ({e})"),
+                })
+        })
+        .collect()
 }
 
 /// What a checkpoint must share with the run that resumes it: everything but the number of
@@ -943,6 +1102,7 @@ pub fn train(
     let mut bb_ids = ParamIds(Vec::new());
     model.backbone.visit(&mut bb_ids);
     let n = samples.len();
+    let pools = replica_pools(cfg.replicas)?;
     while state.epoch < cfg.epochs {
         let epoch = state.epoch;
         let t0 = Instant::now();
@@ -959,7 +1119,9 @@ pub fn train(
         let mut done = 0;
         for chunk in perm.chunks(cfg.batch_size) {
             let refs: Vec<&Sample> = chunk.iter().map(|&i| &samples[i]).collect();
-            let step = step_grads(&model, &extras, &bb_ids.0, &refs, cfg, &mut rng, &ad)?;
+            let step = step_grads(
+                &model, &extras, &bb_ids.0, &refs, cfg, &mut rng, &pools, &ad,
+            )?;
             let StepGrads {
                 loss,
                 parts,
@@ -1057,6 +1219,119 @@ pub fn train(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Max |a − b| over every gradient of `model`'s parameters in two gradient sets.
+    struct MaxDiff<'a> {
+        a: &'a GradientsParams,
+        b: &'a GradientsParams,
+        diff: f32,
+        scale: f32,
+        count: usize,
+    }
+    impl ModuleVisitor for MaxDiff<'_> {
+        fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+            let (Some(x), Some(y)) = (self.a.get::<D>(param.id), self.b.get::<D>(param.id)) else {
+                assert!(
+                    self.a.get::<D>(param.id).is_none() && self.b.get::<D>(param.id).is_none(),
+                    "a gradient in one set only"
+                );
+                return;
+            };
+            let d: f32 = (x.clone() - y).abs().max().into_scalar();
+            let m: f32 = x.abs().max().into_scalar();
+            self.diff = self.diff.max(d);
+            self.scale = self.scale.max(m);
+            self.count += 1;
+        }
+    }
+
+    #[test]
+    fn two_replicas_of_two_equal_images_give_the_one_replica_gradient() {
+        // Two copies of one image: per-replica batch statistics, class-loss means and box
+        // normalisation (boxes per replica) all equal the whole batch's, so DETR's
+        // distributed rule must reproduce the single-replica gradient.
+        let cfg = TrainConfig {
+            batch_size: 2,
+            replicas: 2,
+            hflip: 0.0,
+            scales: vec![48],
+            max_size: 80,
+            dense_aux: 1.0,
+            query_groups: 2,
+            model: ModelSpec {
+                embedding_size: 8,
+                hidden_sizes: vec![8, 8, 16, 16],
+                depths: vec![1, 1, 1, 1],
+                d_model: 16,
+                encoder_layers: 1,
+                decoder_layers: 2,
+                heads: 2,
+                ffn_dim: 32,
+                num_queries: 5,
+                dropout: 0.0,
+                ..ModelSpec::default()
+            },
+            ..TrainConfig::default()
+        };
+        cfg.validate().unwrap();
+        let ad = crate::default_device().autodiff();
+        ad.seed(3);
+        let classes = vec!["a".to_string(), "b".to_string()];
+        let dcfg = cfg.detr_config_for(&classes);
+        let mut model = dcfg.init(&ad).unwrap();
+        model.backbone = model.backbone.with_batch_statistics(true);
+        let extras = Extras::new(&cfg, dcfg.d_model, dcfg.num_queries, classes.len(), &ad);
+        let (w, h) = (64, 48);
+        let rgb: Vec<u8> = (0..w * h * 3).map(|i| (i * 37 % 251) as u8).collect();
+        let s = Sample {
+            rgb,
+            width: w,
+            height: h,
+            labels: vec![0, 1],
+            boxes: vec![[0.3, 0.4, 0.2, 0.3], [0.7, 0.6, 0.25, 0.2]],
+        };
+        let mut bb = ParamIds(Vec::new());
+        model.backbone.visit(&mut bb);
+        let refs = [&s, &s];
+        let pools = replica_pools(2).unwrap();
+        let mut grads = Vec::new();
+        for p in [&pools[..0], &pools[..]] {
+            let mut rng = ChaCha8Rng::seed_from_u64(1);
+            grads.push(step_grads(&model, &extras, &bb.0, &refs, &cfg, &mut rng, p, &ad).unwrap());
+        }
+        let (one, two) = (&grads[0], &grads[1]);
+        assert!(
+            (one.loss - two.loss).abs() < 1e-5 * one.loss.abs(),
+            "{} vs {}",
+            one.loss,
+            two.loss
+        );
+        for (a, b, m) in [
+            (&one.g_bb, &two.g_bb, true),
+            (&one.g_rest, &two.g_rest, true),
+            (&one.g_extra, &two.g_extra, false),
+        ] {
+            let mut v = MaxDiff {
+                a,
+                b,
+                diff: 0.0,
+                scale: 0.0,
+                count: 0,
+            };
+            if m {
+                model.visit(&mut v);
+            } else {
+                extras.visit(&mut v);
+            }
+            assert!(v.count > 0);
+            assert!(
+                v.diff <= 1e-4 * v.scale,
+                "max diff {} of max {}",
+                v.diff,
+                v.scale
+            );
+        }
+    }
 
     #[test]
     fn a_checkpoint_without_a_later_option_at_its_default_still_resumes() {
