@@ -42,7 +42,10 @@ for r in $(seq "$rounds"); do
     # flex's matmuls and the LSTM's two directions use the rayon pool: RAYON_NUM_THREADS is
     # burn's thread count
     rm -rf "$work/crit"
-    RAYON_NUM_THREADS=$t CRITERION_HOME="$work/crit" "$exe" --bench --noplot "train_step|encoder_step"
+    # the 2-replica steps (two single-threaded pools) run in the 2-thread pass only
+    filter="train_step|encoder_step"
+    [ "$t" = 1 ] && filter='^(train_step|encoder_step)_b256_w10_h64/[a-z-]+$'
+    RAYON_NUM_THREADS=$t CRITERION_HOME="$work/crit" "$exe" --bench --noplot "$filter"
     collect "$work/crit" "r${r}_threads_$t" "$work/burn_train.json"
   done
   bash "$root/tools/learn/torch_bench.sh" "$work/torch_r$r.json"
@@ -72,6 +75,13 @@ for name in ("bilstm-kan", "bilstm-mlp", "lstm-mlp", "tcn-mlp", "transformer-mlp
         ratio = med(b) / med(p)
         rows.append((f"{name} training step", t, fmt(med(b), "ms"), fmt(med(p), "ms"),
                      f"{ratio:.2f}× slower" if ratio > 1.0 else f"{1 / ratio:.2f}× faster"))
+        if t == 2:
+            # TrainConfig::replicas = 2: the batch split over two single-threaded pools
+            b = [train[f"{group}_b256_w10_h64/{name}/2-replicas"][f"r{r}_threads_2"] for r in range(1, rounds + 1)]
+            spread[f"{name}/2-replicas"] = {"burn_ns": b, "torch_ns": p}
+            ratio = med(b) / med(p)
+            rows.append((f"{name} training step, 2 replicas", t, fmt(med(b), "ms"), fmt(med(p), "ms"),
+                         f"{ratio:.2f}× slower" if ratio > 1.0 else f"{1 / ratio:.2f}× faster"))
     infers = [("inference, one window", f"infer_b1_w10_h64/{name}")] if group == "train_step" else []
     infers.append(("inference, one window, host path", f"infer_b1_w10_all/{name}/host"))
     for what, bid in infers:

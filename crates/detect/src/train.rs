@@ -28,6 +28,15 @@
 //! (`batch_statistics`, [`crate::model::backbone`]): without pretrained statistics a
 //! frozen-batch-norm ResNet is an unnormalised one, which learns far more slowly.
 //!
+//! Data parallelism (`replicas`, off by default): burn-flex's kernels leave the second core
+//! idle much of a DETR step (one replica on 2 threads runs as fast as on 1), so each batch can
+//! be split over `R` threads, each with a single-threaded rayon pool and its own autodiff graph
+//! (the model forked per step), by DETR's multi-GPU rule: each replica divides its box terms by
+//! the batch's boxes per replica, `N / R`, and the replicas' gradients are averaged; batch-norm
+//! statistics are per replica, as in DETR's distributed training without synchronised
+//! batch-norm. The augmentation is drawn for the whole batch first, so it does not depend on
+//! `R`.
+//!
 //! Checkpoints (every epoch, in `OUT/checkpoint/`): a whole Hugging Face DETR folder
 //! (`model.safetensors`, `config.json`, `preprocessor_config.json`, so `--weights
 //! OUT/checkpoint` evaluates or detects with the last epoch), `optimizer.bin` (burn's optimizer record) and `state.json` (epoch, history, config

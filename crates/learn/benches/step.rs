@@ -3,6 +3,8 @@
 //! (forward + MSE + backward + AdamW update) and single-window (batch 1) inference.
 //!
 //! The LSTM, TCN and transformer encoders' training step with the MLP head (`encoder_step`).
+//! Each training step also as two data-parallel replicas (`NAME/2-replicas`, two
+//! single-threaded pools whatever `RAYON_NUM_THREADS` says: compare it with the 2-thread row).
 //!
 //! Also all eight models' single-window inference, tensor path against `vservo_learn::host`.
 //!
@@ -19,6 +21,7 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use vservo_learn::fused;
 use vservo_learn::host::HostPredictor;
 use vservo_learn::models::{EncoderKind, HeadKind, ModelConfig};
+use vservo_learn::train::{HostSet, TrainConfig, replica_pools, step_grads};
 
 const BATCH: usize = 256;
 const WINDOW: usize = 10;
@@ -68,8 +71,47 @@ fn train_step(c: &mut Criterion) {
         .measurement_time(Duration::from_secs(8));
     for head in HeadKind::ALL {
         bench_step(&mut group, &config(head));
+        bench_replicas(&mut group, &config(head), 2);
     }
     group.finish();
+}
+
+/// One training step as `vservo_learn::train` runs it with `replicas` data-parallel replicas
+/// (`TrainConfig::replicas`): the batch split over single-threaded pools, whatever
+/// `RAYON_NUM_THREADS` says.
+fn bench_replicas(
+    group: &mut criterion::BenchmarkGroup<'_, criterion::measurement::WallTime>,
+    cfg: &ModelConfig,
+    replicas: usize,
+) {
+    let device = Device::default().autodiff();
+    let model = cfg.init(&device).unwrap();
+    let mut opt = AdamWConfig::new().with_weight_decay(1e-4).init();
+    let (w, h, d) = (cfg.window, cfg.horizon, cfg.d_input);
+    let set = HostSet {
+        x: (0..BATCH * w * d)
+            .map(|i| ((i * 7919) % 97) as f32 / 48.0 - 1.0)
+            .collect(),
+        y: (0..BATCH * h * 3)
+            .map(|i| ((i * 104_729) % 89) as f32 / 44.0 - 1.0)
+            .collect(),
+        n: BATCH,
+        w,
+        h,
+        d,
+    };
+    let idx: Vec<usize> = (0..BATCH).collect();
+    let tcfg = TrainConfig::default();
+    let pools = replica_pools(replicas).unwrap();
+    let mut slot = Some(model);
+    group.bench_function(format!("{}/{replicas}-replicas", cfg.name()), |b| {
+        b.iter(|| {
+            let m = slot.take().unwrap();
+            let (l, grads) = step_grads(&m, &set, &idx, &tcfg, &pools, &device);
+            slot = Some(opt.step(1e-3, m, grads));
+            black_box(l)
+        });
+    });
 }
 
 /// The other encoders' training step (MLP head), the same batch: what the full bench pays.
@@ -88,6 +130,7 @@ fn encoder_step(c: &mut Criterion) {
             .with_window(WINDOW)
             .with_hidden(HIDDEN);
         bench_step(&mut group, &cfg);
+        bench_replicas(&mut group, &cfg, 2);
     }
     group.finish();
 }

@@ -13,6 +13,11 @@
 //! the epoch with the lowest validation MSE and stops after `patience` epochs without
 //! improvement; the validation RMSE at the last horizon (mm) is logged beside it.
 //!
+//! Data parallelism ([`TrainConfig::replicas`], off by default): a batch of `N` windows is
+//! split over `R` threads, each with a single-threaded rayon pool and its own autodiff graph
+//! (the model forked per step); replica `r`'s loss is weighted `n_r / N`, so the summed
+//! gradient is the whole batch's (no layer mixes windows), up to float rounding.
+//!
 //! Residual models ([`ModelConfig::ridge_residual`]) fit ridge regression
 //! ([`crate::baselines`]) on the same training windows first and learn the correction
 //! `y − ŷ_ridge` in standardised units; their prediction is `ŷ_ridge + net(x)`.
@@ -89,6 +94,14 @@ pub struct TrainConfig {
     pub checkpoint: Option<PathBuf>,
     /// Resume from `checkpoint` when it exists (default true).
     pub resume: bool,
+    /// Data-parallel replicas (default 1): each batch is split over this many threads, each
+    /// with its own single-threaded rayon pool and autodiff graph, and their gradients summed
+    /// with weights `n_r / N`, which is the whole batch's gradient (no layer mixes windows)
+    /// up to float rounding. burn-flex spreads a step's many small ops over the rayon pool
+    /// poorly, so on 2 cores 2 replicas train faster than 1 replica on 2 threads (the
+    /// README's speed table). Not part of a checkpoint's identity: a run may resume with
+    /// another count.
+    pub replicas: usize,
 }
 
 impl Default for TrainConfig {
@@ -111,6 +124,7 @@ impl Default for TrainConfig {
             max_val_windows: Some(20_000),
             checkpoint: None,
             resume: true,
+            replicas: 1,
         }
     }
 }
@@ -133,6 +147,9 @@ impl TrainConfig {
         }
         if self.batch_size == 0 {
             return bad("batch_size", "0".into(), ">= 1");
+        }
+        if self.replicas == 0 || self.replicas > self.batch_size {
+            return bad("replicas", self.replicas.to_string(), "in [1, batch_size]");
         }
         if self.patience == 0 {
             return bad("patience", "0".into(), ">= 1");
@@ -180,7 +197,115 @@ impl TrainConfig {
         c.resume = true;
         c.epochs = 1;
         c.max_steps = None;
+        c.replicas = 1;
         serde_json::to_value(c).unwrap_or_default()
+    }
+}
+
+/// One single-threaded rayon pool per replica; none for one replica (it runs on the caller's
+/// pool).
+///
+/// # Errors
+/// When a pool cannot be built.
+pub fn replica_pools(replicas: usize) -> Result<Vec<rayon::ThreadPool>> {
+    if replicas <= 1 {
+        return Ok(Vec::new());
+    }
+    (0..replicas)
+        .map(|i| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(1)
+                .thread_name(move |_| format!("learn-replica-{i}"))
+                .build()
+                .map_err(|e| Error::InvalidConfig {
+                    field: "replicas",
+                    value: format!("{replicas} ({e})"),
+                    expected: "a thread pool per replica",
+                })
+        })
+        .collect()
+}
+
+/// One step's training MSE and the gradient of its loss (MSE plus the KAN regularisation),
+/// the windows `idx` split over `pools` ([`TrainConfig::replicas`]); no pools: the whole
+/// batch on the calling thread.
+pub fn step_grads(
+    model: &Predictor,
+    set: &HostSet,
+    idx: &[usize],
+    cfg: &TrainConfig,
+    pools: &[rayon::ThreadPool],
+    device: &Device,
+) -> (f64, GradientsParams) {
+    let replica = |model: &Predictor, idx: &[usize], weight: f32| {
+        let (x, y) = set.batch(idx, device);
+        let mse = (model.forward(x) - y).powi_scalar(2).mean();
+        let loss = match model.regularization_loss(cfg.kan_lambda_act, cfg.kan_lambda_ent) {
+            Some(r) => mse.clone() + r,
+            None => mse.clone(),
+        };
+        let loss = if weight == 1.0 {
+            loss
+        } else {
+            loss.mul_scalar(weight)
+        };
+        let grads = GradientsParams::from_grads(loss.backward(), model);
+        (
+            f64::from(mse.into_scalar::<f32>()) * f64::from(weight),
+            grads,
+        )
+    };
+    if pools.len() <= 1 || idx.len() < 2 {
+        return replica(model, idx, 1.0);
+    }
+    let per = idx.len().div_ceil(pools.len());
+    let n = idx.len() as f32;
+    let parts: Vec<(f64, GradientsParams)> = std::thread::scope(|scope| {
+        let handles: Vec<_> = pools
+            .iter()
+            .zip(idx.chunks(per))
+            .map(|(pool, sub)| {
+                let replica = &replica;
+                scope.spawn(move || {
+                    pool.install(|| {
+                        // fresh autodiff leaves: each replica records its own graph
+                        let m = model.clone().fork(device);
+                        replica(&m, sub, sub.len() as f32 / n)
+                    })
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| h.join().unwrap_or_else(|e| std::panic::resume_unwind(e)))
+            .collect()
+    });
+    let mut mse = 0.0;
+    let mut acc = GradientsParams::new();
+    for (m, g) in parts {
+        mse += m;
+        model.visit(&mut Accumulate {
+            into: &mut acc,
+            from: g,
+        });
+    }
+    (mse, acc)
+}
+
+/// Adds `from`'s gradient of every visited parameter to `into`'s.
+struct Accumulate<'a> {
+    into: &'a mut GradientsParams,
+    from: GradientsParams,
+}
+impl burn::module::ModuleVisitor for Accumulate<'_> {
+    fn visit_float<const D: usize>(&mut self, param: &burn::module::Param<Tensor<D>>) {
+        if let Some(g) = self.from.remove::<D>(param.id) {
+            let sum = match self.into.remove::<D>(param.id) {
+                Some(a) => a + g,
+                None => g,
+            };
+            self.into.register(param.id, sum);
+        }
     }
 }
 
@@ -289,13 +414,20 @@ pub struct TrainedModel {
     host: OnceLock<Option<HostPredictor>>,
 }
 
-/// Standardised tensors of a window set, kept on the host.
-pub(crate) struct HostSet {
+/// Standardised tensors of a window set, kept on the host: what a training step batches.
+#[derive(Debug, Clone)]
+pub struct HostSet {
+    /// Inputs `[n, w, d]`, row-major.
     pub x: Vec<f32>,
+    /// Targets `[n, h, 3]` (residuals of the base prediction when there is one).
     pub y: Vec<f32>,
+    /// Windows.
     pub n: usize,
+    /// Window length.
     pub w: usize,
+    /// Horizons.
     pub h: usize,
+    /// Input features per step.
     pub d: usize,
 }
 
@@ -331,7 +463,8 @@ impl HostSet {
         }
     }
 
-    pub(crate) fn batch(&self, idx: &[usize], device: &Device) -> (Tensor<3>, Tensor<3>) {
+    /// The windows `idx` as `([len, w, d], [len, h, 3])` tensors on `device`.
+    pub fn batch(&self, idx: &[usize], device: &Device) -> (Tensor<3>, Tensor<3>) {
         let (fx, fy) = (self.w * self.d, self.h * 3);
         let mut x = Vec::with_capacity(idx.len() * fx);
         let mut y = Vec::with_capacity(idx.len() * fy);
@@ -628,6 +761,7 @@ pub fn train(
         m
     };
     let params = model.trainable_params();
+    let pools = replica_pools(cfg.replicas)?;
     let mut optim = AdamWConfig::new()
         .with_weight_decay(cfg.weight_decay as f32)
         .with_grad_clipping(
@@ -741,15 +875,7 @@ pub fn train(
                 break;
             }
             let lr = cfg.lr_at(state.steps, total);
-            let (x, y) = train_set.batch(chunk, &ad);
-            let pred = model.forward(x);
-            let mse = (pred - y).powi_scalar(2).mean();
-            let loss = match model.regularization_loss(cfg.kan_lambda_act, cfg.kan_lambda_ent) {
-                Some(r) => mse.clone() + r,
-                None => mse.clone(),
-            };
-            let grads = GradientsParams::from_grads(loss.backward(), &model);
-            let l: f64 = mse.into_scalar::<f32>().into();
+            let (l, grads) = step_grads(&model, &train_set, chunk, cfg, &pools, &ad);
             if !l.is_finite() {
                 return Err(Error::Diverged {
                     epoch,
@@ -1082,4 +1208,87 @@ fn load_legacy(path: &Path, device: &Device) -> Result<TrainedModel> {
         device: device.clone(),
         host: OnceLock::new(),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::models::{EncoderKind, HeadKind};
+
+    /// `max |a − b| / max |b|` over every parameter gradient of `model`.
+    fn grads_rel(model: &Predictor, a: &GradientsParams, b: &GradientsParams) -> f32 {
+        struct Cmp<'a> {
+            a: &'a GradientsParams,
+            b: &'a GradientsParams,
+            diff: f32,
+            scale: f32,
+        }
+        impl burn::module::ModuleVisitor for Cmp<'_> {
+            fn visit_float<const D: usize>(&mut self, p: &burn::module::Param<Tensor<D>>) {
+                let (Some(x), Some(y)) = (self.a.get::<D>(p.id), self.b.get::<D>(p.id)) else {
+                    assert!(
+                        self.a.get::<D>(p.id).is_none() && self.b.get::<D>(p.id).is_none(),
+                        "a gradient in one set only"
+                    );
+                    return;
+                };
+                self.diff = self
+                    .diff
+                    .max((x - y.clone()).abs().max().into_scalar::<f32>());
+                self.scale = self.scale.max(y.abs().max().into_scalar::<f32>());
+            }
+        }
+        let mut c = Cmp {
+            a,
+            b,
+            diff: 0.0,
+            scale: 0.0,
+        };
+        model.visit(&mut c);
+        assert!(c.scale > 0.0, "no gradients");
+        c.diff / c.scale
+    }
+
+    #[test]
+    fn replicas_give_the_whole_batch_gradient() {
+        let ad = Device::default().autodiff();
+        let cfg = TrainConfig {
+            kan_lambda_act: 1e-3,
+            kan_lambda_ent: 1e-3,
+            ..TrainConfig::default()
+        };
+        let pools = replica_pools(2).unwrap();
+        for (enc, head) in [
+            (EncoderKind::BiLstm, HeadKind::Kan),
+            (EncoderKind::Tcn, HeadKind::Mlp),
+            (EncoderKind::Transformer, HeadKind::Mlp),
+        ] {
+            let mcfg = ModelConfig::new(enc, head).with_window(6).with_hidden(16);
+            let model = mcfg.init(&ad).unwrap();
+            // 13 windows: uneven halves (7 + 6) test the n_r / N weights
+            let (n, w, h, d) = (13, mcfg.window, mcfg.horizon, 6);
+            let set = HostSet {
+                x: (0..n * w * d)
+                    .map(|i| ((i * 7919) % 97) as f32 / 48.0 - 1.0)
+                    .collect(),
+                y: (0..n * h * 3)
+                    .map(|i| ((i * 104_729) % 89) as f32 / 44.0 - 1.0)
+                    .collect(),
+                n,
+                w,
+                h,
+                d,
+            };
+            let idx: Vec<usize> = (0..n).rev().collect();
+            let (l1, g1) = step_grads(&model, &set, &idx, &cfg, &[], &ad);
+            let (l2, g2) = step_grads(&model, &set, &idx, &cfg, &pools, &ad);
+            assert!(
+                (l1 - l2).abs() <= 1e-5 * l1,
+                "{}: mse {l1} vs {l2}",
+                mcfg.name()
+            );
+            let rel = grads_rel(&model, &g2, &g1);
+            assert!(rel < 1e-4, "{}: gradients differ by {rel}", mcfg.name());
+        }
+    }
 }

@@ -67,6 +67,11 @@ pub struct ProtocolArgs {
     /// Batch size.
     #[arg(long)]
     batch_size: Option<usize>,
+    /// Data-parallel replicas: each batch split over N single-threaded workers whose
+    /// gradients are summed (the same gradient up to rounding). On 2 cores, 2 replicas train
+    /// faster than one run on 2 threads; with `bench --jobs J`, J·N threads run at once.
+    #[arg(long)]
+    replicas: Option<usize>,
     /// Initial learning rate (cosine schedule, AdamW).
     #[arg(long)]
     lr: Option<f64>,
@@ -121,6 +126,7 @@ impl ProtocolArgs {
             max_steps: self.max_steps.or(base.max_steps),
             patience: self.patience.unwrap_or(base.patience),
             batch_size: self.batch_size.unwrap_or(base.batch_size),
+            replicas: self.replicas.unwrap_or(base.replicas),
             lr: self.lr.unwrap_or(base.lr),
             max_train_windows: self.max_train_windows.or(base.max_train_windows),
             grid_update_every: self.kan_grid_update_every.unwrap_or(base.grid_update_every),
