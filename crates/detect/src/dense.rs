@@ -211,6 +211,134 @@ pub fn dense_loss(
     total
 }
 
+/// A trained DETR's dense head read as a one-stage detector: a diagnostic of what the
+/// backbone and encoder have learned, apart from the decoder.
+///
+/// Per encoder token, the most probable real class and its probability, the box decoded as in
+/// the loss (relative to the cell, or absolute); then greedy non-maximum suppression per class
+/// at IoU `nms_iou` (cells of one object all predict it; DETR itself needs none).
+#[derive(Debug, Clone)]
+pub struct DenseDetector {
+    detr: crate::Detr,
+    head: DenseHead,
+    absolute: bool,
+    nms_iou: f64,
+}
+
+impl DenseDetector {
+    /// The DETR folder `dir` (a training checkpoint, `OUT/checkpoint`) with the dense head from
+    /// its `extras.safetensors`; `absolute` as the run's `dense_absolute`.
+    ///
+    /// # Errors
+    /// A folder or extras file that does not load, or one without a dense head.
+    pub fn load(dir: &std::path::Path, absolute: bool, nms_iou: f64) -> crate::Result<Self> {
+        let detr = crate::Detr::load(dir)?;
+        let device = crate::default_device();
+        let mut head = DenseHead::new(detr.config.d_model, detr.config.num_labels, &device);
+        crate::hf::load_dense_head(&mut head, &dir.join("extras.safetensors"), &device)?;
+        Ok(Self {
+            detr,
+            head,
+            absolute,
+            nms_iou,
+        })
+    }
+
+    /// Detections in one RGB8 image, boxes in its pixels, before suppression.
+    fn raw(
+        &self,
+        rgb: &[u8],
+        width: usize,
+        height: usize,
+    ) -> crate::Result<Vec<(usize, f32, [f32; 4])>> {
+        let p = crate::preprocess::preprocess(rgb, width, height, &self.detr.processor)?;
+        let device = crate::default_device();
+        let x: Tensor<4> = Tensor::from_data(
+            TensorData::new(p.pixel_values, [1, 3, p.height, p.width]),
+            &device,
+        );
+        let enc = self.detr.model.encode(x, None)?;
+        let [_, s, _] = enc.memory.dims();
+        let c1 = self.head.classes + 1;
+        let y = self
+            .head
+            .out
+            .forward(relu(self.head.hidden.forward(enc.memory)))
+            .reshape([s, c1 + 4]);
+        let y = crate::host_f32(y, "dense head output")?;
+        let [gh, gw] = enc.grid;
+        let stride = self.detr.model.backbone.stride() as f32;
+        let sg = |v: f32| 1.0 / (1.0 + (-v).exp());
+        let mut out = Vec::with_capacity(s);
+        for cell in 0..s.min(gh * gw) {
+            let r = &y[cell * (c1 + 4)..(cell + 1) * (c1 + 4)];
+            let m = r[..c1].iter().copied().fold(f32::NEG_INFINITY, f32::max);
+            let z: f32 = r[..c1].iter().map(|v| (v - m).exp()).sum();
+            let (label, best) = r[..self.head.classes].iter().enumerate().fold(
+                (0, f32::NEG_INFINITY),
+                |a, (k, &v)| if v > a.1 { (k, v) } else { a },
+            );
+            let score = (best - m).exp() / z;
+            let (i, j) = ((cell / gw) as f32, (cell % gw) as f32);
+            let o = &r[c1..];
+            let (cx, cy) = if self.absolute {
+                (sg(o[0]), sg(o[1]))
+            } else {
+                (
+                    (j + 0.5 + o[0]) * stride / p.width as f32,
+                    (i + 0.5 + o[1]) * stride / p.height as f32,
+                )
+            };
+            let (bw, bh) = (sg(o[2]), sg(o[3]));
+            let (w, h) = (width as f32, height as f32);
+            out.push((
+                label,
+                score,
+                [
+                    (cx - bw / 2.0) * w,
+                    (cy - bh / 2.0) * h,
+                    (cx + bw / 2.0) * w,
+                    (cy + bh / 2.0) * h,
+                ],
+            ));
+        }
+        Ok(out)
+    }
+}
+
+impl crate::eval::Detector for DenseDetector {
+    fn detect_file(
+        &self,
+        path: &std::path::Path,
+    ) -> crate::Result<Vec<crate::voc::ImageDetection>> {
+        let (rgb, w, h) = crate::infer::read_rgb(path)?;
+        let mut raw = self.raw(&rgb, w, h)?;
+        raw.sort_by(|a, b| b.1.total_cmp(&a.1));
+        let mut kept: Vec<(usize, f32, [f32; 4])> = Vec::new();
+        for d in raw {
+            let suppressed = kept
+                .iter()
+                .any(|k| k.0 == d.0 && f64::from(crate::boxes::iou(k.2, d.2)) > self.nms_iou);
+            if !suppressed {
+                kept.push(d);
+            }
+        }
+        let names = &self.detr.config.id2label;
+        Ok(kept
+            .into_iter()
+            .map(|(label, score, b)| crate::voc::ImageDetection {
+                image: String::new(),
+                class: names
+                    .get(label)
+                    .cloned()
+                    .unwrap_or_else(|| label.to_string()),
+                score: f64::from(score),
+                bbox: b.map(f64::from),
+            })
+            .collect())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

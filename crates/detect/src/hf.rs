@@ -495,6 +495,22 @@ pub(crate) fn load_extras(
     Ok(())
 }
 
+/// Load the dense head alone from a training checkpoint's `extras.safetensors` (other
+/// training-only tensors in the file are ignored); every dense tensor must be there and fit.
+pub(crate) fn load_dense_head(
+    head: &mut crate::dense::DenseHead,
+    path: &Path,
+    device: &Device,
+) -> Result<()> {
+    let mut loader = Loader {
+        path,
+        map: read_safetensors(path)?,
+        device: device.clone(),
+    };
+    visit_linear(&mut loader, "dense.hidden", &mut head.hidden)?;
+    visit_linear(&mut loader, "dense.out", &mut head.out)
+}
+
 /// Serialise tensors as a safetensors file (F32, `{"format": "pt"}` metadata as HF writes).
 pub fn safetensors_bytes(tensors: &[(String, HostTensor)], path: &Path) -> Result<Vec<u8>> {
     let views: Vec<(String, safetensors::tensor::TensorView<'_>)> = Vec::new();

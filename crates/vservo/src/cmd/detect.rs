@@ -80,6 +80,14 @@ pub enum DetectCommand {
         /// A folder of devkit results files to evaluate instead of running a detector.
         #[arg(long)]
         detections: Option<PathBuf>,
+        /// Diagnostic: evaluate the training-only dense head of a checkpoint
+        /// (`--weights OUT/checkpoint` of a run with `dense_aux`) as a one-stage detector, with
+        /// per-class non-maximum suppression at this IoU, instead of the DETR decoder.
+        #[arg(long, requires = "weights", value_name = "NMS_IOU")]
+        dense: Option<f64>,
+        /// With --dense: the run had `dense_absolute = true`.
+        #[arg(long, requires = "dense")]
+        dense_absolute: bool,
         /// The image set: ImageSets/Main/<SPLIT>.txt.
         #[arg(long, default_value = "test")]
         split: String,
@@ -253,6 +261,8 @@ pub fn run(cmd: DetectCommand) -> anyhow::Result<()> {
             data,
             weights,
             detections,
+            dense,
+            dense_absolute,
             split,
             iou,
             score_threshold,
@@ -274,8 +284,17 @@ pub fn run(cmd: DetectCommand) -> anyhow::Result<()> {
                 bar.set_position(done as u64);
             };
             let detector;
+            let dense_detector;
             let source = match (&weights, &detections) {
                 (_, Some(dir)) => DetectionSource::ResultsDir(dir),
+                (Some(w), None) if dense.is_some() => {
+                    dense_detector = vservo_detect::dense::DenseDetector::load(
+                        &vservo_detect::resolve_weights(w),
+                        dense_absolute,
+                        dense.unwrap_or(0.5),
+                    )?;
+                    DetectionSource::Detector(&dense_detector)
+                }
                 (Some(w), None) => {
                     detector = vservo_detect::Detr::load(vservo_detect::resolve_weights(w))?;
                     DetectionSource::Detector(&detector)
