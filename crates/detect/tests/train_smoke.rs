@@ -169,6 +169,36 @@ fn trains_checkpoints_resumes_and_loads() {
 }
 
 #[test]
+fn two_replicas_train_and_save_a_detector() {
+    let _serial = SERIAL
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner);
+    let root = tmp("voc-replicas");
+    write_voc(&root, 4);
+    let dev = vservo_detect::default_device();
+    let mut cfg = tiny();
+    cfg.replicas = 2;
+    let out = tmp("replicas");
+    let r = train(&root, &out, None, &cfg, &dev, &mut |_| {
+        ControlFlow::Continue(())
+    })
+    .unwrap();
+    assert_eq!(r.history.len(), 2);
+    assert!(r.history.iter().all(|e| e.loss.is_finite() && e.loss > 0.0));
+    vservo_detect::Detr::load(&out).unwrap();
+    // a batch the replicas cannot share evenly is refused before any work
+    cfg.replicas = 3;
+    let err = train(&root, &out, None, &cfg, &dev, &mut |_| {
+        ControlFlow::Continue(())
+    })
+    .unwrap_err();
+    assert!(err.to_string().contains("replicas"), "{err}");
+    for d in [root, out] {
+        std::fs::remove_dir_all(d).unwrap();
+    }
+}
+
+#[test]
 fn training_only_modules_checkpoint_and_resume_like_an_uninterrupted_run() {
     let _serial = SERIAL
         .lock()
@@ -187,6 +217,22 @@ fn training_only_modules_checkpoint_and_resume_like_an_uninterrupted_run() {
     })
     .unwrap();
     assert!(a.join("checkpoint/extras.safetensors").exists());
+    // the checkpoint's dense head reads as a one-stage detector (the diagnostic of
+    // `vservo detect eval --dense`); a folder without the training-only file is refused by name
+    {
+        use vservo_detect::eval::Detector;
+        let dense =
+            vservo_detect::dense::DenseDetector::load(&a.join("checkpoint"), false, 0.5).unwrap();
+        let img = root.join("JPEGImages/000001.png");
+        let dets = dense.detect_file(&img).unwrap();
+        assert!(!dets.is_empty());
+        assert!(dets.iter().all(|d| d.class == "box"
+            && d.score.is_finite()
+            && (0.0..=1.0).contains(&d.score)
+            && d.bbox.iter().all(|v| v.is_finite())));
+        let err = vservo_detect::dense::DenseDetector::load(&a, false, 0.5).unwrap_err();
+        assert!(err.to_string().contains("extras.safetensors"), "{err}");
+    }
     // the dense head and the extra query groups are training-only: the saved detector has
     // DETR's tensors alone, with one group of queries
     let names = vservo_detect::hf::read_safetensors(&a.join("model.safetensors")).unwrap();
