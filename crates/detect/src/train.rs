@@ -743,9 +743,10 @@ fn step_grads(
     }
     // DETR's distributed rule: each replica divides its box terms by the batch's boxes per
     // replica, and the replicas' gradients are averaged.
-    let r = pools.len();
+    let per = processed.len().div_ceil(pools.len());
+    // replicas that get images (a short last batch may leave one idle)
+    let r = processed.len().div_ceil(per);
     let num_boxes = (boxes as f32 / r as f32).max(1.0);
-    let per = processed.len().div_ceil(r);
     let parts: Vec<Result<StepGrads>> = std::thread::scope(|scope| {
         let handles: Vec<_> = pools
             .iter()
