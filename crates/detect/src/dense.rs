@@ -24,8 +24,10 @@
 
 use burn::module::Module;
 use burn::nn::{Linear, LinearConfig};
-use burn::tensor::activation::{log_softmax, relu, sigmoid};
+use burn::tensor::activation::{log_softmax, relu, sigmoid, softmax};
 use burn::tensor::{Device, Int, Tensor, TensorData};
+
+use crate::boxes::{cxcywh_to_xyxy, scale};
 
 /// The training-only dense head (see the module doc).
 #[derive(Module, Debug)]
@@ -227,15 +229,35 @@ pub struct DenseDetector {
 
 impl DenseDetector {
     /// The DETR folder `dir` (a training checkpoint, `OUT/checkpoint`) with the dense head from
-    /// its `extras.safetensors`; `absolute` as the run's `dense_absolute`.
+    /// its `extras.safetensors`; the box parametrisation (`dense_absolute`) is the run's own,
+    /// read from the checkpoint's `state.json`. `nms_iou` in `[0, 1]`.
     ///
     /// # Errors
-    /// A folder or extras file that does not load, or one without a dense head.
-    pub fn load(dir: &std::path::Path, absolute: bool, nms_iou: f64) -> crate::Result<Self> {
+    /// A folder, extras or state file that does not load, one without a dense head, or an
+    /// `nms_iou` outside `[0, 1]`.
+    pub fn load(dir: &std::path::Path, nms_iou: f64) -> crate::Result<Self> {
+        if !(0.0..=1.0).contains(&nms_iou) {
+            return Err(crate::Error::Invalid {
+                what: "NMS IoU".into(),
+                value: nms_iou.to_string(),
+                expected: "in [0, 1]".into(),
+            });
+        }
         let detr = crate::Detr::load(dir)?;
         let device = crate::default_device();
         let mut head = DenseHead::new(detr.config.d_model, detr.config.num_labels, &device);
         crate::hf::load_dense_head(&mut head, &dir.join("extras.safetensors"), &device)?;
+        let spath = dir.join("state.json");
+        let text = std::fs::read_to_string(&spath).map_err(crate::Error::io(&spath))?;
+        let state: serde_json::Value =
+            serde_json::from_str(&text).map_err(|e| crate::Error::Checkpoint {
+                path: spath.clone(),
+                msg: e.to_string(),
+            })?;
+        // absent in a run from before the option: its default, relative boxes
+        let absolute = state["fingerprint"]["config"]["dense_absolute"]
+            .as_bool()
+            .unwrap_or(false);
         Ok(Self {
             detr,
             head,
@@ -244,7 +266,8 @@ impl DenseDetector {
         })
     }
 
-    /// Detections in one RGB8 image, boxes in its pixels, before suppression.
+    /// Detections in one RGB8 image, one per encoder token (its most probable real class),
+    /// boxes in the image's pixels, before suppression.
     fn raw(
         &self,
         rgb: &[u8],
@@ -259,50 +282,51 @@ impl DenseDetector {
         );
         let enc = self.detr.model.encode(x, None)?;
         let [_, s, _] = enc.memory.dims();
-        let c1 = self.head.classes + 1;
+        let (c, c1) = (self.head.classes, self.head.classes + 1);
         let y = self
             .head
             .out
             .forward(relu(self.head.hidden.forward(enc.memory)))
             .reshape([s, c1 + 4]);
-        let y = crate::host_f32(y, "dense head output")?;
-        let [gh, gw] = enc.grid;
-        let stride = self.detr.model.backbone.stride() as f32;
-        let sg = |v: f32| 1.0 / (1.0 + (-v).exp());
-        let mut out = Vec::with_capacity(s);
-        for cell in 0..s.min(gh * gw) {
-            let r = &y[cell * (c1 + 4)..(cell + 1) * (c1 + 4)];
-            let m = r[..c1].iter().copied().fold(f32::NEG_INFINITY, f32::max);
-            let z: f32 = r[..c1].iter().map(|v| (v - m).exp()).sum();
-            let (label, best) = r[..self.head.classes].iter().enumerate().fold(
-                (0, f32::NEG_INFINITY),
-                |a, (k, &v)| if v > a.1 { (k, v) } else { a },
-            );
-            let score = (best - m).exp() / z;
-            let (i, j) = ((cell / gw) as f32, (cell % gw) as f32);
-            let o = &r[c1..];
-            let (cx, cy) = if self.absolute {
-                (sg(o[0]), sg(o[1]))
+        let o = y.clone().slice([0..s, c1..c1 + 4]);
+        let probs = crate::host_f32(
+            softmax(y.slice([0..s, 0..c1]), 1),
+            "dense class probabilities",
+        )?;
+        let sizes = crate::host_f32(sigmoid(o.clone().slice([0..s, 2..4])), "dense box sizes")?;
+        let centres = o.slice([0..s, 0..2]);
+        let centres = crate::host_f32(
+            if self.absolute {
+                sigmoid(centres)
             } else {
-                (
-                    (j + 0.5 + o[0]) * stride / p.width as f32,
-                    (i + 0.5 + o[1]) * stride / p.height as f32,
-                )
-            };
-            let (bw, bh) = (sg(o[2]), sg(o[3]));
-            let (w, h) = (width as f32, height as f32);
-            out.push((
-                label,
-                score,
-                [
-                    (cx - bw / 2.0) * w,
-                    (cy - bh / 2.0) * h,
-                    (cx + bw / 2.0) * w,
-                    (cy + bh / 2.0) * h,
-                ],
-            ));
-        }
-        Ok(out)
+                centres
+            },
+            "dense box centres",
+        )?;
+        let gw = enc.grid[1];
+        let (sx, sy) = {
+            let st = self.detr.model.backbone.stride() as f32;
+            (st / p.width as f32, st / p.height as f32)
+        };
+        Ok((0..s)
+            .map(|cell| {
+                let (label, score) = probs[cell * c1..cell * c1 + c]
+                    .iter()
+                    .copied()
+                    .enumerate()
+                    .fold((0, f32::NEG_INFINITY), |a, b| if b.1 > a.1 { b } else { a });
+                let [ox, oy] = [centres[2 * cell], centres[2 * cell + 1]];
+                // as the loss decodes them: `(j + ½ + oₓ)·S / W`, or absolute
+                let (cx, cy) = if self.absolute {
+                    (ox, oy)
+                } else {
+                    let (i, j) = ((cell / gw) as f32, (cell % gw) as f32);
+                    ((j + 0.5 + ox) * sx, (i + 0.5 + oy) * sy)
+                };
+                let b = cxcywh_to_xyxy([cx, cy, sizes[2 * cell], sizes[2 * cell + 1]]);
+                (label, score, scale(b, width as f32, height as f32))
+            })
+            .collect())
     }
 }
 

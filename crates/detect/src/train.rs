@@ -183,8 +183,8 @@ pub struct TrainConfig {
     /// (DETR's multi-GPU rule: box terms divided by the batch's boxes per replica). Batch-norm
     /// statistics are then per replica, as in DETR's distributed training without synchronised
     /// batch-norm. 1 = the whole batch on the global rayon pool. burn-flex's kernels keep a
-    /// second core idle much of a DETR training step, so on 2 cores 2 replicas train about
-    /// twice as fast.
+    /// second core idle much of a DETR training step, so on 2 cores 2 replicas make an epoch
+    /// about 1.4× faster (the README's detection results).
     pub replicas: usize,
     /// The model (from scratch).
     pub model: ModelSpec,

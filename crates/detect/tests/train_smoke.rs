@@ -221,8 +221,7 @@ fn training_only_modules_checkpoint_and_resume_like_an_uninterrupted_run() {
     // `vservo detect eval --dense`); a folder without the training-only file is refused by name
     {
         use vservo_detect::eval::Detector;
-        let dense =
-            vservo_detect::dense::DenseDetector::load(&a.join("checkpoint"), false, 0.5).unwrap();
+        let dense = vservo_detect::dense::DenseDetector::load(&a.join("checkpoint"), 0.5).unwrap();
         let img = root.join("JPEGImages/000001.png");
         let dets = dense.detect_file(&img).unwrap();
         assert!(!dets.is_empty());
@@ -230,8 +229,11 @@ fn training_only_modules_checkpoint_and_resume_like_an_uninterrupted_run() {
             && d.score.is_finite()
             && (0.0..=1.0).contains(&d.score)
             && d.bbox.iter().all(|v| v.is_finite())));
-        let err = vservo_detect::dense::DenseDetector::load(&a, false, 0.5).unwrap_err();
+        let err = vservo_detect::dense::DenseDetector::load(&a, 0.5).unwrap_err();
         assert!(err.to_string().contains("extras.safetensors"), "{err}");
+        let err =
+            vservo_detect::dense::DenseDetector::load(&a.join("checkpoint"), f64::NAN).unwrap_err();
+        assert!(err.to_string().contains("NMS IoU"), "{err}");
     }
     // the dense head and the extra query groups are training-only: the saved detector has
     // DETR's tensors alone, with one group of queries

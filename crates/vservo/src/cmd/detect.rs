@@ -85,9 +85,6 @@ pub enum DetectCommand {
         /// per-class non-maximum suppression at this IoU, instead of the DETR decoder.
         #[arg(long, requires = "weights", value_name = "NMS_IOU")]
         dense: Option<f64>,
-        /// With --dense: the run had `dense_absolute = true`.
-        #[arg(long, requires = "dense")]
-        dense_absolute: bool,
         /// The image set: ImageSets/Main/<SPLIT>.txt.
         #[arg(long, default_value = "test")]
         split: String,
@@ -262,7 +259,6 @@ pub fn run(cmd: DetectCommand) -> anyhow::Result<()> {
             weights,
             detections,
             dense,
-            dense_absolute,
             split,
             iou,
             score_threshold,
@@ -285,21 +281,20 @@ pub fn run(cmd: DetectCommand) -> anyhow::Result<()> {
             };
             let detector;
             let dense_detector;
-            let source = match (&weights, &detections) {
-                (_, Some(dir)) => DetectionSource::ResultsDir(dir),
-                (Some(w), None) if dense.is_some() => {
+            let source = match (&weights, &detections, dense) {
+                (_, Some(dir), _) => DetectionSource::ResultsDir(dir),
+                (Some(w), None, Some(nms_iou)) => {
                     dense_detector = vservo_detect::dense::DenseDetector::load(
                         &vservo_detect::resolve_weights(w),
-                        dense_absolute,
-                        dense.unwrap_or(0.5),
+                        nms_iou,
                     )?;
                     DetectionSource::Detector(&dense_detector)
                 }
-                (Some(w), None) => {
+                (Some(w), None, None) => {
                     detector = vservo_detect::Detr::load(vservo_detect::resolve_weights(w))?;
                     DetectionSource::Detector(&detector)
                 }
-                (None, None) => anyhow::bail!("give --weights DIR or --detections DIR"),
+                (None, None, _) => anyhow::bail!("give --weights DIR or --detections DIR"),
             };
             let ev = evaluate_voc(
                 &data,
