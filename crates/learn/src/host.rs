@@ -108,10 +108,11 @@ fn gemv_acc(y: &mut [f32], x: &[f32], w: &[f32]) {
 /// (`x = n ln 2 + r`, `|r| ≤ ln 2 / 2`, degree-7 polynomial, `2ⁿ` from the exponent bits);
 /// `x` is clamped to `[−87, 88]`, where `2ⁿ` is a normal float.
 #[inline(always)]
-fn exp(x: f32) -> f32 {
+pub(crate) fn exp(x: f32) -> f32 {
     let x = x.clamp(-87.0, 88.0);
-    // round to nearest by the 1.5·2²³ trick (|x·log₂e| < 2²²)
-    let n = (x * std::f32::consts::LOG2_E + 12_582_912.0) - 12_582_912.0;
+    // round to nearest by the 1.5·2²³ trick (|x·log₂e| < 2²²): t's bits are 0x4B40_0000 + n
+    let t = x * std::f32::consts::LOG2_E + 12_582_912.0;
+    let n = t - 12_582_912.0;
     let r = x - n * 0.693_359_4 + n * 2.121_944_4e-4;
     let mut p = 1.987_569_1e-4_f32;
     p = p * r + 1.398_199_9e-3;
@@ -120,8 +121,9 @@ fn exp(x: f32) -> f32 {
     p = p * r + 1.666_666_5e-1;
     p = p * r + 0.5;
     let y = p * r * r + r + 1.0;
-    #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
-    let scale = f32::from_bits(((n as i32 + 127) as u32) << 23);
+    // 2ⁿ = bits (n + 127) << 23, read from t's bits: integer lanes, where `n as i32` (a
+    // saturating cast) compiles to one scalar conversion per element
+    let scale = f32::from_bits(t.to_bits().wrapping_sub(0x4B40_0000 - 127) << 23);
     y * scale
 }
 
@@ -138,7 +140,7 @@ pub(crate) fn tanh(x: f32) -> f32 {
 /// `erf` by Abramowitz & Stegun 7.1.26 (absolute error ≤ 1.5e-7, below f32's resolution
 /// of the GELU it feeds).
 #[inline(always)]
-fn erf(x: f32) -> f32 {
+pub(crate) fn erf(x: f32) -> f32 {
     let a = x.abs();
     let t = 1.0 / (1.0 + 0.327_591_1 * a);
     let p = ((((1.061_405_4 * t - 1.453_152_1) * t + 1.421_413_8) * t - 0.284_496_74) * t
@@ -148,7 +150,7 @@ fn erf(x: f32) -> f32 {
 }
 
 #[inline(always)]
-fn gelu(x: f32) -> f32 {
+pub(crate) fn gelu(x: f32) -> f32 {
     0.5 * x * (1.0 + erf(x / std::f32::consts::SQRT_2))
 }
 
@@ -723,6 +725,24 @@ mod tests {
             assert!((f64::from(erf(x)) - want).abs() < 3e-7, "erf {x}");
         }
         assert!(exp(-200.0) >= 0.0 && exp(200.0).is_finite());
+    }
+
+    /// `2ⁿ` read from the rounding sum's bits equals `(n as i32 + 127) << 23` (the cast it
+    /// replaces) at every `n` the clamp allows, so `exp` is bit for bit what it was.
+    #[test]
+    fn exp_scale_from_bits_equals_the_cast() {
+        for i in -8_800_000..=8_800_000 {
+            let x = (i as f32 * 1e-5).clamp(-87.0, 88.0);
+            let t = x * std::f32::consts::LOG2_E + 12_582_912.0;
+            let n = t - 12_582_912.0;
+            #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
+            let cast = ((n as i32 + 127) as u32) << 23;
+            assert_eq!(
+                t.to_bits().wrapping_sub(0x4B40_0000 - 127) << 23,
+                cast,
+                "{x}"
+            );
+        }
     }
 
     #[test]

@@ -74,8 +74,8 @@ struct Direction {
     /// `c_t` and `tanh c_t`, `[B, H]` per step.
     cell: Vec<Vec<f32>>,
     tanh_cell: Vec<Vec<f32>>,
-    /// `h_t`, `[1, B, H]` per step (tensors, for the `∂W_h` products).
-    hidden: Vec<FlexTensor>,
+    /// `h_0 … h_{T−2}` stacked, `[1, (T − 1)·B, H]`: the left factor of `∂W_h`'s one product.
+    hidden: Option<FlexTensor>,
 }
 
 #[derive(Debug)]
@@ -250,8 +250,9 @@ fn forward_direction(
         act: Vec::new(),
         cell: Vec::new(),
         tanh_cell: Vec::new(),
-        hidden: Vec::new(),
+        hidden: None,
     };
+    let mut hidden = Vec::with_capacity(if keep { t.saturating_sub(1) * b * h } else { 0 });
     let mut c_prev = vec![0.0_f32; b * h];
     let mut h_prev: Option<FlexTensor> = None;
     for s in 0..t {
@@ -271,15 +272,20 @@ fn forward_direction(
             tanh_c: &mut tc,
             h_out: &mut hn,
         });
-        let hn = tensor(hn, vec![1, b, h]);
         if keep {
+            if s + 1 < t {
+                hidden.extend_from_slice(&hn);
+            }
             dir.act.push(act);
             dir.cell.push(c.clone());
             dir.tanh_cell.push(tc);
-            dir.hidden.push(hn.clone());
         }
+        let hn = tensor(hn, vec![1, b, h]);
         c_prev = c;
         h_prev = Some(hn);
+    }
+    if keep {
+        dir.hidden = Some(tensor(hidden, vec![1, t.saturating_sub(1) * b, h]));
     }
     let last = h_prev.map_or_else(|| vec![0.0; b * h], |hl| values(&hl).into_owned());
     (last, dir)
@@ -415,15 +421,13 @@ fn backward_direction(
     let g4 = 4 * h;
     let [need_x, need_wx, need_wh] = need;
     let mut dc = vec![0.0_f32; b * h];
-    let mut dx = need_x.then(|| vec![0.0_f32; b * t * d]);
-    let mut dwx = need_wx.then(|| vec![0.0_f32; d * g4]);
-    let mut db = need_wx.then(|| vec![0.0_f32; g4]);
-    let mut dwh = need_wh.then(|| vec![0.0_f32; h * g4]);
+    // ∂z of every step, rows (s·B + n) in step order like `xs`: the weight gradients and ∂X
+    // are then one product each over all T·B rows, after the recurrence
+    let mut dz = vec![0.0_f32; t * b * g4];
     let wh_t = s.wh.transpose(1, 2); // [1, 4H, H]
-    let wx_t = s.wx.transpose(1, 2); // [1, 4H, d]
     let zeros = vec![0.0_f32; b * h];
     for step in (0..t).rev() {
-        let mut dz = vec![0.0_f32; b * g4];
+        let rows = step * b * g4..(step + 1) * b * g4;
         vectorised(CellBackward {
             h,
             act: &s.act[step],
@@ -431,34 +435,45 @@ fn backward_direction(
             c_prev: if step > 0 { &s.cell[step - 1] } else { &zeros },
             dh: &dh,
             dc: &mut dc,
-            dz: &mut dz,
+            dz: &mut dz[rows.clone()],
         });
-        if let Some(db) = db.as_mut() {
-            for n in 0..b {
-                add_row(db, &dz[n * g4..(n + 1) * g4]);
-            }
-        }
-        let dzt = tensor(dz, vec![1, b, g4]);
-        if let Some(dwx) = dwx.as_mut() {
-            let xt = s.xs.narrow(1, step * b, b).transpose(1, 2); // [1, d, B]
-            add_row(dwx, &values(&matmul(xt, dzt.clone())));
-        }
         if step > 0 {
-            if let Some(dwh) = dwh.as_mut() {
-                let hp = s.hidden[step - 1].transpose(1, 2); // [1, H, B]
-                add_row(dwh, &values(&matmul(hp, dzt.clone())));
-            }
-            dh = values(&matmul(dzt.clone(), wh_t.clone())).into_owned();
-        }
-        if let Some(dx) = dx.as_mut() {
-            let dxs = matmul(dzt, wx_t.clone()); // [1, B, d]
-            let dxv = values(&dxs);
-            let tau = if s.reverse { t - 1 - step } else { step };
-            for n in 0..b {
-                add_row(&mut dx[(n * t + tau) * d..][..d], &dxv[n * d..(n + 1) * d]);
-            }
+            let dzt = tensor(dz[rows].to_vec(), vec![1, b, g4]);
+            dh = values(&matmul(dzt, wh_t.clone())).into_owned();
         }
     }
+    let db = need_wx.then(|| {
+        let mut db = vec![0.0_f32; g4];
+        for row in dz.chunks_exact(g4) {
+            add_row(&mut db, row);
+        }
+        db
+    });
+    let dwh = need_wh.then(|| match &s.hidden {
+        // Σ_{t ≥ 1} h_{t−1}ᵀ ∂z_t as one [H, (T − 1)·B] · [(T − 1)·B, 4H] product
+        Some(hp) if t > 1 => {
+            let dz_rest = tensor(dz[b * g4..].to_vec(), vec![1, (t - 1) * b, g4]);
+            values(&matmul(hp.transpose(1, 2), dz_rest)).into_owned()
+        }
+        _ => vec![0.0_f32; h * g4],
+    });
+    let dz = tensor(dz, vec![1, t * b, g4]);
+    let dwx = need_wx.then(|| {
+        let xt = s.xs.transpose(1, 2); // [1, d, T·B]
+        values(&matmul(xt, dz.clone())).into_owned()
+    });
+    let dx = need_x.then(|| {
+        let dxs = matmul(dz, s.wx.transpose(1, 2)); // [1, T·B, d]
+        let dxv = values(&dxs);
+        let mut dx = vec![0.0_f32; b * t * d];
+        for step in 0..t {
+            let tau = if s.reverse { t - 1 - step } else { step };
+            for n in 0..b {
+                dx[(n * t + tau) * d..][..d].copy_from_slice(&dxv[(step * b + n) * d..][..d]);
+            }
+        }
+        dx
+    });
     (dx, dwx, db, dwh)
 }
 
