@@ -36,7 +36,7 @@ use burn::nn::{
     BiLstm, BiLstmConfig, LayerNorm, LayerNormConfig, Linear, LinearConfig, Lstm, LstmConfig,
     PaddingConfig1d, PositionalEncoding, PositionalEncodingConfig,
 };
-use burn::tensor::activation::{gelu, relu};
+use burn::tensor::activation::relu;
 use burn::tensor::{Device, Tensor};
 
 use crate::error::{Error, Result};
@@ -501,7 +501,9 @@ impl Predictor {
             .map(|s| s.forward(x.clone().reshape([b, w * d])));
         let f = self.encoder.forward(x);
         let y = match &self.head {
-            Head::Mlp(m) => m.l2.forward(gelu(m.l1.forward(m.norm.forward(f)))),
+            Head::Mlp(m) => {
+                m.l2.forward(crate::flex_ops::gelu::gelu(m.l1.forward(m.norm.forward(f))))
+            }
             Head::Kan(k) => k.kan.forward(k.norm.forward(f)),
         };
         let y = match lin {

@@ -26,8 +26,9 @@
 //! ([`fusable`]); the tests compare it with `TransformerEncoder::forward` to 1e-5 in value and
 //! in every parameter's gradient.
 
+use burn::nn::activation::Activation;
 use burn::nn::attention::MultiHeadAttention;
-use burn::nn::transformer::{TransformerEncoder, TransformerEncoderLayer};
+use burn::nn::transformer::{PositionWiseFeedForward, TransformerEncoder, TransformerEncoderLayer};
 use burn::tensor::Tensor;
 use burn::tensor::activation::softmax;
 
@@ -112,12 +113,23 @@ fn qkv(
 fn finish(l: &TransformerEncoderLayer, x: Tensor<2>, a: Tensor<2>) -> Tensor<2> {
     let x = x + a;
     if l.norm_first {
-        let f = l.pwff.forward(l.norm_1.forward(x.clone()));
+        let f = feed_forward(&l.pwff, l.norm_1.forward(x.clone()));
         x + f
     } else {
         let x = l.norm_1.forward(x);
-        let f = l.pwff.forward(x.clone());
+        let f = feed_forward(&l.pwff, x.clone());
         l.norm_2.forward(x + f)
+    }
+}
+
+/// `W_2 GELU(W_1 x)`, GELU as one operation (`crate::flex_ops::gelu`); another activation
+/// through burn's module (no dropout: the encoder is [`fusable`]).
+fn feed_forward(f: &PositionWiseFeedForward, x: Tensor<2>) -> Tensor<2> {
+    if matches!(f.activation, Activation::Gelu(_)) {
+        f.linear_outer
+            .forward(crate::flex_ops::gelu::gelu(f.linear_inner.forward(x)))
+    } else {
+        f.forward(x)
     }
 }
 

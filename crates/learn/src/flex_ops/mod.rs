@@ -1,6 +1,7 @@
 //! Operations of our own in burn's autodiff graph on the burn-flex CPU backend, each with
 //! its backward pass written out: the fused (Bi)LSTM ([`lstm`]), the KAN layers' B-spline
-//! bases ([`bspline`]) and the transformer's multi-head attention ([`attention`]).
+//! bases ([`bspline`]), the transformer's multi-head attention ([`attention`]) and GELU
+//! ([`gelu`]).
 //!
 //! Why: through burn's tensor API these are tens to hundreds of small operations per
 //! training step, each with an allocation, a graph node and a backward closure, and that
@@ -13,6 +14,7 @@
 
 pub(crate) mod attention;
 pub(crate) mod bspline;
+pub(crate) mod gelu;
 pub(crate) mod lstm;
 
 use std::borrow::Cow;
