@@ -9,6 +9,10 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use vservo_detect::DetrConfig;
 use vservo_detect::train::TrainConfig;
 
+/// mimalloc, as the `vservo` binary uses (workspace `Cargo.toml`).
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 fn bench(c: &mut Criterion) {
     let device = vservo_detect::default_device();
     let servo = TrainConfig::default();

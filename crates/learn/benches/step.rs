@@ -23,6 +23,11 @@ use vservo_learn::host::HostPredictor;
 use vservo_learn::models::{EncoderKind, HeadKind, ModelConfig};
 use vservo_learn::train::{HostSet, TrainConfig, replica_pools, step_grads};
 
+/// mimalloc, not glibc's malloc: glibc returns the training step's multi-MB tensors to the
+/// kernel and faults them in again every step (workspace `Cargo.toml`).
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 const BATCH: usize = 256;
 const WINDOW: usize = 10;
 const HIDDEN: usize = 64;

@@ -10,6 +10,11 @@ mod args;
 mod cmd;
 mod out;
 
+/// mimalloc, not glibc's malloc: glibc returns the training step's multi-MB tensors to the
+/// kernel and faults them in again every step (workspace `Cargo.toml`).
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 /// Image-based visual servoing of a 6-DOF arm: kinematics, planning, prediction, detection and the
 /// closed loop, from Hao et al., Electronics 2024, 13, 3487.
 ///
