@@ -4,10 +4,11 @@
 # prints a Markdown table (the README's). Run it on an otherwise idle machine.
 #   bash tools/learn/compare_torch.sh            (ROUNDS=3 by default)
 # This machine's speed drifts by up to 2× over minutes, so the training steps are measured in
-# ROUNDS interleaved rounds (burn at 1 and 2 threads, then PyTorch at 1 and 2 threads); each
-# side's figure is the median of its per-round medians, and the spread of the rounds is kept in
-# the JSON. Inference is measured once. (The "host path" rows are vservo_learn::host, what
-# TrainedModel::predict runs.)
+# ROUNDS rounds, interleaved model by model (burn at 1 thread, PyTorch at 1 thread, burn at 2
+# threads with one and two replicas, PyTorch at 2 threads, then the next model), so that both
+# sides of a ratio are timed within a minute of each other; each side's figure is the median of
+# its per-round medians, and every round is kept in the JSON. Inference is measured once. (The
+# "host path" rows are vservo_learn::host, what TrainedModel::predict runs.)
 set -euo pipefail
 root="$(cd "$(dirname "$0")/../.." && pwd)"
 cd "$root"
@@ -37,19 +38,24 @@ for est in glob.glob(os.path.join(crit, "**", "new", "estimates.json"), recursiv
 json.dump(res, open(path, "w"), indent=1)
 PY
 }
+models="bilstm-kan bilstm-mlp lstm-mlp tcn-mlp transformer-mlp"
 for r in $(seq "$rounds"); do
-  for t in 1 2; do
-    # flex's matmuls and the LSTM's two directions use the rayon pool: RAYON_NUM_THREADS is
-    # burn's thread count
-    rm -rf "$work/crit"
-    # the 2-replica steps (two single-threaded pools) run in the 2-thread pass only
-    filter="train_step|encoder_step"
-    [ "$t" = 1 ] && filter='^(train_step|encoder_step)_b256_w10_h64/[a-z-]+$'
-    RAYON_NUM_THREADS=$t CRITERION_HOME="$work/crit" "$exe" --bench --noplot "$filter"
-    collect "$work/crit" "r${r}_threads_$t" "$work/burn_train.json"
+  for m in $models; do
+    for t in 1 2; do
+      # flex's matmuls and the LSTM's two directions use the rayon pool: RAYON_NUM_THREADS is
+      # burn's thread count; the 2-replica step (two single-threaded pools) runs at 2 only
+      rm -rf "$work/crit"
+      filter="^(train_step|encoder_step)_b256_w10_h64/$m\$"
+      [ "$t" = 2 ] && filter="^(train_step|encoder_step)_b256_w10_h64/$m(/2-replicas)?\$"
+      RAYON_NUM_THREADS=$t CRITERION_HOME="$work/crit" "$exe" --bench --noplot "$filter"
+      collect "$work/crit" "r${r}_threads_$t" "$work/burn_train.json"
+      TORCH_MODELS=$m TORCH_THREADS=$t TORCH_NO_INFER=1 \
+        bash "$root/tools/learn/torch_bench.sh" "$work/torch_r${r}_${m}_t$t.json"
+    done
   done
-  bash "$root/tools/learn/torch_bench.sh" "$work/torch_r$r.json"
 done
+# PyTorch's inference (and its version), once
+bash "$root/tools/learn/torch_bench.sh" "$work/torch_infer.json"
 for t in 1 2; do
   rm -rf "$work/crit"
   RAYON_NUM_THREADS=$t CRITERION_HOME="$work/crit" "$exe" --bench --noplot "infer|bilstm_encoder"
@@ -60,8 +66,11 @@ import json, statistics, sys
 work, rounds, out = sys.argv[1], int(sys.argv[2]), sys.argv[3]
 train = json.load(open(f"{work}/burn_train.json"))
 infer = json.load(open(f"{work}/burn_infer.json"))
-torch_rounds = [json.load(open(f"{work}/torch_r{r}.json")) for r in range(1, rounds + 1)]
-torch_version = torch_rounds[0]["torch"]
+torch_infer = json.load(open(f"{work}/torch_infer.json"))
+torch_version = torch_infer["torch"]
+def torch_step(r, name, t):
+    d = json.load(open(f"{work}/torch_r{r}_{name}_t{t}.json"))
+    return d["models"][name][f"threads_{t}"]["train_step_ms_median"] * 1e6
 med = statistics.median
 def fmt(ns, unit):
     return f"{ns / 1e6:.2f} ms" if unit == "ms" else f"{ns / 1e3:.0f} µs"
@@ -70,7 +79,7 @@ for name in ("bilstm-kan", "bilstm-mlp", "lstm-mlp", "tcn-mlp", "transformer-mlp
     group = "train_step" if name.startswith("bilstm") else "encoder_step"
     for t in (1, 2):
         b = [train[f"{group}_b256_w10_h64/{name}"][f"r{r}_threads_{t}"] for r in range(1, rounds + 1)]
-        p = [tr["models"][name][f"threads_{t}"]["train_step_ms_median"] * 1e6 for tr in torch_rounds]
+        p = [torch_step(r, name, t) for r in range(1, rounds + 1)]
         spread[f"{name}/threads_{t}"] = {"burn_ns": b, "torch_ns": p}
         ratio = med(b) / med(p)
         rows.append((f"{name} training step", t, fmt(med(b), "ms"), fmt(med(p), "ms"),
@@ -87,12 +96,12 @@ for name in ("bilstm-kan", "bilstm-mlp", "lstm-mlp", "tcn-mlp", "transformer-mlp
     for what, bid in infers:
         for t in (1, 2):
             b = infer[bid][f"threads_{t}"]
-            p = torch_rounds[0]["models"][name][f"threads_{t}"]["infer_us_median"] * 1e3
+            p = torch_infer["models"][name][f"threads_{t}"]["infer_us_median"] * 1e3
             ratio = b / p
             rows.append((f"{name} {what}", t, fmt(b, "us"), fmt(p, "us"),
                          f"{ratio:.2f}× slower" if ratio > 1.0 else f"{1 / ratio:.2f}× faster"))
 json.dump({"rounds": rounds, "burn_train_median_ns": train, "burn_infer_median_ns": infer,
-           "torch": torch_rounds, "train_spread": spread, "rows": rows}, open(out, "w"), indent=1)
+           "torch_infer": torch_infer, "train_spread": spread, "rows": rows}, open(out, "w"), indent=1)
 print(f"| model (batch 256 for training, W = 10, hidden 64) | threads | vservo | PyTorch {torch_version} | vservo vs PyTorch |")
 print("|---|---:|---:|---:|---|")
 for r in rows:

@@ -10,6 +10,9 @@ standard nn.TransformerEncoder over every token) encoders (F = 64) with the MLP 
 AdamW, batch 256) and batch-1 inference (no_grad) at 1 and 2 threads, best-of-N.
 
 Usage: python torch_bench.py [out.json]   (default: tools/learn/torch_timings.json)
+Environment (compare_torch.sh interleaves one model and thread count at a time):
+  TORCH_MODELS=lstm-mlp,tcn-mlp   only these models      TORCH_THREADS=1   only these counts
+  TORCH_NO_INFER=1                training step only
 """
 
 import json
@@ -168,6 +171,11 @@ def main():
     }
     models = [("bilstm-kan", lambda: Predictor("kan")), ("bilstm-mlp", lambda: Predictor("mlp"))]
     models += [(f"{k}-mlp", lambda k=k: Encoders(k)) for k in ("lstm", "tcn", "transformer")]
+    only = os.environ.get("TORCH_MODELS")
+    if only:
+        models = [m for m in models if m[0] in only.split(",")]
+    thread_counts = [int(t) for t in os.environ.get("TORCH_THREADS", "1,2").split(",")]
+    with_infer = os.environ.get("TORCH_NO_INFER") != "1"
     for name, make in models:
         model = make()
         params = sum(p.numel() for p in model.parameters() if p.requires_grad)
@@ -188,10 +196,10 @@ def main():
             with torch.no_grad():
                 return model(x1)
 
-        for threads in (1, 2):
+        for threads in thread_counts:
             torch.set_num_threads(threads)
             sb, sm = timeit(step, inner=10, repeats=7)
-            ib, im = timeit(infer, inner=500, repeats=7)
+            ib, im = timeit(infer, inner=500, repeats=7) if with_infer else (math.nan, math.nan)
             entry[f"threads_{threads}"] = {
                 "train_step_ms_best": sb * 1e3,
                 "train_step_ms_median": sm * 1e3,
