@@ -33,6 +33,7 @@
 //! [`final_hidden`] returns `None` where this operation does not apply (another backend, a
 //! checkpointing autodiff, another float type); the caller keeps the tensor-API pass.
 
+use std::ops::Range;
 use std::sync::Arc;
 
 use burn::backend::Flex;
@@ -63,6 +64,9 @@ struct Dims {
 /// rows are the batch.
 #[derive(Debug)]
 struct Direction {
+    /// Which direction (`k`) and which batch rows this task ran.
+    kk: usize,
+    rows: Range<usize>,
     reverse: bool,
     /// Inputs in this direction's step order, `[1, T·B, d]`.
     xs: FlexTensor,
@@ -192,33 +196,58 @@ fn forward(
         d: xd[2],
         h: wd[1],
     };
-    let Dims { k, b, h, .. } = dims;
+    let Dims { k, b, t, d, h } = dims;
     let xv = values(x);
     let bv = values(bias);
-    let one = |kk: usize| {
-        forward_direction(
-            dims,
-            &xv,
+    let one = |(kk, rows): (usize, Range<usize>)| {
+        // rows of x [B, T, d] are contiguous
+        let xr = &xv[rows.start * t * d..rows.end * t * d];
+        let (hl, mut dir) = forward_direction(
+            Dims {
+                b: rows.len(),
+                ..dims
+            },
+            xr,
             &bv[kk * 4 * h..(kk + 1) * 4 * h],
             wx.narrow(0, kk, 1),
             wh.narrow(0, kk, 1),
             reverse[kk],
             keep,
-        )
+        );
+        dir.kk = kk;
+        dir.rows = rows;
+        (hl, dir)
     };
-    let per: Vec<(Vec<f32>, Direction)> = (0..k).into_par_iter().map(one).collect();
+    let per: Vec<(Vec<f32>, Direction)> = tasks(k, b).into_par_iter().map(one).collect();
     // [K][B, H] → [B, K·H]
     let mut out = vec![0.0_f32; b * k * h];
-    for (kk, (hl, _)) in per.iter().enumerate() {
-        for n in 0..b {
-            out[(n * k + kk) * h..][..h].copy_from_slice(&hl[n * h..(n + 1) * h]);
+    for (hl, dir) in &per {
+        for (i, n) in dir.rows.clone().enumerate() {
+            out[(n * k + dir.kk) * h..][..h].copy_from_slice(&hl[i * h..(i + 1) * h]);
         }
     }
     let dirs = per.into_iter().map(|(_, d)| d).collect();
     (tensor(out, vec![b, k * h]), Saved { dims, dirs })
 }
 
-/// One direction's pass; returns the final `h` `[B, H]`.
+/// Batch rows per task: the recurrence of one row never reads another, so each direction's
+/// batch is cut into blocks of this many rows, one task each, and the tasks share the pool
+/// (one `rayon` task per block and pass, where burn-flex would spread every small per-step
+/// product over the pool and pay a wake-up for each). A fixed size, not the thread count, so
+/// the arithmetic, and the rounding, is the same on every machine.
+const ROWS_PER_TASK: usize = 128;
+
+/// `(direction, rows)` of every task, directions outer.
+fn tasks(k: usize, b: usize) -> Vec<(usize, Range<usize>)> {
+    let blocks = b.div_ceil(ROWS_PER_TASK).max(1);
+    let size = b.div_ceil(blocks);
+    (0..k)
+        .flat_map(|kk| (0..blocks).map(move |i| (kk, i * size..((i + 1) * size).min(b))))
+        .filter(|(_, r)| !r.is_empty() || b == 0)
+        .collect()
+}
+
+/// One direction's pass over the rows of `xv`; returns the final `h` `[B, H]`.
 fn forward_direction(
     dims: Dims,
     xv: &[f32],
@@ -243,6 +272,8 @@ fn forward_direction(
     let p = matmul(xs.clone(), wx.clone()); // [1, T·B, 4H]
     let pv = values(&p);
     let mut dir = Direction {
+        kk: 0,
+        rows: 0..b,
         reverse,
         xs,
         wx,
@@ -372,41 +403,51 @@ type DirectionGrads = (
 
 /// `need = [x, (W_x or b), W_h]`.
 fn backward(s: &Saved, dout: &[f32], need: [bool; 3]) -> Grads {
-    let Dims { k, b, h, .. } = s.dims;
+    let Dims { k, b, t, d, h } = s.dims;
+    let g4 = 4 * h;
     let per: Vec<DirectionGrads> = s
         .dirs
         .par_iter()
-        .enumerate()
-        .map(|(kk, dir)| {
-            let mut dh = vec![0.0_f32; b * h];
-            for n in 0..b {
-                dh[n * h..(n + 1) * h].copy_from_slice(&dout[(n * k + kk) * h..][..h]);
+        .map(|dir| {
+            let rows = dir.rows.clone();
+            let mut dh = vec![0.0_f32; rows.len() * h];
+            for (i, n) in rows.clone().enumerate() {
+                dh[i * h..(i + 1) * h].copy_from_slice(&dout[(n * k + dir.kk) * h..][..h]);
             }
-            backward_direction(s.dims, dir, dh, need)
+            backward_direction(
+                Dims {
+                    b: rows.len(),
+                    ..s.dims
+                },
+                dir,
+                dh,
+                need,
+            )
         })
         .collect();
+    let [need_x, need_wx, need_wh] = need;
     let mut g = Grads {
-        dx: None,
-        dwx: None,
-        db: None,
-        dwh: None,
+        dx: need_x.then(|| vec![0.0_f32; b * t * d]),
+        // the directions stack on the leading axis of W_x, b and W_h; a direction's row
+        // blocks add up
+        dwx: need_wx.then(|| vec![0.0_f32; k * d * g4]),
+        db: need_wx.then(|| vec![0.0_f32; k * g4]),
+        dwh: need_wh.then(|| vec![0.0_f32; k * h * g4]),
     };
-    let stack = |acc: &mut Option<Vec<f32>>, part: Option<Vec<f32>>| {
-        if let Some(p) = part {
-            acc.get_or_insert_with(Vec::new).extend(p);
+    let add = |acc: &mut Option<Vec<f32>>, part: Option<Vec<f32>>, kk: usize| {
+        if let (Some(acc), Some(p)) = (acc.as_mut(), part) {
+            let n = p.len();
+            add_row(&mut acc[kk * n..(kk + 1) * n], &p);
         }
     };
-    for (dx, dwx, db, dwh) in per {
-        if let Some(dx) = dx {
-            match g.dx.as_mut() {
-                Some(acc) => add_row(acc, &dx),
-                None => g.dx = Some(dx),
-            }
+    for (dir, (dx, dwx, db, dwh)) in s.dirs.iter().zip(per) {
+        if let (Some(acc), Some(dx)) = (g.dx.as_mut(), dx) {
+            // rows of x [B, T, d] are contiguous
+            add_row(&mut acc[dir.rows.start * t * d..dir.rows.end * t * d], &dx);
         }
-        // the directions stack on the leading axis of W_x, b and W_h
-        stack(&mut g.dwx, dwx);
-        stack(&mut g.db, db);
-        stack(&mut g.dwh, dwh);
+        add(&mut g.dwx, dwx, dir.kk);
+        add(&mut g.db, db, dir.kk);
+        add(&mut g.dwh, dwh, dir.kk);
     }
     g
 }
@@ -614,26 +655,46 @@ mod tests {
     #[test]
     fn bilstm_values_and_gradients_equal_burns() {
         let dev = Device::default().autodiff();
-        // batch 9, 6 steps, 4 inputs, 5 hidden: no size a multiple of another
-        let x: Tensor<3> =
-            Tensor::random([9, 6, 4], Distribution::Normal(0.0, 1.0), &dev).require_grad();
-        let bl: BiLstm = BiLstmConfig::new(4, 5, true).init(&dev);
-        let want = bl
-            .forward(x.clone(), None)
-            .1
-            .hidden
-            .swap_dims(0, 1)
-            .reshape([9, 10]);
-        let got = fused::final_hidden(&[&bl.forward, &bl.reverse], &[false, true], x.clone());
-        let r = max_rel(want.clone(), got.clone());
-        assert!(r < 1e-5, "values differ by {r}");
-        // a loss that weighs every output differently
-        let wts: Tensor<2> = Tensor::random([9, 10], Distribution::Normal(0.0, 1.0), &dev);
-        let ga = (want * wts.clone()).sum().backward();
-        let gb = (got * wts).sum().backward();
-        check_grads(&[&bl.forward, &bl.reverse], &ga, &gb);
-        let r = max_rel(x.grad(&ga).unwrap(), x.grad(&gb).unwrap());
-        assert!(r < 1e-5, "input gradient differs by {r}");
+        // batch 9 (one row block) and 300 (three blocks of 100), 6 steps, 4 inputs, 5 hidden:
+        // no size a multiple of another
+        for b in [9, 300] {
+            let x: Tensor<3> =
+                Tensor::random([b, 6, 4], Distribution::Normal(0.0, 1.0), &dev).require_grad();
+            let bl: BiLstm = BiLstmConfig::new(4, 5, true).init(&dev);
+            let want = bl
+                .forward(x.clone(), None)
+                .1
+                .hidden
+                .swap_dims(0, 1)
+                .reshape([b, 10]);
+            let got = fused::final_hidden(&[&bl.forward, &bl.reverse], &[false, true], x.clone());
+            let r = max_rel(want.clone(), got.clone());
+            assert!(r < 1e-5, "batch {b}: values differ by {r}");
+            // a loss that weighs every output differently
+            let wts: Tensor<2> = Tensor::random([b, 10], Distribution::Normal(0.0, 1.0), &dev);
+            let ga = (want * wts.clone()).sum().backward();
+            let gb = (got * wts).sum().backward();
+            check_grads(&[&bl.forward, &bl.reverse], &ga, &gb);
+            let r = max_rel(x.grad(&ga).unwrap(), x.grad(&gb).unwrap());
+            assert!(r < 1e-5, "batch {b}: input gradient differs by {r}");
+        }
+    }
+
+    #[test]
+    fn row_blocks_cover_the_batch_once_per_direction() {
+        assert_eq!(super::tasks(1, 9), vec![(0, 0..9)]);
+        assert_eq!(super::tasks(1, 256), vec![(0, 0..128), (0, 128..256)]);
+        assert_eq!(
+            super::tasks(2, 300),
+            vec![
+                (0, 0..100),
+                (0, 100..200),
+                (0, 200..300),
+                (1, 0..100),
+                (1, 100..200),
+                (1, 200..300)
+            ]
+        );
     }
 
     #[test]
