@@ -17,15 +17,17 @@
 //!     ∂c += ∂h ⊙ o ⊙ (1 − tanh² c_t)
 //!     ∂z_o = ∂h ⊙ tanh c_t ⊙ o(1 − o)       ∂z_i = ∂c ⊙ g ⊙ i(1 − i)
 //!     ∂z_g = ∂c ⊙ i ⊙ (1 − g²)              ∂z_f = ∂c ⊙ c_{t−1} ⊙ f(1 − f)
-//!     ∂c ← ∂c ⊙ f,   ∂h ← ∂z_t W_hᵀ
-//!     ∂W_h += h_{t−1}ᵀ ∂z_t,  ∂W_x += X_tᵀ ∂z_t,  ∂b += Σ_rows ∂z_t,  ∂X_t = ∂z_t W_xᵀ
+//!     ∂c ← ∂c ⊙ f,   ∂h ← ∂z_t W_hᵀ                        the one product per step
+//! then, over all T·B rows of ∂Z = [∂z_0; …; ∂z_{T−1}] at once:
+//!     ∂W_h = H_prevᵀ ∂Z_{1…},  ∂W_x = Xᵀ ∂Z,  ∂b = Σ_rows ∂Z,  ∂X = ∂Z W_xᵀ
 //! ```
 //!
-//! The products are burn-flex's own (the `gemm` crate); the two directions run on two
-//! threads (`rayon::join`: one wake-up per pass, where letting flex spread each small product
-//! over the pool would cost one per product); the element-wise work is one pass per step over
-//! `[B, H]`, compiled for AVX2 + FMA inside `pulp`'s run-time dispatch ([`super::Kernel`]), with
-//! [`crate::host`]'s branch-free `σ` and `tanh`. The activations the backward pass needs
+//! The products are burn-flex's own (the `gemm` crate). Each direction's batch is cut into
+//! blocks of [`ROWS_PER_TASK`] rows (a row's recurrence never reads another's), one rayon task
+//! per block and direction: one wake-up per pass, where letting flex spread each small
+//! per-step product over the pool would cost one per product. The element-wise work is one
+//! pass per step over `[B, H]`, compiled for AVX2 + FMA inside `pulp`'s run-time dispatch
+//! ([`super::Kernel`]), with [`crate::host`]'s branch-free `σ` and `tanh`. The activations the backward pass needs
 //! (`i, f, o, g`, `c_t`, `tanh c_t`, `h_t`) are kept from the forward pass: `K·T·B·7H`
 //! floats, 3.7 MB at the bench's size. Equal in value and gradient to `nn::Lstm` /
 //! `nn::BiLstm` to 1e-5 (tests below, every parameter and the input).
@@ -177,8 +179,8 @@ impl Backward<Flex, 4> for FusedLstm {
     }
 }
 
-/// Both directions, one thread each where the pool has two (`rayon::join` costs one wake-up
-/// per pass, where letting flex spread each small product would cost one per product).
+/// Every direction and row block ([`tasks`]) as one rayon task; the final states gathered into
+/// `[B, K·H]`.
 fn forward(
     x: &FlexTensor,
     wx: FlexTensor,
