@@ -492,15 +492,16 @@ fn backward_direction(
         }
         db
     });
+    let dz = tensor(dz, vec![1, t * b, g4]);
     let dwh = need_wh.then(|| match &s.hidden {
-        // Σ_{t ≥ 1} h_{t−1}ᵀ ∂z_t as one [H, (T − 1)·B] · [(T − 1)·B, 4H] product
+        // Σ_{t ≥ 1} h_{t−1}ᵀ ∂z_t as one [H, (T − 1)·B] · [(T − 1)·B, 4H] product, on a view
+        // of ∂Z's rows from step 1 (no copy)
         Some(hp) if t > 1 => {
-            let dz_rest = tensor(dz[b * g4..].to_vec(), vec![1, (t - 1) * b, g4]);
+            let dz_rest = dz.narrow(1, b, (t - 1) * b);
             values(&matmul(hp.transpose(1, 2), dz_rest)).into_owned()
         }
         _ => vec![0.0_f32; h * g4],
     });
-    let dz = tensor(dz, vec![1, t * b, g4]);
     let dwx = need_wx.then(|| {
         let xt = s.xs.transpose(1, 2); // [1, d, T·B]
         values(&matmul(xt, dz.clone())).into_owned()
