@@ -6,7 +6,8 @@
 # (made here from requirements-torch.txt if missing, ~5 GB once).
 # Writes JSON Lines to tools/detect/torch_speed.json: one {"impl", "size", "threads", "result"}
 # per run (result: the JSON line that side printed).
-# Env: IMAGES (3), ROUNDS (3), THREADS ("1 2"), SIZES ("480 800").
+# Env: IMAGES (3), ROUNDS (3), THREADS ("1 2"), SIZES ("480 800"), and VSERVO_BINS to time several
+# builds in the same run, interleaved with PyTorch, as "label=path ..." (default "vservo=./target/release/vservo").
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 VENV=tools/.venv-torch
@@ -16,14 +17,17 @@ IMAGES=${IMAGES:-3}
 ROUNDS=${ROUNDS:-3}
 THREADS=${THREADS:-1 2}
 SIZES=${SIZES:-480 800}
-OUT=tools/detect/torch_speed.json
+OUT=${OUT:-tools/detect/torch_speed.json}
 DATA=out/voc-speed
 
 if [ ! -x "$PY" ]; then
   python3 -m venv "$VENV"
   "$VENV/bin/pip" install -q -r tools/detect/requirements-torch.txt
 fi
-[ -x "$VSERVO" ] || { echo "no $VSERVO: cargo build --release -p vservo first" >&2; exit 1; }
+VSERVO_BINS=${VSERVO_BINS:-vservo=$VSERVO}
+for lb in $VSERVO_BINS; do
+  [ -x "${lb#*=}" ] || { echo "no ${lb#*=}: cargo build --release -p vservo first" >&2; exit 1; }
+done
 
 for s in $SIZES; do
   case $s in
@@ -44,9 +48,11 @@ emit() { # impl size threads json
 }
 for s in $SIZES; do
   for t in $THREADS; do
-    r=$(RAYON_NUM_THREADS=$t "$VSERVO" detect bench --weights "out/detr-r50-$s" --data "$DATA" \
-          --images "$IMAGES" --rounds "$ROUNDS" --json | tr -d '\n')
-    emit vservo "$s" "$t" "$r"
+    for lb in $VSERVO_BINS; do
+      r=$(RAYON_NUM_THREADS=$t "${lb#*=}" detect bench --weights "out/detr-r50-$s" --data "$DATA" \
+            --images "$IMAGES" --rounds "$ROUNDS" --json | tr -d '\n')
+      emit "${lb%%=*}" "$s" "$t" "$r"
+    done
     r=$(OMP_NUM_THREADS=$t MKL_NUM_THREADS=$t "$PY" tools/detect/torch_speed.py --time "out/detr-r50-$s" \
           --data "$DATA" --n "$IMAGES" --rounds "$ROUNDS" --threads "$t" | tail -n 1)
     emit torch "$s" "$t" "$r"
