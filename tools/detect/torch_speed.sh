@@ -4,7 +4,7 @@
 # 2 threads, 800x1333 and 480x640 pre-processing. Run on an otherwise idle machine.
 # Needs ./target/release/vservo (cargo build --release) and the venv tools/.venv-torch
 # (made here from requirements-torch.txt if missing, ~5 GB once).
-# Writes JSON Lines to tools/detect/torch_speed.json: one {"impl", "size", "threads", "result"}
+# Writes JSON Lines to $OUT (default tools/detect/torch_speed.json): one {"impl", "size", "threads", "result"}
 # per run (result: the JSON line that side printed).
 # Env: IMAGES (3), ROUNDS (3), THREADS ("1 2"), SIZES ("480 800"), and VSERVO_BINS to time several
 # builds in the same run, interleaved with PyTorch, as "label=path ..." (default "vservo=./target/release/vservo").
