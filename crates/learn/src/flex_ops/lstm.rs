@@ -204,21 +204,19 @@ fn forward(
     let one = |(kk, rows): (usize, Range<usize>)| {
         // rows of x [B, T, d] are contiguous
         let xr = &xv[rows.start * t * d..rows.end * t * d];
-        let (hl, mut dir) = forward_direction(
+        forward_direction(
             Dims {
                 b: rows.len(),
                 ..dims
             },
+            (kk, rows.clone()),
             xr,
             &bv[kk * 4 * h..(kk + 1) * 4 * h],
             wx.narrow(0, kk, 1),
             wh.narrow(0, kk, 1),
             reverse[kk],
             keep,
-        );
-        dir.kk = kk;
-        dir.rows = rows;
-        (hl, dir)
+        )
     };
     let per: Vec<(Vec<f32>, Direction)> = tasks(k, b).into_par_iter().map(one).collect();
     // [K][B, H] → [B, K·H]
@@ -249,9 +247,12 @@ fn tasks(k: usize, b: usize) -> Vec<(usize, Range<usize>)> {
         .collect()
 }
 
-/// One direction's pass over the rows of `xv`; returns the final `h` `[B, H]`.
+/// One task's pass (direction `kk`, batch `rows`, as [`tasks`] cuts them) over the rows of
+/// `xv`; returns the final `h` `[B, H]`.
+#[allow(clippy::too_many_arguments)]
 fn forward_direction(
     dims: Dims,
+    (kk, rows): (usize, Range<usize>),
     xv: &[f32],
     bias: &[f32],
     wx: FlexTensor,
@@ -273,9 +274,10 @@ fn forward_direction(
     let xs = tensor(xs, vec![1, t * b, d]);
     let p = matmul(xs.clone(), wx.clone()); // [1, T·B, 4H]
     let pv = values(&p);
+    debug_assert_eq!(rows.len(), b);
     let mut dir = Direction {
-        kk: 0,
-        rows: 0..b,
+        kk,
+        rows,
         reverse,
         xs,
         wx,

@@ -27,8 +27,8 @@ pub struct RunArgs {
     #[arg(long, default_value = "static")]
     scenario: String,
     /// Detector: oracle (renderer ground truth with the scenario's corruption), small-detr
-    /// (models/small-detr: test mAP 0.157, it does not find the bottle yet), or any DETR folder
-    /// in Hugging Face layout.
+    /// (models/small-detr, trained here from scratch; it does not find the bottle yet, see its
+    /// README.md), or any DETR folder in Hugging Face layout.
     #[arg(long, default_value = "oracle")]
     detector: String,
     /// Predictor: none, hold, const-vel, const-acc, kalman, ridge, bilstm-kan (models/), or a
