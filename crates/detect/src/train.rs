@@ -178,6 +178,12 @@ pub struct TrainConfig {
     pub split: String,
     /// Stop after this many images per epoch (0 = all): for quick runs.
     pub max_images: usize,
+    /// Precise batch-norm: before the model is saved, the backbone's running statistics are
+    /// re-estimated as the plain average of their batch statistics over the first this many
+    /// training images at `test_size`, unflipped, `batch_size` at a time (the running averages
+    /// lag a backbone that learns fast; the checkpoint keeps them, so a resumed run goes on
+    /// from there). 0 = off; ignored when batch statistics are off.
+    pub precise_bn: usize,
     /// Data-parallel replicas: each step's batch is split over this many threads, each with
     /// its own single-threaded pool and autodiff graph, and their gradients are averaged
     /// (DETR's multi-GPU rule: box terms divided by the batch's boxes per replica). Batch-norm
@@ -218,6 +224,7 @@ impl Default for TrainConfig {
             seed: 0,
             split: "train".into(),
             max_images: 0,
+            precise_bn: 0,
             replicas: 1,
             model: ModelSpec::default(),
         }
@@ -465,6 +472,36 @@ fn load_samples(split: &VocSplit, classes: &[String], max: usize) -> Result<Vec<
         });
     }
     Ok(out)
+}
+
+/// [`TrainConfig::precise_bn`]: batch `i` (from 0) enters every backbone batch-norm's running
+/// statistics with momentum `1/(i + 1)`, so they end as the average over the batches.
+fn precise_batch_norm(
+    mut model: DetrModel,
+    samples: &[Sample],
+    cfg: &TrainConfig,
+    device: &Device,
+) -> Result<DetrModel> {
+    let proc = cfg.processor();
+    let n = cfg.precise_bn.min(samples.len());
+    for (i, chunk) in samples[..n].chunks(cfg.batch_size.max(1)).enumerate() {
+        model.backbone = model.backbone.with_stats_momentum(1.0 / (i as f64 + 1.0));
+        let processed = chunk
+            .iter()
+            .map(|s| preprocess(&s.rgb, s.width, s.height, &proc))
+            .collect::<Result<Vec<_>>>()?;
+        let batch = pad_batch(&processed);
+        let x: Tensor<4> = Tensor::from_data(
+            TensorData::new(
+                batch.pixel_values,
+                [batch.batch, 3, batch.height, batch.width],
+            ),
+            device,
+        );
+        drop(model.backbone.forward(x));
+    }
+    model.backbone = model.backbone.with_stats_momentum(0.1);
+    Ok(model)
 }
 
 fn hflip(s: &Sample) -> (Vec<u8>, Vec<[f32; 4]>) {
@@ -951,8 +988,11 @@ fn replica_pools(replicas: usize) -> Result<Vec<rayon::ThreadPool>> {
 /// What a checkpoint must share with the run that resumes it: everything but the number of
 /// epochs, so a finished run can be extended by asking for more.
 fn fingerprint(cfg: &TrainConfig, data: &Path, from: Option<&Path>) -> serde_json::Value {
+    // neither changes the epochs already trained: a finished run is extended, or its last
+    // step redone, by rerunning it with a larger `epochs` or another `precise_bn`
     let cfg = TrainConfig {
         epochs: 0,
+        precise_bn: 0,
         ..cfg.clone()
     };
     serde_json::json!({"config": cfg, "data": data, "from": from})
@@ -1215,6 +1255,9 @@ pub fn train(
         crate::hf::write_atomic(&spath, text.as_bytes())?;
         let _ = hook(&Progress::Epoch(stats));
     }
+    if cfg.precise_bn > 0 && batch_statistics {
+        model = precise_batch_norm(model, &samples, cfg, &ad)?;
+    }
     let infer_model = model.valid();
     crate::hf::save_folder(out, &dcfg, &infer_model, &cfg.processor())?;
     let hist = serde_json::to_string_pretty(&state.history).unwrap_or_default();
@@ -1341,6 +1384,76 @@ mod tests {
                 v.scale
             );
         }
+    }
+
+    #[test]
+    fn precise_batch_norm_averages_the_batch_statistics() {
+        // Two single-image batches: the stem's running mean must end as the mean of the two
+        // images' own channel means of the stem convolution's output, whatever it was before.
+        let cfg = TrainConfig {
+            batch_size: 1,
+            precise_bn: 2,
+            test_size: 48,
+            max_size: 80,
+            model: ModelSpec {
+                embedding_size: 8,
+                hidden_sizes: vec![8, 8, 16, 16],
+                depths: vec![1, 1, 1, 1],
+                d_model: 16,
+                encoder_layers: 1,
+                decoder_layers: 1,
+                heads: 2,
+                ffn_dim: 32,
+                num_queries: 5,
+                ..ModelSpec::default()
+            },
+            ..TrainConfig::default()
+        };
+        let ad = crate::default_device().autodiff();
+        ad.seed(5);
+        let classes = vec!["a".to_string()];
+        let mut model = cfg.detr_config_for(&classes).init(&ad).unwrap();
+        model.backbone = model.backbone.with_batch_statistics(true);
+        let (w, h) = (64, 48);
+        let sample = |k: usize| Sample {
+            rgb: (0..w * h * 3).map(|i| ((i * k) % 251) as u8).collect(),
+            width: w,
+            height: h,
+            labels: vec![],
+            boxes: vec![],
+        };
+        let samples = [sample(37), sample(11), sample(3)];
+        let proc = cfg.processor();
+        let mut want = vec![0.0_f32; 8];
+        for s in &samples[..2] {
+            let p = preprocess(&s.rgb, s.width, s.height, &proc).unwrap();
+            let x: Tensor<4> = Tensor::from_data(
+                TensorData::new(p.pixel_values, [1, 3, p.height, p.width]),
+                &ad,
+            );
+            let y = model.backbone.stem.conv.forward(x);
+            let m: Vec<f32> = y.mean_dims(&[0, 2, 3]).into_data().try_into_vec().unwrap();
+            for (a, b) in want.iter_mut().zip(m) {
+                *a += b / 2.0;
+            }
+        }
+        let model = precise_batch_norm(model, &samples, &cfg, &ad).unwrap();
+        let got: Vec<f32> = model
+            .backbone
+            .stem
+            .bn
+            .running_mean
+            .value_sync()
+            .into_data()
+            .try_into_vec()
+            .unwrap();
+        for (g, w) in got.iter().zip(&want) {
+            assert!(
+                (g - w).abs() <= 1e-5 * (1.0 + w.abs()),
+                "{got:?} vs {want:?}"
+            );
+        }
+        assert_eq!(model.backbone.stem.bn.stats_momentum, 0.1);
     }
 
     #[test]

@@ -21,7 +21,10 @@
 //! each layer normalises by the batch's own mean and (biased) variance over `[B, H, W]` while
 //! it trains on an autodiff device, and keeps `running ← 0.9·running + 0.1·batch` (PyTorch's
 //! momentum 0.1); inference, and any plain device, uses the running statistics, so the saved
-//! model is still a plain frozen-batch-norm DETR that transformers loads.
+//! model is still a plain frozen-batch-norm DETR that transformers loads. The momentum is a
+//! setting ([`ResNet::with_stats_momentum`]): `1/(i + 1)` at batch `i` makes the running values
+//! the plain average over the batches seen, which is how the training's precise-batch-norm pass
+//! (Wu & Johnson, *Rethinking "Batch" in BatchNorm*, 2021) re-estimates them at the end.
 
 use burn::module::{Module, Param, RunningState};
 use burn::nn::PaddingConfig2d;
@@ -236,6 +239,9 @@ pub struct FrozenBatchNorm {
     /// Normalise by batch statistics while training (see the module doc).
     #[module(skip)]
     pub batch_statistics: bool,
+    /// Weight of a batch in the running statistics' update (0.1, PyTorch's default).
+    #[module(skip)]
+    pub stats_momentum: f64,
 }
 
 impl FrozenBatchNorm {
@@ -248,6 +254,7 @@ impl FrozenBatchNorm {
             running_mean: RunningState::new(Tensor::zeros([channels], device)),
             running_var: RunningState::new(Tensor::ones([channels], device)),
             batch_statistics: false,
+            stats_momentum: 0.1,
         }
     }
 
@@ -273,12 +280,12 @@ impl FrozenBatchNorm {
 
     /// Training with batch statistics: normalise by the batch, update the running ones.
     fn forward_batch(&self, x: Tensor<4>) -> Tensor<4> {
-        const MOMENTUM: f64 = 0.1;
+        let m = self.stats_momentum;
         let r = burn::tensor::module::batch_norm_train(x, self.weight.val(), self.bias.val(), 1e-5);
-        let mean = self.running_mean.value_sync().mul_scalar(1.0 - MOMENTUM)
-            + r.mean.detach().mul_scalar(MOMENTUM);
-        let var = self.running_var.value_sync().mul_scalar(1.0 - MOMENTUM)
-            + r.variance.detach().mul_scalar(MOMENTUM);
+        let mean =
+            self.running_mean.value_sync().mul_scalar(1.0 - m) + r.mean.detach().mul_scalar(m);
+        let var =
+            self.running_var.value_sync().mul_scalar(1.0 - m) + r.variance.detach().mul_scalar(m);
         self.running_mean.update(mean.detach());
         self.running_var.update(var.detach());
         r.output
@@ -355,15 +362,30 @@ impl ResNet {
         4 * blocks
     }
 
+    /// Every batch-norm of the trunk, stem first.
+    fn batch_norms_mut(&mut self) -> impl Iterator<Item = &mut FrozenBatchNorm> {
+        std::iter::once(&mut self.stem.bn).chain(
+            self.stages
+                .iter_mut()
+                .flatten()
+                .flat_map(|b| b.layers.iter_mut().chain(b.shortcut.as_mut()))
+                .map(|l| &mut l.bn),
+        )
+    }
+
     /// Train every batch-norm with batch statistics (`true`) or keep them frozen.
     #[must_use]
     pub fn with_batch_statistics(mut self, on: bool) -> Self {
-        self.stem.bn.batch_statistics = on;
-        for block in self.stages.iter_mut().flatten() {
-            for l in block.layers.iter_mut().chain(block.shortcut.as_mut()) {
-                l.bn.batch_statistics = on;
-            }
-        }
+        self.batch_norms_mut()
+            .for_each(|bn| bn.batch_statistics = on);
+        self
+    }
+
+    /// Set every batch-norm's running-statistics momentum (module doc).
+    #[must_use]
+    pub fn with_stats_momentum(mut self, momentum: f64) -> Self {
+        self.batch_norms_mut()
+            .for_each(|bn| bn.stats_momentum = momentum);
         self
     }
 
