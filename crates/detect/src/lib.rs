@@ -35,6 +35,7 @@
 
 pub mod anchor;
 pub mod boxes;
+pub mod crop;
 pub mod dense;
 pub mod error;
 pub mod eval;

@@ -14,8 +14,9 @@
 //! Optimiser: AdamW (lr 1e-4, backbone 1e-5, weight decay 1e-4); gradients clipped by their
 //! global L2 norm over all parameters, `g ← g·min(1, c/‖g‖)`, `c = 0.1` (burn's own clipping
 //! is per tensor). Augmentation: horizontal flip with probability ½, the short side drawn from
-//! `scales` (long side bounded by `max_size`). Boxes are normalised by the image size, so a
-//! resize leaves the targets unchanged.
+//! `scales` (long side bounded by `max_size`), or with `crop` a random window of the native
+//! image resized to a fixed input ([`crate::crop`]: the objects at up to native resolution).
+//! Boxes are normalised by the image size, so a resize leaves the targets unchanged.
 //!
 //! Training from scratch converges slowly in DETR (its set loss trains a few matched queries per
 //! image), so two training-only aids can be turned on; both are off by default (DETR as
@@ -59,6 +60,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+use crate::crop::{CropConfig, crop_rgb, crop_targets, draw_window};
 use crate::dense::{DenseHead, DenseImage, DenseWeights, dense_loss};
 use crate::error::{Error, Result};
 use crate::infer::read_rgb;
@@ -164,6 +166,10 @@ pub struct TrainConfig {
     /// on from scratch (no pretrained statistics exist), off with `--from` (DETR's frozen
     /// batch-norm, which keeps the pretrained statistics).
     pub batch_statistics: Option<bool>,
+    /// Random crops of the native images ([`crate::crop`]) instead of whole images resized to
+    /// `scales`: every batch is `crop.size`, the objects at `crop.scale` of their native size.
+    /// Unset: off.
+    pub crop: Option<CropConfig>,
     /// Horizontal-flip probability.
     pub hflip: f64,
     /// Short sides to draw from (scale augmentation), px.
@@ -217,6 +223,7 @@ impl Default for TrainConfig {
             query_groups: 1,
             batch_statistics: None,
             anchor_queries: false,
+            crop: None,
             hflip: 0.5,
             scales: vec![208, 224, 240, 256, 272],
             max_size: 427,
@@ -291,6 +298,9 @@ impl TrainConfig {
                 format!("{:?}/{}", self.scales, self.test_size),
                 "positive sizes",
             );
+        }
+        if let Some(c) = &self.crop {
+            c.validate()?;
         }
         let m = &self.model;
         if self.anchor_queries && (m.heads == 0 || m.d_model / m.heads < 16) {
@@ -634,23 +644,32 @@ fn set_loss(
 /// Labels and normalised `(cx, cy, w, h)` boxes of one image.
 type Target = (Vec<usize>, Vec<[f32; 4]>);
 
-/// A batch's augmentation (one scale, a flip per image, from `rng`) and pre-processing.
+/// A batch's augmentation (one scale, or a random crop per image, and a flip per image, from
+/// `rng`) and pre-processing.
 fn prepare_batch(
     samples: &[&Sample],
     cfg: &TrainConfig,
     rng: &mut ChaCha8Rng,
 ) -> Result<(Vec<Processed>, Vec<Target>)> {
-    let short = cfg.scales[rng.random_range(0..cfg.scales.len())];
-    let proc = ProcessorConfig {
-        size: SizeRule::ShortestLongest {
-            shortest_edge: short,
+    let size = match &cfg.crop {
+        Some(c) => SizeRule::Exact {
+            height: c.size[1],
+            width: c.size[0],
+        },
+        None => SizeRule::ShortestLongest {
+            shortest_edge: cfg.scales[rng.random_range(0..cfg.scales.len())],
             longest_edge: cfg.max_size,
         },
+    };
+    let proc = ProcessorConfig {
+        size,
         ..ProcessorConfig::default()
     };
     let mut processed = Vec::with_capacity(samples.len());
     let mut targets = Vec::with_capacity(samples.len());
-    for s in samples {
+    for &s in samples {
+        let cropped = cfg.crop.as_ref().map(|c| crop_sample(s, c, rng));
+        let s = cropped.as_ref().unwrap_or(s);
         let (p, boxes) = if rng.random_bool(cfg.hflip) {
             let (rgb, boxes) = hflip(s);
             (preprocess(&rgb, s.width, s.height, &proc)?, boxes)
@@ -664,6 +683,20 @@ fn prepare_batch(
         targets.push((s.labels.clone(), boxes));
     }
     Ok((processed, targets))
+}
+
+/// A random crop of `s` ([`crate::crop`]), its targets those inside the window.
+fn crop_sample(s: &Sample, c: &CropConfig, rng: &mut ChaCha8Rng) -> Sample {
+    let image = (s.width, s.height);
+    let win = draw_window(c, image, &s.boxes, rng);
+    let (labels, boxes) = crop_targets(&s.labels, &s.boxes, image, &win, c.min_visible);
+    Sample {
+        rgb: crop_rgb(&s.rgb, s.width, &win),
+        width: win.width,
+        height: win.height,
+        labels,
+        boxes,
+    }
 }
 
 /// The loss of pre-processed images, box terms divided by `num_boxes`.

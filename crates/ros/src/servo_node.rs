@@ -624,6 +624,7 @@ pub fn run_servo(spec: &ServoSpec, stop: &AtomicBool) -> Result<ServoSummary> {
                             depth,
                             truth_ids: None,
                             frame_index,
+                            region: vservo_run::detector::Region::Full,
                         };
                         frame_index += 1;
                         match det.detect(&obs) {

@@ -326,6 +326,35 @@ fn joint_move(chain: &Chain, q: &JointVec, goal: &JointVec, frac: f64) -> (Joint
     (v, d.amax() < 2e-3)
 }
 
+/// [`crate::scenario::Clocks::latency_auto`]: `⌈t · camera_hz⌉` frames (at most 60) for the
+/// median time `t` of 5 detections of `frame` after one warm-up.
+fn detector_latency(detector: &mut dyn Detector, frame: &RenderFrame, camera_hz: u32) -> Result<u32> {
+    let obs = Observation {
+        width: frame.width,
+        height: frame.height,
+        rgb: &frame.rgb,
+        depth: &frame.depth,
+        truth_ids: Some(&frame.ids),
+        frame_index: u64::MAX,
+        region: crate::detector::Region::Full,
+    };
+    detector.detect(&obs)?;
+    let mut t: Vec<f64> = (0..5)
+        .map(|_| {
+            let t0 = Instant::now();
+            detector.detect(&obs).map(|_| t0.elapsed().as_secs_f64())
+        })
+        .collect::<Result<_>>()?;
+    t.sort_by(f64::total_cmp);
+    Ok(latency_frames_for(t[2], camera_hz))
+}
+
+/// `⌈seconds · camera_hz⌉`, at most 60 frames.
+#[must_use]
+pub fn latency_frames_for(seconds: f64, camera_hz: u32) -> u32 {
+    ((seconds * f64::from(camera_hz)).ceil().max(0.0) as u32).min(60)
+}
+
 /// Picks the target among `dets`: its class, score ≥ `threshold`, valid; the one overlapping
 /// `prev` most, else the highest score. Also returns how many detections were invalid
 /// (non-finite or empty).
@@ -483,7 +512,7 @@ pub fn run_observed(
                 sc.detection.threshold,
                 &target_class,
             )?;
-            Box::new(d)
+            Box::new(crate::detector::Focused::new(d, sc.detection.roi)?)
         }
     };
 
@@ -492,6 +521,17 @@ pub fn run_observed(
     // The desired view, and the law.
     let desired = teach(&mut world, target, sc, &ik, &mut frame)?;
     world.set_joints(&q_start)?;
+    // With `latency_auto`, the run (and its report) goes on with the measured latency.
+    let tuned;
+    let (spec, sc) = if sc.clocks.latency_auto {
+        let mut s = spec.clone();
+        s.scenario.clocks.latency_frames =
+            detector_latency(detector.as_mut(), &frame, sc.clocks.camera_hz)?;
+        tuned = s;
+        (&tuned, &tuned.scenario)
+    } else {
+        (spec, sc)
+    };
     let mut servo = BoxServo::new(chain.clone(), hand, desired, &sc.control, control_dt)?;
     if spec.predictor.compensates() {
         servo = servo.with_prediction(predictor, sc.units());
@@ -542,6 +582,7 @@ pub fn run_observed(
                 depth: &frame.depth,
                 truth_ids: Some(&frame.ids),
                 frame_index,
+                region: sc.detection.roi.region(prev_box, frames_since_detection),
             };
             let dets = detector.detect(&obs)?;
             times.detect.add(t1.elapsed());
@@ -697,6 +738,7 @@ pub fn run_observed(
                         depth: &side_frame.depth,
                         truth_ids: Some(&side_frame.ids),
                         frame_index: (1 << 40) + frame_index,
+                        region: sc.detection.roi.search(),
                     };
                     let dets = detector.detect(&obs)?;
                     let (det, _) = pick(&dets, &target_class, sc.detection.threshold, None);
@@ -899,6 +941,15 @@ mod tests {
     #![allow(clippy::unwrap_used)]
     use super::*;
     use vservo_vision::Intrinsics;
+
+    #[test]
+    fn auto_latency_rounds_the_detector_time_up_to_frames() {
+        assert_eq!(latency_frames_for(0.0, 30), 0);
+        assert_eq!(latency_frames_for(0.001, 30), 1);
+        assert_eq!(latency_frames_for(0.025, 30), 1);
+        assert_eq!(latency_frames_for(0.034, 30), 2);
+        assert_eq!(latency_frames_for(10.0, 30), 60);
+    }
 
     #[test]
     fn median_depth_ignores_holes() {

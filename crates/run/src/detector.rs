@@ -13,6 +13,21 @@
 //! - `min_pixels`: objects with fewer visible pixels are not detected.
 //!
 //! Its noise is drawn from ChaCha8 seeded by `(seed, frame index)`, so a run is reproducible.
+//!
+//! [`Focused`] wraps a learned detector with *detection where the target is*: the loop names a
+//! [`Region`] per frame, and the wrapper runs its detector on
+//! - [`Region::Around`]: a window around the box where the target is expected, `context` times its
+//!   size, at least the detector's input size `(iw, ih)` and of its aspect, inside the frame
+//!   ([`roi_window`]); the detector resizes the window to its input, so a small target is seen at
+//!   up to native resolution instead of at the full frame's scale `iw / W`;
+//! - [`Region::Tiles`]: windows of exactly the input size at native resolution overlapping by
+//!   half ([`tiles`]), plus the whole frame for objects larger than half a tile; a detection
+//!   touching a tile's inner edge (cut by it) is dropped, and the rest are merged per class by
+//!   greedy non-maximum suppression at IoU ½, the higher score kept;
+//! - [`Region::Full`]: the whole frame.
+//!
+//! A window's boxes map back to the frame exactly: `u = u_window + x₀`, `v = v_window + y₀`
+//! (pixel coordinates of the window are those of the frame shifted by its integer origin).
 
 use crate::error::Result;
 use rand::{Rng, SeedableRng};
@@ -34,6 +49,256 @@ pub struct Observation<'a> {
     pub truth_ids: Option<&'a [u16]>,
     /// Index of the frame in the run (0-based), for seeded noise.
     pub frame_index: u64,
+    /// Where to look (a [`Focused`] detector reads it; others see the whole frame).
+    pub region: Region,
+}
+
+/// Where in a frame a [`Focused`] detector looks (module doc).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub enum Region {
+    /// The whole frame.
+    #[default]
+    Full,
+    /// A window around this box `[u0, v0, u1, v1]` (px), where the target is expected.
+    Around([f64; 4]),
+    /// Overlapping native-resolution tiles and the whole frame: a search.
+    Tiles,
+}
+
+/// How a [`Focused`] detector looks (`[detection.roi]` of a scenario).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RoiConfig {
+    /// Look where the target is (windows and tiles); false: always the whole frame. Default
+    /// true.
+    pub enabled: bool,
+    /// The detector's input `[width, height]` (px): the smallest window and the tile size.
+    /// Default `[320, 240]`, the servo detector's training crop.
+    pub input: [usize; 2],
+    /// Window size over the expected box's size. Default 3.
+    pub context: f64,
+    /// Frames without a detection after which the whole frame is searched again. Default 3.
+    pub max_misses: u32,
+    /// Search with tiles (the side camera's acquisition) rather than the whole frame. Default
+    /// true.
+    pub tiles: bool,
+}
+
+impl Default for RoiConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            input: [320, 240],
+            context: 3.0,
+            max_misses: 3,
+            tiles: true,
+        }
+    }
+}
+
+impl RoiConfig {
+    /// Checks every range.
+    pub fn validate(&self) -> Result<()> {
+        if self.input.contains(&0) || !(self.context.is_finite() && self.context >= 1.0) {
+            return Err(crate::error::invalid(
+                "detection.roi",
+                format!(
+                    "input {:?} must be positive and context {} finite and ≥ 1",
+                    self.input, self.context
+                ),
+            ));
+        }
+        Ok(())
+    }
+
+    /// The region of a hand-camera frame: around `last` while it is at most `max_misses`
+    /// frames old, else the whole frame.
+    #[must_use]
+    pub fn region(&self, last: Option<[f64; 4]>, misses: u32) -> Region {
+        match last {
+            Some(b) if self.enabled && misses <= self.max_misses => Region::Around(b),
+            _ => Region::Full,
+        }
+    }
+
+    /// The region of a search: tiles when enabled, else the whole frame.
+    #[must_use]
+    pub fn search(&self) -> Region {
+        if self.enabled && self.tiles {
+            Region::Tiles
+        } else {
+            Region::Full
+        }
+    }
+}
+
+/// A window of the frame in integer pixels.
+pub use vservo_detect::crop::Window;
+
+/// The window around `b` (module doc): centred on it, `context ×` its size, at least `input`
+/// and of its aspect, at most the largest such window inside the `frame`, shifted inside it.
+#[must_use]
+pub fn roi_window(b: &[f64; 4], frame: (usize, usize), input: [usize; 2], context: f64) -> Window {
+    let (fw, fh) = frame;
+    let aspect = input[0] as f64 / input[1] as f64;
+    let need_w = (context * (b[2] - b[0]))
+        .max(context * (b[3] - b[1]) * aspect)
+        .max(input[0] as f64);
+    let w = need_w.min(fw as f64).min(fh as f64 * aspect);
+    let width = (w.round() as usize).clamp(1, fw);
+    let height = ((w / aspect).round() as usize).clamp(1, fh);
+    let origin = |centre: f64, len: usize, extent: usize| {
+        let x = (centre - len as f64 / 2.0).round().max(0.0) as usize;
+        x.min(extent - len)
+    };
+    Window {
+        x0: origin((b[0] + b[2]) / 2.0, width, fw),
+        y0: origin((b[1] + b[3]) / 2.0, height, fh),
+        width,
+        height,
+    }
+}
+
+/// Tiles of exactly `input` (at most the frame) covering the frame, overlapping by half; the
+/// last row and column end at the frame's edge.
+#[must_use]
+pub fn tiles(frame: (usize, usize), input: [usize; 2]) -> Vec<Window> {
+    let axis = |extent: usize, len: usize| -> Vec<usize> {
+        let len = len.min(extent);
+        let step = (len / 2).max(1);
+        let mut v: Vec<usize> = (0..).map(|k| k * step).take_while(|&x| x + len < extent).collect();
+        v.push(extent - len);
+        v
+    };
+    let (tw, th) = (input[0].min(frame.0), input[1].min(frame.1));
+    let mut out = Vec::new();
+    for &y0 in &axis(frame.1, th) {
+        for &x0 in &axis(frame.0, tw) {
+            out.push(Window {
+                x0,
+                y0,
+                width: tw,
+                height: th,
+            });
+        }
+    }
+    out
+}
+
+/// `data` (row-major, `channels` values a pixel, `width` pixels a row) inside `win`; empty in,
+/// empty out.
+fn crop_plane<T: Copy>(data: &[T], width: usize, channels: usize, win: &Window) -> Vec<T> {
+    if data.is_empty() {
+        return Vec::new();
+    }
+    let mut out = Vec::with_capacity(win.width * win.height * channels);
+    for y in win.y0..win.y0 + win.height {
+        let a = (y * width + win.x0) * channels;
+        out.extend_from_slice(&data[a..a + win.width * channels]);
+    }
+    out
+}
+
+/// Greedy per-class non-maximum suppression: highest score first, a detection overlapping a
+/// kept one of its class by IoU > `max_iou` is dropped.
+#[must_use]
+pub fn suppress(mut dets: Vec<Detection>, max_iou: f64) -> Vec<Detection> {
+    dets.sort_by(|a, b| b.score.total_cmp(&a.score));
+    let mut kept: Vec<Detection> = Vec::with_capacity(dets.len());
+    for d in dets {
+        if kept
+            .iter()
+            .all(|k| k.class != d.class || iou(&k.box_px, &d.box_px) <= max_iou)
+        {
+            kept.push(d);
+        }
+    }
+    kept
+}
+
+/// A detector that looks where the target is (module doc).
+pub struct Focused<D> {
+    inner: D,
+    roi: RoiConfig,
+}
+
+impl<D: Detector> Focused<D> {
+    /// `inner` focused by `roi`.
+    pub fn new(inner: D, roi: RoiConfig) -> Result<Self> {
+        roi.validate()?;
+        Ok(Self { inner, roi })
+    }
+
+    /// The detections of `win` of `obs`, in frame pixels.
+    fn detect_in(&mut self, obs: &Observation<'_>, win: &Window) -> Result<Vec<Detection>> {
+        let (rgb, depth) = (
+            crop_plane(obs.rgb, obs.width, 3, win),
+            crop_plane(obs.depth, obs.width, 1, win),
+        );
+        let ids = obs.truth_ids.map(|ids| crop_plane(ids, obs.width, 1, win));
+        let sub = Observation {
+            width: win.width,
+            height: win.height,
+            rgb: &rgb,
+            depth: &depth,
+            truth_ids: ids.as_deref(),
+            frame_index: obs.frame_index,
+            region: Region::Full,
+        };
+        let (dx, dy) = (win.x0 as f64, win.y0 as f64);
+        Ok(self
+            .inner
+            .detect(&sub)?
+            .into_iter()
+            .map(|mut d| {
+                let [u0, v0, u1, v1] = d.box_px;
+                d.box_px = [u0 + dx, v0 + dy, u1 + dx, v1 + dy];
+                d
+            })
+            .collect())
+    }
+
+    /// The search of module doc: every tile, cut detections dropped, and the whole frame.
+    fn search(&mut self, obs: &Observation<'_>) -> Result<Vec<Detection>> {
+        let (fw, fh) = (obs.width as f64, obs.height as f64);
+        let mut all = self.inner.detect(&Observation {
+            region: Region::Full,
+            ..*obs
+        })?;
+        for win in tiles((obs.width, obs.height), self.roi.input) {
+            let (x0, y0) = (win.x0 as f64, win.y0 as f64);
+            let (x1, y1) = (x0 + win.width as f64, y0 + win.height as f64);
+            // 1 px of slack: a box ending on a tile's inner edge is cut by it
+            let cut = |d: &Detection| {
+                let [u0, v0, u1, v1] = d.box_px;
+                (x0 > 0.0 && u0 <= x0 + 1.0)
+                    || (y0 > 0.0 && v0 <= y0 + 1.0)
+                    || (x1 < fw && u1 >= x1 - 1.0)
+                    || (y1 < fh && v1 >= y1 - 1.0)
+            };
+            all.extend(self.detect_in(obs, &win)?.into_iter().filter(|d| !cut(d)));
+        }
+        Ok(suppress(all, 0.5))
+    }
+}
+
+impl<D: Detector> Detector for Focused<D> {
+    fn name(&self) -> String {
+        self.inner.name()
+    }
+
+    fn detect(&mut self, obs: &Observation<'_>) -> Result<Vec<Detection>> {
+        match obs.region {
+            _ if !self.roi.enabled => self.inner.detect(obs),
+            Region::Full => self.inner.detect(obs),
+            Region::Around(b) if b.iter().all(|v| v.is_finite()) => {
+                let win = roi_window(&b, (obs.width, obs.height), self.roi.input, self.roi.context);
+                self.detect_in(obs, &win)
+            }
+            Region::Around(_) => self.inner.detect(obs),
+            Region::Tiles => self.search(obs),
+        }
+    }
 }
 
 /// One detected object.
@@ -331,6 +596,7 @@ mod tests {
             depth: &[],
             truth_ids: Some(&ids),
             frame_index: 3,
+            region: Region::Full,
         };
         let mut o =
             OracleDetector::new(vec![(5, "bottle".into())], OracleConfig::default()).unwrap();
@@ -349,6 +615,174 @@ mod tests {
             ..OracleConfig::default()
         };
         assert!(OracleDetector::new(vec![], bad).is_err());
+    }
+
+    #[test]
+    fn roi_windows_have_the_input_aspect_and_stay_in_the_frame() {
+        let input = [320, 240];
+        // a small box in the middle: the input size, centred
+        let w = roi_window(&[300.0, 200.0, 320.0, 260.0], (640, 480), input, 3.0);
+        assert_eq!(
+            w,
+            Window {
+                x0: 150,
+                y0: 110,
+                width: 320,
+                height: 240
+            }
+        );
+        // a tall box: 3 × 100 px high → 300 × 4/3 = 400 px wide, centred at (100, 240), shifted
+        // inside on the left
+        let w = roi_window(&[90.0, 190.0, 110.0, 290.0], (640, 480), input, 3.0);
+        assert_eq!(
+            w,
+            Window {
+                x0: 0,
+                y0: 90,
+                width: 400,
+                height: 300
+            }
+        );
+        // a large box: the whole frame at most
+        let w = roi_window(&[100.0, 100.0, 500.0, 400.0], (640, 480), input, 3.0);
+        assert_eq!(
+            w,
+            Window {
+                x0: 0,
+                y0: 0,
+                width: 640,
+                height: 480
+            }
+        );
+        // at the bottom-right corner
+        let w = roi_window(&[630.0, 470.0, 640.0, 480.0], (640, 480), input, 3.0);
+        assert_eq!((w.x0, w.y0, w.width, w.height), (320, 240, 320, 240));
+    }
+
+    #[test]
+    fn tiles_cover_the_frame_overlapping_by_half() {
+        let t = tiles((640, 480), [320, 240]);
+        let origins: Vec<(usize, usize)> = t.iter().map(|w| (w.x0, w.y0)).collect();
+        let xs = [0, 160, 320];
+        let ys = [0, 120, 240];
+        let want: Vec<(usize, usize)> = ys
+            .iter()
+            .flat_map(|&y| xs.iter().map(move |&x| (x, y)))
+            .collect();
+        assert_eq!(origins, want);
+        // an odd size: the last tile ends on the edge
+        let t = tiles((700, 240), [320, 240]);
+        let xs: Vec<usize> = t.iter().map(|w| w.x0).collect();
+        assert_eq!(xs, [0, 160, 320, 380]);
+        // every object up to half a tile lies wholly inside one tile
+        for (u, v) in [(0usize, 0usize), (479, 359), (250, 100), (630, 470)] {
+            let (u1, v1) = ((u + 160).min(640), (v + 120).min(480));
+            assert!(
+                tiles((640, 480), [320, 240]).iter().any(|w| w.x0 <= u
+                    && u1 <= w.x0 + w.width
+                    && w.y0 <= v
+                    && v1 <= w.y0 + w.height),
+                "({u}, {v})"
+            );
+        }
+    }
+
+    /// A 640 × 480 id buffer with object `id` on `[u0, u1) × [v0, v1)`.
+    fn scene(objects: &[(u16, [usize; 4])]) -> Vec<u16> {
+        let mut ids = vec![0u16; 640 * 480];
+        for &(id, [u0, v0, u1, v1]) in objects {
+            for v in v0..v1 {
+                for u in u0..u1 {
+                    ids[v * 640 + u] = id;
+                }
+            }
+        }
+        ids
+    }
+
+    #[test]
+    fn windows_and_tiles_map_boxes_back_to_the_frame_exactly() {
+        let ids = scene(&[(5, [401, 303, 419, 373]), (6, [10, 20, 250, 200])]);
+        let rgb = vec![0u8; 640 * 480 * 3];
+        let obs = |region| Observation {
+            width: 640,
+            height: 480,
+            rgb: &rgb,
+            depth: &[],
+            truth_ids: Some(&ids),
+            frame_index: 0,
+            region,
+        };
+        let classes = vec![(5, "bottle".to_string()), (6, "chair".to_string())];
+        let oracle = OracleDetector::new(classes, OracleConfig::default()).unwrap();
+        let mut f = Focused::new(oracle, RoiConfig::default()).unwrap();
+        let full = f.detect(&obs(Region::Full)).unwrap();
+        let bottle = full.iter().find(|d| d.class == "bottle").unwrap().clone();
+        assert_eq!(bottle.box_px, [401.0, 303.0, 419.0, 373.0]);
+        // around the bottle: only what the window holds, in frame pixels
+        let around = f.detect(&obs(Region::Around([400.0, 300.0, 420.0, 370.0]))).unwrap();
+        assert_eq!(around, vec![bottle.clone()]);
+        // the search: each object once, at its frame box (the chair, larger than half a tile,
+        // from the whole frame; its cut pieces in the tiles dropped)
+        let mut found = f.detect(&obs(Region::Tiles)).unwrap();
+        found.sort_by(|a, b| a.class.cmp(&b.class));
+        let boxes: Vec<(&str, [f64; 4])> =
+            found.iter().map(|d| (d.class.as_str(), d.box_px)).collect();
+        assert_eq!(
+            boxes,
+            [
+                ("bottle", [401.0, 303.0, 419.0, 373.0]),
+                ("chair", [10.0, 20.0, 250.0, 200.0])
+            ]
+        );
+        assert!(Focused::new(
+            OracleDetector::new(vec![], OracleConfig::default()).unwrap(),
+            RoiConfig {
+                context: 0.5,
+                ..RoiConfig::default()
+            }
+        )
+        .is_err());
+    }
+
+    #[test]
+    fn the_region_follows_the_misses() {
+        let r = RoiConfig::default();
+        let b = [1.0, 2.0, 3.0, 4.0];
+        assert_eq!(r.region(Some(b), 0), Region::Around(b));
+        assert_eq!(r.region(Some(b), 3), Region::Around(b));
+        assert_eq!(r.region(Some(b), 4), Region::Full);
+        assert_eq!(r.region(None, 0), Region::Full);
+        let off = RoiConfig {
+            enabled: false,
+            ..r
+        };
+        assert_eq!(off.region(Some(b), 0), Region::Full);
+        assert_eq!(off.search(), Region::Full);
+        assert_eq!(r.search(), Region::Tiles);
+    }
+
+    #[test]
+    fn suppression_keeps_the_best_of_each_overlapping_group() {
+        let d = |class: &str, score, box_px| Detection {
+            class: class.into(),
+            score,
+            box_px,
+        };
+        let kept = suppress(
+            vec![
+                d("a", 0.6, [0.0, 0.0, 10.0, 10.0]),
+                d("a", 0.9, [1.0, 0.0, 11.0, 10.0]),
+                d("b", 0.5, [0.0, 0.0, 10.0, 10.0]),
+                d("a", 0.7, [50.0, 0.0, 60.0, 10.0]),
+            ],
+            0.5,
+        );
+        let s: Vec<(String, f64)> = kept.iter().map(|d| (d.class.clone(), d.score)).collect();
+        assert_eq!(
+            s,
+            [("a".into(), 0.9), ("a".into(), 0.7), ("b".into(), 0.5)]
+        );
     }
 
     #[test]

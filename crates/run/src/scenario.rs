@@ -12,7 +12,7 @@
 //! ticks (0.05 s, the paper's period), joint integration under the velocity and acceleration
 //! limits every tick (600 Hz).
 
-use crate::detector::OracleConfig;
+use crate::detector::{OracleConfig, RoiConfig};
 use crate::error::{Error, Result, invalid};
 use crate::predictor::PredictorUnits;
 use serde::{Deserialize, Serialize};
@@ -69,6 +69,10 @@ pub struct Clocks {
     pub control_period: f64,
     /// Frames between a frame's capture and its detection reaching the law. Default 0.
     pub latency_frames: u32,
+    /// Set `latency_frames` from the detector's measured time per frame instead (`⌈t_detect ·
+    /// camera_hz⌉`, the median of 5 detections of the taught view after one warm-up), so a slow
+    /// detector shows its cost in the loop. Default false.
+    pub latency_auto: bool,
     /// Time constant of a first-order lag between the commanded and the applied joint velocity
     /// (s); 0 for none. Default 0.
     pub actuator_lag: f64,
@@ -81,6 +85,7 @@ impl Default for Clocks {
             camera_hz: 30,
             control_period: 0.05,
             latency_frames: 0,
+            latency_auto: false,
             actuator_lag: 0.0,
         }
     }
@@ -239,6 +244,9 @@ pub struct DetectionConfig {
     /// Fraction of the box (centred) whose depth pixels give the target's depth by their median.
     /// Default 0.5.
     pub depth_core: f64,
+    /// Where a learned detector looks: around the target while servoing, tiles when searching
+    /// (`crate::detector::Focused`; the oracle always sees the whole frame).
+    pub roi: RoiConfig,
 }
 
 impl Default for DetectionConfig {
@@ -247,6 +255,7 @@ impl Default for DetectionConfig {
             threshold: 0.5,
             oracle: OracleConfig::default(),
             depth_core: 0.5,
+            roi: RoiConfig::default(),
         }
     }
 }
@@ -459,6 +468,7 @@ impl Scenario {
         if p.view_q.iter().any(|v| !v.is_finite()) {
             return Err(invalid("phases.view_q", "must be finite"));
         }
+        self.detection.roi.validate()?;
         if let Some(u) = self.predictor_units
             && !(u.motion_scale > 0.0 && u.time_scale > 0.0)
         {

@@ -10,7 +10,10 @@
 //! Each image draws, from ChaCha8 stream `i` of the seed: 2–5 objects of the workbench classes
 //! placed on the table (random position, yaw, colour, scale ±15%), a chair on the floor half of
 //! the time, a light of random direction and intensity, and a camera on a spherical sector
-//! around the table looking at a point near its centre. So the data set is identical for a given
+//! around the table looking at a point near its centre, or, for a fraction `close_views` of the
+//! images (0 by default), a close-up of one table object 0.4–1.1 m away, as the hand camera sees
+//! its target while servoing (drawn from a stream of its own: the rest of the scene is the same
+//! whatever the fraction). So the data set is identical for a given
 //! seed whatever the thread count. An object is annotated when at least [`MIN_PIXELS`] of it
 //! are visible; `difficult = 1` when its visible fraction is below one half (mostly occluded or
 //! truncated), `truncated = 1` when its box touches the image border. The split is 70/15/15 by
@@ -55,9 +58,10 @@ pub struct Annotation {
     pub difficult: bool,
 }
 
-/// The random scene of image `index`.
+/// The random scene of image `index`; a fraction `close_views` of the images is seen from close
+/// up (module doc).
 #[must_use]
-pub fn random_scene(seed: u64, index: u64) -> SceneConfig {
+pub fn random_scene(seed: u64, index: u64, close_views: f64) -> SceneConfig {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     rng.set_stream(index);
     let mut scene = SceneConfig::default();
@@ -134,7 +138,45 @@ pub fn random_scene(seed: u64, index: u64) -> SceneConfig {
     }];
     // The arm stays out of the way (folded back) so it rarely hides the table.
     scene.robot.q = [3.0, -0.6, 1.2, 0.0, 0.5, 0.0];
+    if close_views > 0.0 {
+        close_view(&mut scene, seed, index, close_views);
+    }
     scene
+}
+
+/// With probability `p`, moves the camera to a close-up of one table object, as the hand camera
+/// sees its target while servoing (0.4–1.1 m away, 0.15–0.9 rad above the horizontal, any
+/// azimuth), from its own stream so that the rest of the scene does not change.
+fn close_view(scene: &mut SceneConfig, seed: u64, index: u64, p: f64) {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xC105_E0FF);
+    rng.set_stream(index);
+    if rng.random_range(0.0..1.0) >= p {
+        return;
+    }
+    let table: Vec<[f64; 3]> = scene
+        .objects
+        .iter()
+        .filter(|o| o.class != ObjectClass::Chair)
+        .map(|o| o.position)
+        .collect();
+    if table.is_empty() {
+        return;
+    }
+    let o = table[rng.random_range(0..table.len())];
+    let az: f64 = rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
+    let el: f64 = rng.random_range(0.15..0.9);
+    let dist = rng.random_range(0.4..1.1);
+    let target = [
+        o[0] + rng.random_range(-0.05..0.05),
+        o[1] + rng.random_range(-0.05..0.05),
+        o[2] + rng.random_range(0.03..0.12),
+    ];
+    scene.side_camera.eye = Some([
+        target[0] + dist * el.cos() * az.cos(),
+        target[1] + dist * el.cos() * az.sin(),
+        target[2] + dist * el.sin(),
+    ]);
+    scene.side_camera.target = Some(target);
 }
 
 /// How the colour images of the data set are stored in `JPEGImages/`.
@@ -214,8 +256,8 @@ pub fn annotation_xml(
 }
 
 /// Renders image `index` of the data set and its annotations.
-pub fn render_sample(seed: u64, index: u64) -> Result<(Frame, Vec<Annotation>)> {
-    let scene = random_scene(seed, index);
+pub fn render_sample(seed: u64, index: u64, close_views: f64) -> Result<(Frame, Vec<Annotation>)> {
+    let scene = random_scene(seed, index, close_views);
     let mut world = World::new(scene, Path::new("random-scene.toml"), None)?;
     let intr = world.intrinsics(CameraId::Side)?;
     let mut frame = Frame::new(&intr);
@@ -252,7 +294,7 @@ pub struct DatasetSummary {
 }
 
 /// What [`write_dataset`] writes.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DatasetConfig {
     /// Number of images (≥ 1).
     pub images: usize,
@@ -260,6 +302,9 @@ pub struct DatasetConfig {
     pub seed: u64,
     /// Image file format; JPEG by default.
     pub format: ImageFormat,
+    /// Fraction of the images seen from close up, as the hand camera sees its target while
+    /// servoing ([`random_scene`]); 0 by default (the data sets of earlier versions).
+    pub close_views: f64,
 }
 
 impl Default for DatasetConfig {
@@ -268,6 +313,7 @@ impl Default for DatasetConfig {
             images: 500,
             seed: 0,
             format: ImageFormat::Jpeg,
+            close_views: 0.0,
         }
     }
 }
@@ -286,17 +332,23 @@ pub fn write_dataset(
         images,
         seed,
         format,
+        close_views,
     } = *cfg;
     if images == 0 {
         return Err(Error::Invalid(
             "the data set needs at least one image".into(),
         ));
     }
+    if !(0.0..=1.0).contains(&close_views) {
+        return Err(Error::Invalid(format!(
+            "close_views {close_views} must lie in [0, 1]"
+        )));
+    }
     let done = std::sync::atomic::AtomicUsize::new(0);
     let results: Vec<Result<Vec<Annotation>>> = (0..images)
         .into_par_iter()
         .map(|i| {
-            let (frame, ann) = render_sample(seed, i as u64)?;
+            let (frame, ann) = render_sample(seed, i as u64, close_views)?;
             let id = format!("{i:06}");
             let filename = format!("{id}.{}", format.extension());
             let image = dir.join("JPEGImages").join(&filename);

@@ -158,8 +158,8 @@ fn moving_target_and_truth() {
 
 #[test]
 fn voc_sample_is_deterministic_and_consistent() {
-    let (f1, a1) = voc::render_sample(3, 5).unwrap();
-    let (f2, a2) = voc::render_sample(3, 5).unwrap();
+    let (f1, a1) = voc::render_sample(3, 5, 0.0).unwrap();
+    let (f2, a2) = voc::render_sample(3, 5, 0.0).unwrap();
     assert_eq!(f1, f2);
     assert_eq!(a1, a2);
     assert!(!a1.is_empty());
@@ -277,7 +277,7 @@ fn check_dataset_reads_back(dir: &Path, images: usize, seed: u64, ext: &str) {
             (img.width() as usize, img.height() as usize),
             (ann.width, ann.height)
         );
-        let (frame, truth) = voc::render_sample(seed, i as u64).unwrap();
+        let (frame, truth) = voc::render_sample(seed, i as u64, 0.0).unwrap();
         assert_eq!(
             ann.objects, truth,
             "{id}: the XML holds the rendered ground truth"
@@ -306,6 +306,7 @@ fn dataset_folder_reads_back_as_voc() {
         images: 6,
         seed: 1,
         format: voc::ImageFormat::Jpeg,
+        close_views: 0.0,
     };
     let s = voc::write_dataset(&dir, &cfg, &|_| {}).unwrap();
     assert_eq!(s.images, 6);
@@ -316,6 +317,7 @@ fn dataset_folder_reads_back_as_voc() {
         images: 3,
         seed: 1,
         format: voc::ImageFormat::Png,
+        close_views: 0.0,
     };
     voc::write_dataset(&pngs, &cfg, &|_| {}).unwrap();
     check_dataset_reads_back(&pngs, 3, 1, "png");

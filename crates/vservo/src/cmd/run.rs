@@ -36,9 +36,10 @@ pub struct RunArgs {
     #[arg(long, default_value = "none")]
     predictor: String,
     /// Frames between a frame's capture and its detection reaching the law (overrides the
-    /// scenario).
-    #[arg(long)]
-    latency: Option<u32>,
+    /// scenario), or `auto`: the detector's measured time per frame in camera frames, rounded up
+    /// (so a slow detector shows its cost in the loop).
+    #[arg(long, value_parser = parse_latency)]
+    latency: Option<Latency>,
     /// Simulated seconds (overrides the scenario).
     #[arg(long)]
     seconds: Option<f64>,
@@ -161,8 +162,13 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
         return Ok(());
     }
     let mut scenario = Scenario::load(&a.scenario)?;
-    if let Some(l) = a.latency {
-        scenario.clocks.latency_frames = l;
+    match a.latency {
+        Some(Latency::Frames(l)) => {
+            scenario.clocks.latency_frames = l;
+            scenario.clocks.latency_auto = false;
+        }
+        Some(Latency::Auto) => scenario.clocks.latency_auto = true,
+        None => {}
     }
     if let Some(s) = a.seconds {
         scenario.seconds = s;
@@ -223,4 +229,20 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
         ));
     }
     crate::out::text(&text)
+}
+
+/// `--latency`: frames or `auto`.
+#[derive(Debug, Clone, Copy)]
+enum Latency {
+    Frames(u32),
+    Auto,
+}
+
+fn parse_latency(s: &str) -> Result<Latency, String> {
+    if s == "auto" {
+        return Ok(Latency::Auto);
+    }
+    s.parse()
+        .map(Latency::Frames)
+        .map_err(|_| format!("{s:?} is neither a number of frames nor `auto`"))
 }

@@ -85,6 +85,10 @@ pub enum SimCommand {
         /// torchvision's and detectron2's VOC loaders open).
         #[arg(long)]
         png: bool,
+        /// Fraction of the images seen from close up (0.4-1.1 m from one table object), as the
+        /// hand camera sees its target while servoing; 0 keeps the data sets of earlier versions.
+        #[arg(long, default_value_t = 0.0)]
+        close_views: f64,
     },
     /// Writes the built-in scene as TOML, a starting point for your own.
     Scene {
@@ -190,6 +194,7 @@ pub fn run(cmd: SimCommand) -> anyhow::Result<()> {
             seed,
             out: dir,
             png,
+            close_views,
         } => {
             if images == 0 {
                 bail!("--images must be at least 1");
@@ -205,6 +210,7 @@ pub fn run(cmd: SimCommand) -> anyhow::Result<()> {
                 } else {
                     voc::ImageFormat::Jpeg
                 },
+                close_views,
             };
             let summary = voc::write_dataset(&dir, &cfg, &|_| bar.inc(1))?;
             bar.finish_and_clear();
