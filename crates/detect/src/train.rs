@@ -198,6 +198,8 @@ pub struct TrainConfig {
     /// second core idle much of a DETR training step, so on 2 cores 2 replicas make an epoch
     /// about 1.4× faster (the README's detection results).
     pub replicas: usize,
+    /// Validation after every epoch (mAP logged in the history); unset: none.
+    pub val: Option<ValConfig>,
     /// The model (from scratch).
     pub model: ModelSpec,
 }
@@ -233,6 +235,7 @@ impl Default for TrainConfig {
             max_images: 0,
             precise_bn: 0,
             replicas: 1,
+            val: None,
             model: ModelSpec::default(),
         }
     }
@@ -370,6 +373,25 @@ pub struct EpochStats {
     pub loss_giou: f64,
     /// Seconds of this epoch.
     pub seconds: f64,
+    /// mAP@0.5 (VOC07 11-point) of the epoch's model on [`TrainConfig::val`], when set.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub val_map: Option<f64>,
+}
+
+/// A validation set evaluated after every epoch (`[val]` of a training TOML): a VOC folder of
+/// its own, e.g. another seed of `vservo sim dataset`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ValConfig {
+    /// The VOC folder.
+    pub data: PathBuf,
+    /// Its image set (`ImageSets/Main/<split>.txt`).
+    #[serde(default = "default_val_split")]
+    pub split: String,
+}
+
+fn default_val_split() -> String {
+    "val".into()
 }
 
 /// What the training loop reports to its hook.
@@ -1018,14 +1040,37 @@ fn replica_pools(replicas: usize) -> Result<Vec<rayon::ThreadPool>> {
         .collect()
 }
 
+/// mAP@0.5 (VOC07) of the current weights on the validation set, with the saved processor
+/// (`None` when the set has no ground truth).
+fn validate(
+    v: &ValConfig,
+    dcfg: &DetrConfig,
+    model: &DetrModel,
+    cfg: &TrainConfig,
+    device: &Device,
+) -> Result<Option<f64>> {
+    let detr = crate::Detr::from_parts(dcfg.clone(), model.valid(), cfg.processor(), device);
+    let ev = crate::eval::evaluate_voc(
+        &v.data,
+        &v.split,
+        &crate::eval::DetectionSource::Detector(&detr),
+        &crate::eval::EvalConfig::default(),
+        None,
+        &mut |_, _| {},
+    )?;
+    Ok(ev.report.map_07)
+}
+
 /// What a checkpoint must share with the run that resumes it: everything but the number of
 /// epochs, so a finished run can be extended by asking for more.
 fn fingerprint(cfg: &TrainConfig, data: &Path, from: Option<&Path>) -> serde_json::Value {
     // neither changes the epochs already trained: a finished run is extended, or its last
     // step redone, by rerunning it with a larger `epochs` or another `precise_bn`
+    // nor does the validation set, which only measures
     let cfg = TrainConfig {
         epochs: 0,
         precise_bn: 0,
+        val: None,
         ..cfg.clone()
     };
     serde_json::json!({"config": cfg, "data": data, "from": from})
@@ -1260,13 +1305,19 @@ pub fn train(
             }
         }
         let b = batches.max(1) as f64;
+        let seconds = t0.elapsed().as_secs_f64();
+        let val_map = match &cfg.val {
+            Some(v) => validate(v, &dcfg, &model, cfg, device)?,
+            None => None,
+        };
         let stats = EpochStats {
             epoch,
             loss: sum / b,
             loss_ce: ce / b,
             loss_bbox: l1 / b,
             loss_giou: gi / b,
-            seconds: t0.elapsed().as_secs_f64(),
+            seconds,
+            val_map,
         };
         state.seconds += stats.seconds;
         state.history.push(stats.clone());

@@ -199,8 +199,15 @@ pub fn run(cmd: DetectCommand) -> anyhow::Result<()> {
                     Progress::Epoch(s) => out::say(
                         &bar,
                         format!(
-                            "epoch {:>3}  loss {:.4}  ce {:.4}  l1 {:.4}  giou {:.4}  {:.0} s",
-                            s.epoch, s.loss, s.loss_ce, s.loss_bbox, s.loss_giou, s.seconds
+                            "epoch {:>3}  loss {:.4}  ce {:.4}  l1 {:.4}  giou {:.4}  {:.0} s{}",
+                            s.epoch,
+                            s.loss,
+                            s.loss_ce,
+                            s.loss_bbox,
+                            s.loss_giou,
+                            s.seconds,
+                            s.val_map
+                                .map_or(String::new(), |m| format!("  val mAP {m:.4}"))
                         ),
                     ),
                 }
