@@ -186,6 +186,12 @@ impl Shard {
         }
         Ok(Self { index: k, count: n })
     }
+
+    /// Whether case `index` of the matrix belongs to this shard: `index ≡ K − 1 (mod N)`.
+    #[must_use]
+    pub fn contains(&self, index: usize) -> bool {
+        index % self.count == self.index - 1
+    }
 }
 
 /// The output of a suite or of a merge (`suite.json`).
@@ -304,7 +310,7 @@ pub fn run_suite(
     let cases: Vec<Case> = config
         .cases()
         .into_iter()
-        .filter(|c| shard.is_none_or(|s| c.index % s.count == s.index - 1))
+        .filter(|c| shard.is_none_or(|s| s.contains(c.index)))
         .collect();
     let total = cases.len();
     let done = std::sync::atomic::AtomicUsize::new(0);
@@ -617,7 +623,7 @@ mod tests {
         let mut seen = vec![0; all.len()];
         for k in 1..=4 {
             let s = Shard::parse(&format!("{k}/4")).unwrap();
-            for c in all.iter().filter(|c| c.index % s.count == s.index - 1) {
+            for c in all.iter().filter(|c| s.contains(c.index)) {
                 seen[c.index] += 1;
             }
         }
@@ -627,6 +633,97 @@ mod tests {
                 && Shard::parse("4/3").is_err()
                 && Shard::parse("x").is_err()
         );
+    }
+
+    /// A short static scenario file, 3 latencies × 2 predictors × 1 seed = 6 cases.
+    fn small_matrix(dir: &Path) -> SuiteConfig {
+        std::fs::create_dir_all(dir).unwrap();
+        let sc = dir.join("short.toml");
+        std::fs::write(&sc, "name = \"short\"\nseconds = 0.5\n").unwrap();
+        SuiteConfig {
+            scenarios: vec![sc.display().to_string()],
+            latencies: vec![0, 1, 2],
+            predictors: vec![PredictorChoice::None, PredictorChoice::Hold],
+            detectors: vec![DetectorChoice::Oracle],
+            probe_detectors: Vec::new(),
+            seeds: 1,
+            static_seeds: 1,
+        }
+    }
+
+    /// `res` with the wall-clock measurements (real-time factor, wall time, stage times) zeroed
+    /// and the rows aggregated again: what two runs of the same cases share.
+    fn without_timing(mut res: SuiteResult) -> SuiteResult {
+        for c in &mut res.cases {
+            if let Some(r) = &mut c.report {
+                r.real_time_factor = 0.0;
+                r.wall_s = 0.0;
+                r.stage_ms.clear();
+            }
+        }
+        res.rows = aggregate(&res.cases);
+        res
+    }
+
+    #[test]
+    fn shards_run_the_matrix_once_and_merge_into_the_unsharded_suite() {
+        let dir = std::env::temp_dir().join(format!("vservo-suite-shards-{}", std::process::id()));
+        let cfg = small_matrix(&dir);
+        assert_eq!(cfg.cases().len(), 6);
+        let whole = suite_to_folder(&cfg, None, &dir.join("all"), &|_, _| {}).unwrap();
+        assert!(whole.shards.is_empty());
+        assert!(
+            whole
+                .cases
+                .iter()
+                .all(|c| c.error.is_none() && c.report.is_some())
+        );
+        // Shard K/4 runs the cases K − 1 and K + 3 (module doc), each exactly once.
+        let expected: [&[usize]; 4] = [&[0, 4], &[1, 5], &[2], &[3]];
+        let mut dirs = Vec::new();
+        let mut parts = Vec::new();
+        for (k, want) in (1..=4).zip(expected) {
+            let s = Shard::parse(&format!("{k}/4")).unwrap();
+            let d = dir.join(format!("shard-{k}"));
+            let part = suite_to_folder(&cfg, Some(s), &d, &|_, _| {}).unwrap();
+            let got: Vec<usize> = part.cases.iter().map(|c| c.case.index).collect();
+            assert_eq!(got, want, "shard {k}/4");
+            assert_eq!(part.shards, vec![s]);
+            let md = std::fs::read_to_string(d.join("suite.md")).unwrap();
+            assert!(
+                md.contains(&format!("Partial result: shards {k}/4.")),
+                "{md}"
+            );
+            dirs.push(d);
+            parts.push(part);
+        }
+        // The same shard twice, or shards of another matrix, are refused.
+        assert!(merge(vec![parts[0].clone(), parts[0].clone()]).is_err());
+        let mut other = parts[1].clone();
+        other.config.seeds = 2;
+        assert!(merge(vec![parts[0].clone(), other]).is_err());
+        // Three of four shards stay partial.
+        let partial = merge(parts[..3].to_vec()).unwrap();
+        assert_eq!(partial.shards.len(), 3);
+        assert_eq!(partial.cases.len(), 5);
+        // All four, in any order, are the unsharded suite.json.
+        dirs.reverse();
+        let merged = merge_folders(&dirs, &dir.join("merged")).unwrap();
+        assert!(merged.shards.is_empty());
+        let back = read_result(&dir.join("merged")).unwrap();
+        assert_eq!(back, merged);
+        let whole = without_timing(read_result(&dir.join("all")).unwrap());
+        let merged = without_timing(back);
+        assert_eq!(merged, whole);
+        // One row per (latency, predictor), and suite.md shows each.
+        assert_eq!(whole.rows.len(), 6);
+        assert!(whole.rows.iter().all(|r| r.runs == 1 && r.failed == 0));
+        let md = markdown(&merged);
+        assert_eq!(md, markdown(&whole));
+        assert!(!md.contains("Partial result"));
+        let table: Vec<&str> = md.lines().filter(|l| l.contains("| oracle |")).collect();
+        assert_eq!(table.len(), 6, "{md}");
+        std::fs::remove_dir_all(&dir).ok();
     }
 
     #[test]
