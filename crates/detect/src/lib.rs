@@ -65,18 +65,23 @@ pub fn default_device() -> Device {
     Device::default()
 }
 
-/// Resolve `--weights`: an existing folder, or the name of a model committed under
-/// `models/` of this repository (`small-detr`).
-#[must_use]
-pub fn resolve_weights(name: &str) -> PathBuf {
+/// Resolve `--weights`: an existing folder, or the name of a committed model (`small-detr`)
+/// found by [`vservo_models::find`] (`models`, then `VSERVO_MODELS`, then the copy embedded in
+/// the binary); anything else is returned as the path it names, for the loader to report.
+///
+/// # Errors
+/// Writing the embedded copy to the cache failed.
+pub fn resolve_weights(name: &str, models: Option<&Path>) -> Result<PathBuf> {
     let p = PathBuf::from(name);
     if p.exists() || name.contains('/') {
-        return p;
+        return Ok(p);
     }
-    let repo = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../models")
-        .join(name);
-    if repo.exists() { repo } else { p }
+    let found = vservo_models::find(name, models).map_err(|e| Error::Invalid {
+        what: format!("model {name}"),
+        value: e.to_string(),
+        expected: "a writable cache folder (VSERVO_CACHE)".into(),
+    })?;
+    Ok(found.unwrap_or(p))
 }
 
 /// A tensor's values on the host as `f32` (`what` names it in the error).

@@ -17,7 +17,7 @@ fn main() {
         detector: DetectorChoice::Oracle,
         predictor: PredictorChoice::parse(
             a.get(2).map_or("none", String::as_str),
-            Path::new("models"),
+            Some(Path::new("models")),
         )
         .unwrap(),
         animate: false,

@@ -85,9 +85,9 @@ pub enum DetectorChoice {
 }
 
 impl DetectorChoice {
-    /// Parses a detector name: `oracle`, `small-detr` (the committed model) or the path of a
-    /// DETR folder.
-    pub fn parse(s: &str) -> Result<Self> {
+    /// Parses a detector name: `oracle`, `small-detr` (the committed model, found by
+    /// `vservo_models::find` from `models` on) or the path of a DETR folder.
+    pub fn parse(s: &str, models: Option<&Path>) -> Result<Self> {
         match s {
             "oracle" => Ok(Self::Oracle),
             "" => Err(Error::Detector {
@@ -96,7 +96,11 @@ impl DetectorChoice {
                     .into(),
             }),
             other => {
-                let dir = vservo_detect::resolve_weights(other);
+                let dir =
+                    vservo_detect::resolve_weights(other, models).map_err(|e| Error::Detector {
+                        name: other.into(),
+                        message: e.to_string(),
+                    })?;
                 if dir.join("config.json").is_file() {
                     Ok(Self::Detr(dir))
                 } else {

@@ -63,9 +63,11 @@ pub enum PredictorChoice {
 }
 
 impl PredictorChoice {
-    /// Parses `none|hold|const-vel|const-acc|kalman|ridge|bilstm-kan|DIR`; `bilstm-kan` (or any
-    /// name of a folder under `models_dir`) names a committed model.
-    pub fn parse(s: &str, models_dir: &Path) -> Result<Self> {
+    /// Parses `none|hold|const-vel|const-acc|kalman|ridge|bilstm-kan|DIR`: a model folder, or
+    /// the name of a committed model (`bilstm-kan`, `transformer-mlp+ridge`) found by
+    /// `vservo_models::find` (`models`, then `VSERVO_MODELS`, then the copy embedded in the
+    /// binary).
+    pub fn parse(s: &str, models: Option<&Path>) -> Result<Self> {
         Ok(match s {
             "none" => Self::None,
             "hold" => Self::Hold,
@@ -74,23 +76,28 @@ impl PredictorChoice {
             "kalman" | "kalman-ca" => Self::Kalman,
             "ridge" => Self::Ridge,
             other => {
-                let named = models_dir.join(other);
-                let path = if named.is_dir() {
-                    named.clone()
-                } else {
-                    PathBuf::from(other)
-                };
-                if !path.is_dir() {
-                    return Err(Error::Predictor {
-                        name: other.into(),
-                        message: format!(
-                            "not a predictor name (none, hold, const-vel, const-acc, kalman, ridge) nor a model folder ({} or {} do not exist)",
-                            named.display(),
-                            path.display()
-                        ),
-                    });
+                let path = PathBuf::from(other);
+                if path.is_dir() {
+                    return Ok(Self::Model(path));
                 }
-                Self::Model(path)
+                let found = vservo_models::find(other, models).map_err(|e| Error::Predictor {
+                    name: other.into(),
+                    message: e.to_string(),
+                })?;
+                match found {
+                    Some(dir) => Self::Model(dir),
+                    None => {
+                        return Err(Error::Predictor {
+                            name: other.into(),
+                            message: format!(
+                                "not a predictor name (none, hold, const-vel, const-acc, kalman, ridge), a model folder, nor a committed model ({}) in {}${} or the binary",
+                                vservo_models::embedded_names().join(", "),
+                                models.map_or(String::new(), |m| format!("{}, ", m.display())),
+                                vservo_models::ENV,
+                            ),
+                        });
+                    }
+                }
             }
         })
     }
@@ -457,7 +464,7 @@ mod tests {
     #[test]
     fn the_committed_model_loads_and_predicts_a_smooth_motion() {
         let models = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models");
-        let choice = PredictorChoice::parse("bilstm-kan", &models).unwrap();
+        let choice = PredictorChoice::parse("bilstm-kan", Some(&models)).unwrap();
         let PredictorChoice::Model(dir) = choice else {
             panic!("bilstm-kan is a model folder")
         };
@@ -517,12 +524,12 @@ mod tests {
 
     #[test]
     fn unknown_predictor_names_are_refused_clearly() {
-        let e = PredictorChoice::parse("no-such-model", Path::new("models"))
+        let e = PredictorChoice::parse("no-such-model", Some(Path::new("models")))
             .unwrap_err()
             .to_string();
         assert!(e.contains("no-such-model") && e.contains("ridge"), "{e}");
         assert_eq!(
-            PredictorChoice::parse("kalman", Path::new("models")).unwrap(),
+            PredictorChoice::parse("kalman", None).unwrap(),
             PredictorChoice::Kalman
         );
     }

@@ -53,7 +53,7 @@ impl SuiteConfig {
     /// whole matrix it would make the default suite several times longer for rows that could
     /// only say so again.
     #[must_use]
-    pub fn standard(models_dir: &Path) -> Self {
+    pub fn standard(models: Option<&Path>) -> Self {
         let mut predictors = vec![
             PredictorChoice::None,
             PredictorChoice::Hold,
@@ -61,17 +61,13 @@ impl SuiteConfig {
             PredictorChoice::Kalman,
             PredictorChoice::Ridge,
         ];
-        let m = models_dir.join("bilstm-kan");
-        if m.is_dir() {
-            predictors.push(PredictorChoice::Model(m));
+        if let Ok(p) = PredictorChoice::parse("bilstm-kan", models) {
+            predictors.push(p);
         }
         let detectors = vec![DetectorChoice::Oracle];
-        let d = models_dir.join("small-detr");
-        let probe_detectors = if d.join("config.json").is_file() {
-            vec![DetectorChoice::Detr(d)]
-        } else {
-            Vec::new()
-        };
+        let probe_detectors = DetectorChoice::parse("small-detr", models)
+            .map(|d| vec![d])
+            .unwrap_or_default();
         Self {
             scenarios: crate::scenario::PRESETS
                 .iter()

@@ -349,3 +349,50 @@ fn record_writes_a_ros2_bag_and_the_same_seed_gives_the_same_bytes() {
     ]);
     assert_eq!(o.status.code(), Some(2));
 }
+
+#[test]
+fn a_copied_binary_finds_the_committed_models_from_any_directory() {
+    // The binary alone in a folder of its own, run from another one, with no models folder
+    // and no VSERVO_MODELS: the models come from the copies built into it.
+    let d = tmp("copied");
+    let bin = d.join("bin").join("vservo");
+    std::fs::create_dir_all(bin.parent().unwrap()).unwrap();
+    std::fs::copy(env!("CARGO_BIN_EXE_vservo"), &bin).unwrap();
+    let cwd = d.join("elsewhere");
+    std::fs::create_dir_all(&cwd).unwrap();
+    let o = Command::new(&bin)
+        .current_dir(&cwd)
+        .env_remove("VSERVO_MODELS")
+        .env("VSERVO_CACHE", d.join("cache"))
+        .args([
+            "run",
+            "--detector",
+            "small-detr",
+            "--predictor",
+            "bilstm-kan",
+            "--seconds",
+            "1",
+            "--no-animation",
+            "--json",
+        ])
+        .output()
+        .unwrap();
+    let r = report(&o);
+    assert_eq!(r["detector"], "small-detr", "{r}");
+    assert_eq!(r["predictor"], "bilstm-kan", "{r}");
+    for m in ["small-detr", "bilstm-kan"] {
+        let found = std::fs::read_dir(d.join("cache").join("models"))
+            .unwrap()
+            .any(|e| e.unwrap().file_name().to_string_lossy().starts_with(m));
+        assert!(found, "{m} not written to the cache");
+    }
+    // a name that is no model is still a clear error
+    let o = Command::new(&bin)
+        .current_dir(&cwd)
+        .args(["run", "--predictor", "no-such-model", "--seconds", "1"])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(e.contains("no-such-model") && e.contains("bilstm-kan"), "{e}");
+}

@@ -139,7 +139,7 @@ pub fn run(cmd: DetectCommand) -> anyhow::Result<()> {
             rounds,
             json,
         } => {
-            let detr = vservo_detect::Detr::load(vservo_detect::resolve_weights(&weights))?;
+            let detr = vservo_detect::Detr::load(vservo_detect::resolve_weights(&weights, None)?)?;
             let s = vservo_detect::speed::measure_split(&detr, &data, &split, images, rounds)?;
             if json {
                 out::json(&s)?;
@@ -173,7 +173,9 @@ pub fn run(cmd: DetectCommand) -> anyhow::Result<()> {
             if let Some(e) = epochs {
                 cfg.epochs = e;
             }
-            let from = from.map(|f| vservo_detect::resolve_weights(&f));
+            let from = from
+                .map(|f| vservo_detect::resolve_weights(&f, None))
+                .transpose()?;
             let bar = ProgressBar::new(0).with_style(
                 ProgressStyle::with_template(
                     "epoch {msg} {pos}/{len} images [{elapsed_precise}, eta {eta}] {wide_bar}",
@@ -236,7 +238,7 @@ pub fn run(cmd: DetectCommand) -> anyhow::Result<()> {
             out: annotated,
             json,
         } => {
-            let detr = vservo_detect::Detr::load(vservo_detect::resolve_weights(&weights))?;
+            let detr = vservo_detect::Detr::load(vservo_detect::resolve_weights(&weights, None)?)?;
             let rep =
                 vservo_detect::infer::infer_file(&detr, &image, threshold, annotated.as_deref())?;
             if json {
@@ -292,13 +294,13 @@ pub fn run(cmd: DetectCommand) -> anyhow::Result<()> {
                 (_, Some(dir), _) => DetectionSource::ResultsDir(dir),
                 (Some(w), None, Some(nms_iou)) => {
                     dense_detector = vservo_detect::dense::DenseDetector::load(
-                        &vservo_detect::resolve_weights(w),
+                        &vservo_detect::resolve_weights(w, None)?,
                         nms_iou,
                     )?;
                     DetectionSource::Detector(&dense_detector)
                 }
                 (Some(w), None, None) => {
-                    detector = vservo_detect::Detr::load(vservo_detect::resolve_weights(w))?;
+                    detector = vservo_detect::Detr::load(vservo_detect::resolve_weights(w, None)?)?;
                     DetectionSource::Detector(&detector)
                 }
                 (None, None, _) => anyhow::bail!("give --weights DIR or --detections DIR"),

@@ -3,7 +3,7 @@
 use crate::out;
 use clap::Subcommand;
 use indicatif::{ProgressBar, ProgressStyle};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
 use vservo_ros::config::RosConfig;
 use vservo_ros::live::{SimSpec, run_sim};
@@ -130,9 +130,10 @@ pub struct ServoArgs {
     /// Predictor: none, hold, const-vel, const-acc, kalman, ridge, bilstm-kan, a model folder.
     #[arg(long, default_value = "none")]
     predictor: String,
-    /// Folder of the committed models (for --predictor bilstm-kan).
-    #[arg(long, default_value = "models")]
-    models: PathBuf,
+    /// Folder to look for named models in first (small-detr, bilstm-kan, …); then
+    /// $VSERVO_MODELS, then the copies built into vservo.
+    #[arg(long)]
+    models: Option<PathBuf>,
     /// Command form: velocity, trajectory or twist.
     #[arg(long, default_value = "velocity")]
     command: String,
@@ -183,10 +184,10 @@ pub struct ServoArgs {
 }
 
 /// The node's detector from the command line's name.
-fn node_detector(name: &str) -> anyhow::Result<NodeDetector> {
+fn node_detector(name: &str, models: Option<&Path>) -> anyhow::Result<NodeDetector> {
     Ok(match name {
         "topic" => NodeDetector::Topic,
-        other => match DetectorChoice::parse(other)? {
+        other => match DetectorChoice::parse(other, models)? {
             DetectorChoice::Detr(dir) => NodeDetector::Detr(dir),
             DetectorChoice::Oracle => anyhow::bail!(
                 "--detector oracle reads the simulator's ground truth, which a robot over ROS 2 does not have: use topic (a detector node's Detection2DArray; `vservo ros sim` publishes its ground truth there) or a DETR folder"
@@ -213,7 +214,7 @@ pub fn run(c: RosCommand) -> anyhow::Result<()> {
             }
             let mut spec = ServoSpec::new(sc);
             spec.config.domain_id = domain;
-            spec.detector = node_detector(&detector)?;
+            spec.detector = node_detector(&detector, None)?;
             vservo_ros::live::log_to_stderr();
             let world = World::default_world(Some(&vservo_run::target::displacement_source))?;
             let r = vservo_ros::bench::latency_bench(world, &spec, frames, rate)?;
@@ -266,7 +267,7 @@ pub fn run(c: RosCommand) -> anyhow::Result<()> {
             }
             .apply(&mut cfg.topics);
             cfg.validate()?;
-            let detector = node_detector(&detector)?;
+            let detector = node_detector(&detector, models.as_deref())?;
             let desired = match (desired_box, desired_depth) {
                 (Some(b), Some(z)) => DesiredChoice::Box {
                     box_px: [b[0], b[1], b[2], b[3]],
@@ -281,7 +282,7 @@ pub fn run(c: RosCommand) -> anyhow::Result<()> {
                 config: cfg,
                 scenario: sc,
                 detector,
-                predictor: PredictorChoice::parse(&predictor, &models)?,
+                predictor: PredictorChoice::parse(&predictor, models.as_deref())?,
                 desired,
                 command: CommandKind::parse(&command)?,
                 seconds: (seconds > 0.0).then_some(seconds),

@@ -49,9 +49,10 @@ pub struct RunArgs {
     /// Output folder.
     #[arg(long, default_value = "out/run")]
     out: PathBuf,
-    /// Folder of the committed models (for --predictor bilstm-kan).
-    #[arg(long, default_value = "models")]
-    models: PathBuf,
+    /// Folder to look for named models in first (small-detr, bilstm-kan, …); then
+    /// $VSERVO_MODELS, then the copies built into vservo.
+    #[arg(long)]
+    models: Option<PathBuf>,
     /// Also record the run as a ROS 2 bag (MCAP): joint states, tf, the hand camera's image,
     /// depth and camera info, and the detections, per camera frame, stamped in simulation time.
     #[arg(long, value_name = "FILE.mcap")]
@@ -122,7 +123,7 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
         return Ok(());
     }
     if a.suite {
-        let mut cfg = SuiteConfig::standard(&a.models);
+        let mut cfg = SuiteConfig::standard(a.models.as_deref());
         cfg.seeds = a.seeds;
         cfg.static_seeds = a.static_seeds;
         if !a.scenarios.is_empty() {
@@ -135,14 +136,14 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
             cfg.predictors = a
                 .predictors
                 .iter()
-                .map(|p| PredictorChoice::parse(p, &a.models))
+                .map(|p| PredictorChoice::parse(p, a.models.as_deref()))
                 .collect::<Result<_, _>>()?;
         }
         if !a.detectors.is_empty() {
             cfg.detectors = a
                 .detectors
                 .iter()
-                .map(|d| DetectorChoice::parse(d))
+                .map(|d| DetectorChoice::parse(d, a.models.as_deref()))
                 .collect::<Result<_, _>>()?;
             cfg.probe_detectors.clear();
         }
@@ -178,8 +179,8 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
         return crate::out::text(&scenario.to_toml()?);
     }
     let spec = RunSpec {
-        predictor: PredictorChoice::parse(&a.predictor, &a.models)?,
-        detector: DetectorChoice::parse(&a.detector)?,
+        predictor: PredictorChoice::parse(&a.predictor, a.models.as_deref())?,
+        detector: DetectorChoice::parse(&a.detector, a.models.as_deref())?,
         scenario,
         seed: a.seed,
         animate: !a.no_animation,
