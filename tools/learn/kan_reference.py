@@ -1,8 +1,10 @@
 #!/usr/bin/env python3
 """Reference outputs of efficient-kan's KANLinear (Blealtan/efficient-kan, src/efficient_kan/kan.py).
 
-torch could not be installed in this environment (only the multi-GB CUDA wheel is on PyPI),
-so this file re-implements efficient-kan's `KANLinear.b_splines`, `forward`, `curve2coeff`,
+Superseded as the reference by tools/learn/kan_efficient_torch.py, which runs efficient-kan
+itself in PyTorch (fixture kan_efficient_torch.json); kept for its fixture's larger layer.
+Written when torch could not be installed here (only the multi-GB CUDA wheel is on PyPI), this
+file re-implements efficient-kan's `KANLinear.b_splines`, `forward`, `curve2coeff`,
 `update_grid` and `regularization_loss` line for line in numpy (float64), keeping the
 original tensor layouts:
 

@@ -27,8 +27,10 @@
 //! *not* preserve the function unless the scaler is 1; here the scaler is reset to 1 so it does.
 //!
 //! Why not the `burn-efficient-kan` crate: version 0.3.0 depends on burn 0.16 (backend-generic
-//! API), so it cannot be used with burn 0.22; the layer is ~200 lines and is checked here
-//! against a line-for-line port of efficient-kan (`tools/learn/kan_reference.py`).
+//! API), so it cannot be used with burn 0.22; the layer is ~200 lines and is checked against
+//! efficient-kan itself, run in PyTorch (`tests/kan_parity.rs`, fixture made by
+//! `tools/learn/kan_efficient_torch.py`: forward, bases, regularisation, the grid update and the
+//! forward after it, to 1e-5), and against an earlier numpy port (`tools/learn/kan_reference.py`).
 //!
 //! Initialisation is efficient-kan's `reset_parameters`: Kaiming-uniform base and scaler
 //! weights (`a = √5 · scale`), and spline coefficients that are the minimum-norm
