@@ -1,7 +1,7 @@
-//! Training end to end on a tiny VOC folder written here: the loss is finite and falls,
-//! checkpoints are written and resumed (and extended by more epochs), a checkpoint of another
-//! configuration is refused, and
-//! the saved model loads back as a detector.
+//! Training end to end on a tiny VOC folder written here: the loss is finite and falls over
+//! the run (with one replica and with two), the progress hook sees every epoch as the history
+//! records it, checkpoints are written and resumed (and extended by more epochs), a checkpoint
+//! of another configuration is refused, and the saved model loads back as a detector.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::ops::ControlFlow;
@@ -57,9 +57,51 @@ fn write_voc(root: &Path, n: usize) {
     std::fs::write(root.join("ImageSets/Main/train.txt"), list).unwrap();
 }
 
+/// How much the mean loss of the last two epochs must lie below that of the first two.
+/// Measured on this 4-image set with [`tiny`]'s 6 epochs (2 steps each): one replica
+/// 10.292 → 9.803 (−0.49, reproducible), two replicas −0.46…−0.49 over three runs (their run
+/// is not bit-reproducible: the first epoch's loss varies 11.67…11.73). Without learning (the
+/// optimizer's steps at learning rate 0) the same statistic moves by −0.05 (one replica) and
+/// −0.13…−0.15 (two) with the augmentation alone; over 2 epochs the trained two-replica loss
+/// does not fall yet (11.70 → 11.71), hence 6.
+const MIN_FALL: f64 = 0.3;
+
+/// Asserts every epoch's loss is finite and positive, and that the mean of the last two lies
+/// `MIN_FALL` below that of the first two.
+fn assert_loss_falls(history: &[vservo_detect::train::EpochStats], what: &str) {
+    let losses: Vec<f64> = history.iter().map(|s| s.loss).collect();
+    eprintln!("{what} losses {losses:?}");
+    assert!(
+        losses.iter().all(|l| l.is_finite() && *l > 0.0),
+        "{what}: {losses:?}"
+    );
+    let n = losses.len();
+    let (first, last) = (
+        (losses[0] + losses[1]) / 2.0,
+        (losses[n - 2] + losses[n - 1]) / 2.0,
+    );
+    assert!(
+        last < first - MIN_FALL,
+        "{what}: the loss fell by {} (< {MIN_FALL}): {losses:?}",
+        first - last
+    );
+}
+
+/// The `Progress::Epoch` stats a training run reports to its hook.
+fn epoch_hook(
+    epochs: &mut Vec<vservo_detect::train::EpochStats>,
+) -> impl FnMut(&Progress) -> ControlFlow<()> + '_ {
+    move |p: &Progress| {
+        if let Progress::Epoch(s) = p {
+            epochs.push(s.clone());
+        }
+        ControlFlow::Continue(())
+    }
+}
+
 fn tiny() -> TrainConfig {
     TrainConfig {
-        epochs: 2,
+        epochs: 6,
         batch_size: 2,
         lr: 1e-3,
         lr_backbone: 1e-4,
@@ -92,19 +134,22 @@ fn trains_checkpoints_resumes_and_loads() {
     let out = tmp("out");
     let dev = vservo_detect::default_device();
     let mut epochs = Vec::new();
-    let mut hook = |p: &Progress| {
-        if let Progress::Epoch(s) = p {
-            epochs.push(s.clone());
-        }
-        ControlFlow::Continue(())
-    };
-    let rep = train(&root, &out, None, &tiny(), &dev, &mut hook).unwrap();
-    assert_eq!(rep.history.len(), 2);
-    assert!(
-        rep.history
-            .iter()
-            .all(|s| s.loss.is_finite() && s.loss > 0.0)
+    let rep = train(
+        &root,
+        &out,
+        None,
+        &tiny(),
+        &dev,
+        &mut epoch_hook(&mut epochs),
+    )
+    .unwrap();
+    assert_eq!(rep.history.len(), 6);
+    assert_eq!(
+        epochs, rep.history,
+        "the hook saw each epoch as the history has it"
     );
+    assert!(rep.history.iter().enumerate().all(|(i, s)| s.epoch == i));
+    assert_loss_falls(&rep.history, "one replica");
     assert!(out.join("checkpoint/state.json").exists());
     // the checkpoint is itself a DETR folder: after the last epoch, the same model as the output
     let ck = vservo_detect::Detr::load(out.join("checkpoint")).unwrap();
@@ -143,19 +188,20 @@ fn trains_checkpoints_resumes_and_loads() {
     assert!(err.to_string().contains("another configuration"), "{err}");
     // ...the same one resumes (nothing left to do)
     let rep2 = train(&root, &out, None, &tiny(), &dev, &mut hook).unwrap();
-    assert_eq!(resumed, Some(2));
+    assert_eq!(resumed, Some(6));
     assert_eq!(rep2.history, rep.history);
-    // more epochs extend the run: the first two stay, one more is trained
+    // more epochs extend the run: the first six stay, one more is trained, and the hook sees
+    // that one alone
     let more = TrainConfig {
-        epochs: 3,
+        epochs: 7,
         ..tiny()
     };
-    let rep3 = train(&root, &out, None, &more, &dev, &mut |_| {
-        ControlFlow::Continue(())
-    })
-    .unwrap();
-    assert_eq!(rep3.history.len(), 3);
-    assert_eq!(rep3.history[..2], rep.history[..]);
+    let mut epochs = Vec::new();
+    let rep3 = train(&root, &out, None, &more, &dev, &mut epoch_hook(&mut epochs)).unwrap();
+    assert_eq!(rep3.history.len(), 7);
+    assert_eq!(rep3.history[..6], rep.history[..]);
+    assert_eq!(epochs, rep3.history[6..]);
+    assert_eq!(epochs[0].epoch, 6);
     // the saved model is a loadable detector with the data's classes
     let detr = vservo_detect::Detr::load(&out).unwrap();
     assert_eq!(detr.config.id2label, vec!["box".to_owned()]);
@@ -179,12 +225,14 @@ fn two_replicas_train_and_save_a_detector() {
     let mut cfg = tiny();
     cfg.replicas = 2;
     let out = tmp("replicas");
-    let r = train(&root, &out, None, &cfg, &dev, &mut |_| {
-        ControlFlow::Continue(())
-    })
-    .unwrap();
-    assert_eq!(r.history.len(), 2);
-    assert!(r.history.iter().all(|e| e.loss.is_finite() && e.loss > 0.0));
+    let mut epochs = Vec::new();
+    let r = train(&root, &out, None, &cfg, &dev, &mut epoch_hook(&mut epochs)).unwrap();
+    assert_eq!(r.history.len(), 6);
+    assert_eq!(
+        epochs, r.history,
+        "the hook saw each epoch as the history has it"
+    );
+    assert_loss_falls(&r.history, "two replicas");
     vservo_detect::Detr::load(&out).unwrap();
     // a batch the replicas cannot share evenly is refused before any work
     cfg.replicas = 3;
