@@ -20,11 +20,15 @@
 //! batch-norm only because its ResNet comes pretrained). With [`ResNet::with_batch_statistics`]
 //! each layer normalises by the batch's own mean and (biased) variance over `[B, H, W]` while
 //! it trains on an autodiff device, and keeps `running ← 0.9·running + 0.1·batch` (PyTorch's
-//! momentum 0.1); inference, and any plain device, uses the running statistics, so the saved
-//! model is still a plain frozen-batch-norm DETR that transformers loads. The momentum is a
-//! setting ([`ResNet::with_stats_momentum`]): `1/(i + 1)` at batch `i` makes the running values
-//! the plain average over the batches seen, which is how the training's precise-batch-norm pass
-//! (Wu & Johnson, *Rethinking "Batch" in BatchNorm*, 2021) re-estimates them at the end.
+//! momentum 0.1), where the batch's variance is the unbiased one (`n/(n − 1)` times the biased,
+//! `n = B·H·W`), as in PyTorch's `BatchNorm2d` (checked against it in
+//! `tests/batch_norm_torch.rs`, on a fixture of `tools/detect/batch_norm_fixture.py`);
+//! inference, and any plain device, uses the running statistics, so the saved model is still
+//! a plain frozen-batch-norm DETR that transformers loads. The momentum is a setting
+//! ([`ResNet::with_stats_momentum`]): `1/(i + 1)` at batch `i` makes the running values the
+//! plain average over the batches seen (PyTorch's `momentum=None`), which is how the training's
+//! precise-batch-norm pass (Wu & Johnson, *Rethinking "Batch" in BatchNorm*, 2021) re-estimates
+//! them at the end.
 
 use burn::module::{Module, Param, RunningState};
 use burn::nn::PaddingConfig2d;
@@ -278,14 +282,18 @@ impl FrozenBatchNorm {
         x * scale.reshape([1, c, 1, 1]) + shift.reshape([1, c, 1, 1])
     }
 
-    /// Training with batch statistics: normalise by the batch, update the running ones.
+    /// Training with batch statistics: normalise by the batch (biased variance), update the
+    /// running ones (unbiased variance, as PyTorch's `BatchNorm2d` keeps it).
     fn forward_batch(&self, x: Tensor<4>) -> Tensor<4> {
         let m = self.stats_momentum;
+        let [b, _, h, w] = x.dims();
+        let n = (b * h * w) as f64;
+        let unbiased = if n > 1.0 { n / (n - 1.0) } else { 1.0 };
         let r = burn::tensor::module::batch_norm_train(x, self.weight.val(), self.bias.val(), 1e-5);
         let mean =
             self.running_mean.value_sync().mul_scalar(1.0 - m) + r.mean.detach().mul_scalar(m);
-        let var =
-            self.running_var.value_sync().mul_scalar(1.0 - m) + r.variance.detach().mul_scalar(m);
+        let var = self.running_var.value_sync().mul_scalar(1.0 - m)
+            + r.variance.detach().mul_scalar(m * unbiased);
         self.running_mean.update(mean.detach());
         self.running_var.update(var.detach());
         r.output
@@ -464,7 +472,13 @@ mod tests {
                 "running mean {rm} vs {}",
                 0.1 * mx
             );
-            assert!(rv > 0.9 && (rv - 0.9 - 0.1 * vx).abs() < 1e-3 * vx.max(1.0));
+            // PyTorch's running variance: the unbiased batch variance
+            let vu = vx * n / (n - 1.0);
+            assert!(
+                (rv - 0.9 - 0.1 * vu).abs() < 1e-5 * vu.max(1.0),
+                "running var {rv} vs {}",
+                0.9 + 0.1 * vu
+            );
         }
         // gradients reach the affine weight; a plain device uses the running statistics
         let grads = y.powi_scalar(2).sum().backward();
