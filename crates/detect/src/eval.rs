@@ -801,8 +801,24 @@ mod tests {
         assert_eq!(c.recall, vec![0.0, 1.0, 1.0]);
         close(c.ap_all.unwrap(), 1.0);
         close(c.ap_07.unwrap(), 1.0);
-        // Without the flag the same detections give: TP, TP, FP over npos 2 → AP 1 too, but
-        // a miss on the difficult box no longer costs recall; check that npos changed.
+        // Without the flag the same detections give TP, TP, FP over npos 2: AP 1 too, but
+        // recall counts both boxes.
+        let plain = vec![
+            gt("1", [0.0, 0.0, 9.0, 9.0]),
+            gt("1", [20.0, 20.0, 29.0, 29.0]),
+        ];
+        let r1 = evaluate(&ids(1), &plain, &d, &EvalConfig::default()).unwrap();
+        let c1 = &r1.classes[0];
+        assert_eq!((c1.npos, c1.difficult, c1.tp, c1.fp), (2, 0, 2, 1));
+        assert_eq!(c1.recall, vec![0.5, 1.0, 1.0]);
+        close(c1.ap_all.unwrap(), 1.0);
+        // A miss costs recall on a plain box (npos 2, recall 1/2) but not on a difficult one.
+        let r1 = evaluate(&ids(1), &plain, &d[1..], &EvalConfig::default()).unwrap();
+        assert_eq!(r1.classes[0].npos, 2);
+        assert_eq!(r1.classes[0].recall, vec![0.5, 0.5]);
+        let r1 = evaluate(&ids(1), &g, &d[1..], &EvalConfig::default()).unwrap();
+        assert_eq!(r1.classes[0].npos, 1);
+        assert_eq!(r1.classes[0].recall, vec![1.0, 1.0]);
         let g2 = vec![gt("1", [0.0, 0.0, 9.0, 9.0])];
         let r2 = evaluate(&ids(1), &g2, &d[1..], &EvalConfig::default()).unwrap();
         // One box, two detections on nothing of it: both FP, AP 0.

@@ -588,6 +588,8 @@ fn get_usize_vec(v: &Value, key: &str, path: &Path) -> Result<Vec<usize>> {
 }
 
 /// Parse a `DetrConfig` from a Hugging Face `config.json` value (read from `path`, for errors).
+/// A key left out takes transformers' default (`DetrConfig.__init__`, and `PreTrainedConfig`'s
+/// two labels for `id2label`).
 pub fn parse_config(v: &Value, path: &Path) -> Result<DetrConfig> {
     if let Some(mt) = v.get("model_type").and_then(Value::as_str)
         && mt != "detr"
@@ -724,7 +726,11 @@ pub fn parse_config(v: &Value, path: &Path) -> Result<DetrConfig> {
             pairs.into_iter().map(|(_, n)| n).collect()
         }
         None => {
-            let n = get_usize(v, "num_labels", Some(91), path)?;
+            // transformers' `save_pretrained` leaves `id2label` out when it equals
+            // `PreTrainedConfig`'s default, two labels `LABEL_0`, `LABEL_1` (which it reads
+            // back then); `num_labels` is never written but is read when present
+            // (`tools/detect/config_defaults.py`).
+            let n = get_usize(v, "num_labels", Some(2), path)?;
             (0..n).map(|i| format!("LABEL_{i}")).collect::<Vec<_>>()
         }
     };

@@ -174,6 +174,64 @@ fn padded_batches_and_detections_match_transformers() {
     }
 }
 
+/// Every query's score (the largest class probability, no-object left out: transformers'
+/// `post_process_object_detection`) against the softmax of the fixture's logits, for every
+/// case: the detections compared above are only those clear of the threshold, and the
+/// near-uniform scores of `bottleneck_noresize` leave none there.
+#[test]
+fn every_query_score_matches_the_softmax_of_the_transformers_logits() {
+    let mut bad = Vec::new();
+    for case in CASES {
+        let detr = Detr::load(dir(case)).unwrap();
+        let exp = expected(case);
+        for (k, im) in meta(case)["images"].as_array().unwrap().iter().enumerate() {
+            let (w, h) = (
+                im["width"].as_u64().unwrap() as usize,
+                im["height"].as_u64().unwrap() as usize,
+            );
+            let (p_shape, pv) = &exp[&format!("single{k}_pixel_values")];
+            let out = detr.forward_pixels(pv, p_shape[2], p_shape[1]).unwrap();
+            let (shape, hf_logits) = &exp[&format!("single{k}_logits")];
+            let (q, c1) = (shape[0], shape[1]);
+            let dets = postprocess::post_process(
+                &out.logits,
+                &out.boxes,
+                c1,
+                w,
+                h,
+                0.0,
+                &detr.config.id2label,
+            );
+            assert_eq!(dets.len(), q, "{case} image {k}: every query kept");
+            let want: Vec<f64> = hf_logits
+                .chunks(c1)
+                .map(|row| {
+                    let m = row.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+                    let e: Vec<f64> = row.iter().map(|&x| f64::from(x - m).exp()).collect();
+                    let sum: f64 = e.iter().sum();
+                    e[..c1 - 1].iter().copied().fold(0.0, f64::max) / sum
+                })
+                .collect();
+            // Our logits are within 1e-4 of theirs (`single_images_match_transformers`), which moves a softmax
+            // probability p by at most p·(e^(2·1e-4) − 1) ≈ 2e-4·p; 1e-6 for f32 rounding.
+            let mut worst = 0.0f64;
+            for d in &dets {
+                let s = want[d.query];
+                let e = (f64::from(d.score) - s).abs();
+                worst = worst.max(e);
+                if e > 2e-4 * s + 1e-6 {
+                    bad.push(format!(
+                        "{case} image {k} query {}: {} vs {s}",
+                        d.query, d.score
+                    ));
+                }
+            }
+            eprintln!("{case} image {k}: {q} query scores within {worst:.2e}");
+        }
+    }
+    assert!(bad.is_empty(), "query scores differ:\n{}", bad.join("\n"));
+}
+
 #[test]
 fn saved_folder_reloads_identically() {
     let case = "bottleneck_noresize";
