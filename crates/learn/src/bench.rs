@@ -198,6 +198,10 @@ pub struct BenchRun {
     pub history: Vec<EpochStats>,
     /// Epoch kept.
     pub best_epoch: usize,
+    /// Optimiser steps this bench took for the run: 0 when it resumed a finished checkpoint
+    /// (and for a diverged run, whose steps are lost).
+    #[serde(default)]
+    pub steps_trained: usize,
     /// Test evaluation (includes the predicted-vs-true series); none for a diverged run.
     pub report: Option<EvalReport>,
 }
@@ -355,6 +359,7 @@ pub fn bench(
                     outcome: RunOutcome::Diverged(e.to_string()),
                     history: Vec::new(),
                     best_epoch: 0,
+                    steps_trained: 0,
                     report: None,
                 }));
             }
@@ -372,6 +377,7 @@ pub fn bench(
             outcome: RunOutcome::Finished(tm.stop),
             history: tm.history,
             best_epoch: tm.best_epoch,
+            steps_trained: tm.steps_trained,
             report: Some(report),
         }))
     };

@@ -727,22 +727,55 @@ mod tests {
         assert!(exp(-200.0) >= 0.0 && exp(200.0).is_finite());
     }
 
-    /// `2ⁿ` read from the rounding sum's bits equals `(n as i32 + 127) << 23` (the cast it
-    /// replaces) at every `n` the clamp allows, so `exp` is bit for bit what it was.
+    /// Distance in units in the last place between two positive finite floats.
+    fn ulps(a: f32, b: f32) -> u32 {
+        a.to_bits().abs_diff(b.to_bits())
+    }
+
+    /// `exp` is within 2 ulp of `f64::exp` rounded to `f32` over the whole clamp range
+    /// `[−87, 88]` (a sweep, the edges, and either side of every `x = (k + ½) ln 2` where the
+    /// rounding of `n = round(x log₂e)` changes), and outside it is the value at the edge.
     #[test]
-    fn exp_scale_from_bits_equals_the_cast() {
-        for i in -8_800_000..=8_800_000 {
-            let x = (i as f32 * 1e-5).clamp(-87.0, 88.0);
-            let t = x * std::f32::consts::LOG2_E + 12_582_912.0;
-            let n = t - 12_582_912.0;
-            #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
-            let cast = ((n as i32 + 127) as u32) << 23;
-            assert_eq!(
-                t.to_bits().wrapping_sub(0x4B40_0000 - 127) << 23,
-                cast,
-                "{x}"
-            );
+    fn exp_is_within_2_ulp_on_the_clamp_range_and_clamped_outside() {
+        let worst = std::cell::Cell::new((0, 0.0f32));
+        let check = |x: f32| {
+            let (got, want) = (exp(x), f64::from(x).exp() as f32);
+            let d = ulps(got, want);
+            assert!(d <= 2, "exp({x:e}) = {got:e}, f64: {want:e} ({d} ulp)");
+            if d > worst.get().0 {
+                worst.set((d, x));
+            }
+        };
+        let steps = 1_750_000;
+        for i in 0..=steps {
+            check((-87.0 + 175.0 * f64::from(i) / f64::from(steps)) as f32);
         }
+        for k in -126..=127 {
+            let x = ((f64::from(k) + 0.5) * std::f64::consts::LN_2) as f32;
+            for x in [x.next_down(), x, x.next_up()] {
+                if (-87.0..=88.0).contains(&x) {
+                    check(x);
+                }
+            }
+        }
+        for x in [-87.0, (-87.0f32).next_up(), 88.0f32.next_down(), 88.0] {
+            check(x);
+        }
+        // 2ⁿ stays a normal float at both edges
+        assert!(exp(-87.0).is_normal() && exp(88.0).is_normal());
+        for x in [
+            (-87.0f32).next_down(),
+            -88.0,
+            -104.0,
+            -1e30,
+            f32::NEG_INFINITY,
+        ] {
+            assert_eq!(exp(x), exp(-87.0), "{x}");
+        }
+        for x in [88.0f32.next_up(), 89.0, 1e30, f32::INFINITY] {
+            assert_eq!(exp(x), exp(88.0), "{x}");
+        }
+        eprintln!("exp: worst {} ulp at {:e}", worst.get().0, worst.get().1);
     }
 
     #[test]

@@ -404,6 +404,9 @@ pub struct TrainedModel {
     pub stop: StopReason,
     /// Total training wall time (including resumed epochs), s.
     pub train_seconds: f64,
+    /// Optimiser steps this call took: 0 when it resumed a checkpoint with nothing left to
+    /// do, and for a model read from a folder.
+    pub steps_trained: usize,
     /// Trainable parameters.
     pub params: usize,
     /// Device the parameters live on.
@@ -835,6 +838,7 @@ pub fn train(
             stop = StopReason::Interrupted;
         }
     }
+    let steps_at_start = state.steps;
     let n = train_set.n;
     if n == 0 {
         return Err(Error::Dataset("no training windows".into()));
@@ -976,6 +980,7 @@ pub fn train(
         best_epoch: state.best_epoch,
         stop,
         train_seconds: state.seconds,
+        steps_trained: state.steps - steps_at_start,
         params,
         device: device.clone(),
         host: OnceLock::new(),
@@ -1142,6 +1147,7 @@ pub fn load_model(path: &Path, device: &Device) -> Result<TrainedModel> {
         best_epoch: get!("best_epoch"),
         stop: get!("stop"),
         train_seconds: get!("train_seconds"),
+        steps_trained: 0,
         params: get!("params"),
         model_config,
         model,
@@ -1202,6 +1208,7 @@ fn load_legacy(path: &Path, device: &Device) -> Result<TrainedModel> {
         best_epoch: get!("best_epoch"),
         stop: get!("stop"),
         train_seconds: get!("train_seconds"),
+        steps_trained: 0,
         params: get!("params"),
         model_config,
         model,

@@ -8,7 +8,7 @@ use vservo_learn::bench::{BenchConfig, BenchProgress, bench};
 use vservo_learn::data::{DataConfig, synthetic};
 use vservo_learn::eval::{eval_on_dataset, prepare_for};
 use vservo_learn::models::{EncoderKind, HeadKind, ModelConfig};
-use vservo_learn::train::{TrainConfig, load_model};
+use vservo_learn::train::{Progress, TrainConfig, load_model};
 
 fn cfg(dir: &std::path::Path) -> BenchConfig {
     let m = |e, h| ModelConfig::new(e, h).with_hidden(8).with_kan_hidden(4);
@@ -91,9 +91,25 @@ fn bench_writes_tables_and_resumes() {
     assert_eq!(series["pred"].as_array().unwrap().len(), 3);
     assert!(!json["runs"][0]["history"].as_array().unwrap().is_empty());
 
-    // A second bench over the same folder resumes every run from its final checkpoint.
-    let again = bench(&ds, &cfg(&dir), &device, &mut |_| ControlFlow::Continue(())).unwrap();
+    // A second bench over the same folder resumes every run from its final checkpoint: all
+    // four runs, each read back after its 2 epochs with no optimiser step (a deterministic
+    // retrain from scratch would give the same losses, but not 0 steps or 0 batches).
+    assert!(r.runs.iter().all(|x| x.steps_trained > 0));
+    let (mut resumed, mut batches) = (Vec::new(), 0);
+    let again = bench(&ds, &cfg(&dir), &device, &mut |p| {
+        match p {
+            BenchProgress::Train(Progress::Resumed { epochs_done }) => resumed.push(*epochs_done),
+            BenchProgress::Train(Progress::Batch { .. }) => batches += 1,
+            _ => {}
+        }
+        ControlFlow::Continue(())
+    })
+    .unwrap();
+    assert_eq!((resumed, batches), (vec![2; 4], 0));
+    assert_eq!(again.runs.len(), r.runs.len());
     for (a, b) in r.runs.iter().zip(&again.runs) {
+        assert_eq!((&a.model, a.seed), (&b.model, b.seed));
+        assert_eq!(b.steps_trained, 0, "{} seed {}", b.model, b.seed);
         assert_eq!(a.history, b.history);
     }
 

@@ -267,18 +267,68 @@ mod tests {
         assert!(d != 0.0 && d.abs() < 0.006);
     }
 
+    /// A straight line along x whose step lengths `u_k` (`p(k+1) = p(k) + u_k`) are 1 except
+    /// at three dips, so the central speed `u_(k−1) + u_k` (peak 2) has interior minima at
+    /// steps 2 (0.2), 10 (1.4) and 40 (0.4): with the threshold 0.6 × 2 = 1.2 the minima at 2
+    /// and 40 are vias and the shallow one at 10 is not.
+    fn dipped_line() -> Trajectory {
+        let n = 61;
+        let mut u = vec![1.0; n - 1];
+        for (k, v) in [
+            (1, 0.1),
+            (2, 0.1),
+            (9, 0.7),
+            (10, 0.7),
+            (39, 0.2),
+            (40, 0.2),
+        ] {
+            u[k] = v;
+        }
+        let mut p = vec![[0.0; 3]];
+        for v in &u {
+            let last = p[p.len() - 1];
+            p.push([last[0] + v, 0.0, 0.0]);
+        }
+        Trajectory {
+            id: 7,
+            t: (0..n).map(|k| k as f64 * 0.05).collect(),
+            p,
+        }
+    }
+
+    fn flagged(flags: &[bool]) -> Vec<usize> {
+        flags
+            .iter()
+            .enumerate()
+            .filter_map(|(k, &f)| f.then_some(k))
+            .collect()
+    }
+
     #[test]
     fn via_rule_finds_speed_minima() {
+        let tr = dipped_line();
+        let flags = ViaRule::default().flags(&tr);
+        assert_eq!(flags.len(), 61);
+        // Radius 3 around steps 2 (cut at step 0) and 40; nothing around the shallow 10.
+        let want: Vec<usize> = (0..=5).chain(37..=43).collect();
+        assert_eq!(flagged(&flags), want);
+        // A looser threshold takes the shallow minimum too (1.4 < 0.8 × 2), radius 1.
+        let loose = ViaRule::SpeedMinimum {
+            radius: 1,
+            rel_speed: 0.8,
+        }
+        .flags(&tr);
+        assert_eq!(flagged(&loose), [1, 2, 3, 9, 10, 11, 39, 40, 41]);
+        // Known steps: 40 ± 2 of trajectory 0, nothing for a trajectory not listed.
         let ds = synthetic(1, 121, 0.05, 2);
-        let flags = ViaRule::default().flags(&ds.trajectories[0]);
-        assert_eq!(flags.len(), 121);
-        // Vias of the synthetic trajectory are at steps 40 and 80 (slow, non-zero velocity).
-        assert!(flags.iter().any(|&f| f));
-        let steps = ViaRule::Steps {
+        let rule = ViaRule::Steps {
             vias: vec![(0, vec![40])],
             radius: 2,
-        }
-        .flags(&ds.trajectories[0]);
-        assert_eq!(steps.iter().filter(|&&f| f).count(), 5);
+        };
+        assert_eq!(
+            flagged(&rule.flags(&ds.trajectories[0])),
+            [38, 39, 40, 41, 42]
+        );
+        assert!(flagged(&rule.flags(&tr)).is_empty());
     }
 }

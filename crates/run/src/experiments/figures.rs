@@ -148,8 +148,18 @@ mod tests {
             .map(|p| p.file_name().unwrap().to_string_lossy().into_owned())
             .collect();
         assert_eq!(names, ["image_plane.png", "error.png", "velocity.png"]);
-        for f in &files {
-            assert!(std::fs::metadata(f).unwrap().len() > 1000);
+        // (file, size: panels × panel size plus the 40 px title, series drawn in its panels)
+        let want = [(720, 600, 4), (720, 460, 1), (1280, 460, 3)];
+        for (f, (w, h, series)) in files.iter().zip(want) {
+            let img = image::open(f).unwrap().to_rgb8();
+            assert_eq!(img.dimensions(), (w, h), "{}", f.display());
+            // Each series' colour covers more than its legend swatch (19 × 3 px per panel):
+            // a 2 px line across a panel several hundred pixels wide.
+            for i in 0..series {
+                let c = vservo_plot::palette(i);
+                let n = img.pixels().filter(|p| p.0 == [c.0, c.1, c.2]).count();
+                assert!(n > 300, "{}: {n} pixels of series {i}", f.display());
+            }
         }
         std::fs::remove_dir_all(&dir).ok();
     }
