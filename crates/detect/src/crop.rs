@@ -161,13 +161,15 @@ pub fn crop_targets(
             continue;
         }
         out_l.push(l);
-        out_b.push([
-            ((cx0 + cx1) / 2.0 - wx0) / ww,
-            ((cy0 + cy1) / 2.0 - wy0) / wh,
-            (cx1 - cx0) / ww,
-            (cy1 - cy0) / wh,
-        ]
-        .map(|v| v as f32));
+        out_b.push(
+            [
+                ((cx0 + cx1) / 2.0 - wx0) / ww,
+                ((cy0 + cy1) / 2.0 - wy0) / wh,
+                (cx1 - cx0) / ww,
+                (cy1 - cy0) / wh,
+            ]
+            .map(|v| v as f32),
+        );
     }
     (out_l, out_b)
 }
@@ -235,13 +237,22 @@ mod tests {
             }
         };
         // [120,160)×[60,100) in the window: [20,60)×[10,50) of 200 × 100
-        close(b[0], [40.0 / 200.0, 30.0 / 100.0, 40.0 / 200.0, 40.0 / 100.0]);
+        close(
+            b[0],
+            [40.0 / 200.0, 30.0 / 100.0, 40.0 / 200.0, 40.0 / 100.0],
+        );
         // clipped to [100,120)×[60,100): [0,20)×[10,50)
-        close(b[1], [10.0 / 200.0, 30.0 / 100.0, 20.0 / 200.0, 40.0 / 100.0]);
+        close(
+            b[1],
+            [10.0 / 200.0, 30.0 / 100.0, 20.0 / 200.0, 40.0 / 100.0],
+        );
         // at min_visible 0.2 the quarter-visible box stays, clipped to [0,10)
         let (l, b) = crop_targets(&[0, 1, 2, 3], &boxes, (640, 480), &win, 0.2);
         assert_eq!(l, vec![0, 1, 2]);
-        close(b[2], [5.0 / 200.0, 30.0 / 100.0, 10.0 / 200.0, 40.0 / 100.0]);
+        close(
+            b[2],
+            [5.0 / 200.0, 30.0 / 100.0, 10.0 / 200.0, 40.0 / 100.0],
+        );
     }
 
     #[test]
@@ -252,7 +263,10 @@ mod tests {
             width: 640,
             height: 480,
         };
-        let boxes = [norm([0.0, 0.0, 640.0, 480.0]), norm([10.0, 20.0, 30.0, 60.0])];
+        let boxes = [
+            norm([0.0, 0.0, 640.0, 480.0]),
+            norm([10.0, 20.0, 30.0, 60.0]),
+        ];
         let (l, b) = crop_targets(&[4, 5], &boxes, (640, 480), &win, 1.0);
         assert_eq!(l, vec![4, 5]);
         for (x, y) in b.iter().zip(&boxes) {

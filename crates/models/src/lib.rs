@@ -7,9 +7,9 @@
 //! 3. the copy embedded in the binary (cargo feature `embedded`, on by default: the files of
 //!    `models/<name>/` at build time), written once into a cache folder named by its content
 //!    hash, `$VSERVO_CACHE`, else `$XDG_CACHE_HOME/vservo`, else `$HOME/.cache/vservo`, else the
-//!    system's temporary folder, as `models/<name>-<hash>/` (written in a temporary folder and
+//!    system's temporary folder, as `models/<hash>/<name>/` (written in a temporary folder and
 //!    renamed, so a reader sees all of it or none; a new build with other weights gets a new
-//!    folder).
+//!    folder; the folder keeps the model's name, which reports show).
 //!
 //! Never the compile-time source path: a binary copied or installed elsewhere and run from any
 //! directory finds the same models. The loaders stay folder-based (Hugging Face and safetensors
@@ -108,7 +108,13 @@ pub fn embedded_names() -> Vec<&'static str> {
 /// # Errors
 /// Writing the embedded copy failed.
 pub fn find(name: &str, models: Option<&Path>) -> Result<Option<PathBuf>, Error> {
-    find_in(name, models, std::env::var_os(ENV).map(PathBuf::from), EMBEDDED, &cache_dir())
+    find_in(
+        name,
+        models,
+        std::env::var_os(ENV).map(PathBuf::from),
+        EMBEDDED,
+        &cache_dir(),
+    )
 }
 
 /// [`find`] with every source given: the step order of the module doc.
@@ -140,7 +146,11 @@ pub fn find_in(
 /// `$VSERVO_CACHE`, `$XDG_CACHE_HOME/vservo`, `$HOME/.cache/vservo` or `TMP/vservo-cache`.
 #[must_use]
 pub fn cache_dir() -> PathBuf {
-    let var = |k: &str| std::env::var_os(k).filter(|v| !v.is_empty()).map(PathBuf::from);
+    let var = |k: &str| {
+        std::env::var_os(k)
+            .filter(|v| !v.is_empty())
+            .map(PathBuf::from)
+    };
     var("VSERVO_CACHE")
         .or_else(|| var("XDG_CACHE_HOME").map(|p| p.join("vservo")))
         .or_else(|| var("HOME").map(|p| p.join(".cache").join("vservo")))
@@ -159,14 +169,16 @@ fn content_hash(e: &Embedded) -> u64 {
     h
 }
 
-/// Writes `e` under `cache/models/<name>-<hash>/` unless it is there already; returns the folder.
+/// Writes `e` under `cache/models/<hash>/<name>/` unless it is there already; returns the folder.
 fn extract(e: &Embedded, cache: &Path) -> Result<PathBuf, Error> {
-    let root = cache.join("models");
-    let dir = root.join(format!("{}-{:016x}", e.name, content_hash(e)));
+    let root = cache
+        .join("models")
+        .join(format!("{:016x}", content_hash(e)));
+    let dir = root.join(e.name);
     let complete = |d: &Path| {
-        e.files.iter().all(|(n, b)| {
-            std::fs::metadata(d.join(n)).is_ok_and(|m| m.len() == b.len() as u64)
-        })
+        e.files
+            .iter()
+            .all(|(n, b)| std::fs::metadata(d.join(n)).is_ok_and(|m| m.len() == b.len() as u64))
     };
     if complete(&dir) {
         return Ok(dir);
@@ -214,7 +226,9 @@ mod tests {
             std::fs::create_dir_all(d.join("toy")).unwrap();
         }
         let find = |models: Option<&Path>, env: Option<PathBuf>| {
-            find_in("toy", models, env, &[TOY], &cache).unwrap().unwrap()
+            find_in("toy", models, env, &[TOY], &cache)
+                .unwrap()
+                .unwrap()
         };
         assert_eq!(find(Some(&m), Some(env.clone())), m.join("toy"));
         assert_eq!(find(None, Some(env.clone())), env.join("toy"));
@@ -223,12 +237,21 @@ mod tests {
         assert_eq!(find(Some(&empty), Some(env.clone())), env.join("toy"));
         let e = find(Some(&empty), None);
         assert!(e.starts_with(cache.join("models")), "{e:?}");
+        assert_eq!(e.file_name().unwrap(), "toy");
         assert_eq!(std::fs::read(e.join("w.bin")).unwrap(), [1, 2, 3]);
         assert_eq!(std::fs::read(e.join("a.json")).unwrap(), b"{}");
         // the second lookup finds the same folder; an unknown name or a path is not a model
         assert_eq!(find(None, None), e);
-        assert!(find_in("nope", None, None, &[TOY], &cache).unwrap().is_none());
-        assert!(find_in("../toy", None, None, &[TOY], &cache).unwrap().is_none());
+        assert!(
+            find_in("nope", None, None, &[TOY], &cache)
+                .unwrap()
+                .is_none()
+        );
+        assert!(
+            find_in("../toy", None, None, &[TOY], &cache)
+                .unwrap()
+                .is_none()
+        );
     }
 
     #[test]

@@ -610,12 +610,31 @@ mod tests {
     #![allow(clippy::unwrap_used)]
     use super::*;
 
+    /// The standard matrix without the learned models (the embedded ones are always found).
+    fn classical() -> SuiteConfig {
+        let mut cfg = SuiteConfig::standard(None);
+        cfg.predictors
+            .retain(|p| !matches!(p, PredictorChoice::Model(_)));
+        cfg.probe_detectors.clear();
+        cfg
+    }
+
+    #[test]
+    fn the_standard_matrix_has_the_committed_models() {
+        if vservo_models::EMBEDDED.is_empty() {
+            return; // built without vservo-models' `embedded` feature
+        }
+        let cfg = SuiteConfig::standard(None);
+        assert!(cfg.predictors.iter().any(|p| p.label() == "bilstm-kan"));
+        assert_eq!(cfg.probe_detectors.len(), 1);
+        assert_eq!(cfg.probe_detectors[0].label(), "small-detr");
+    }
+
     #[test]
     fn shards_partition_the_cases() {
-        let cfg = SuiteConfig::standard(Path::new("no-models"));
+        let cfg = classical();
         let all = cfg.cases();
         assert_eq!(all.len(), 3 * 4 * 5 * 3 + 4 * 17);
-        assert!(cfg.probe_detectors.is_empty());
         let mut seen = vec![0; all.len()];
         for k in 1..=4 {
             let s = Shard::parse(&format!("{k}/4")).unwrap();
@@ -724,7 +743,7 @@ mod tests {
 
     #[test]
     fn a_probe_detector_runs_the_static_row_only() {
-        let mut cfg = SuiteConfig::standard(Path::new("no-models"));
+        let mut cfg = classical();
         let n = cfg.cases().len();
         let probe = DetectorChoice::Detr("models/small-detr".into());
         cfg.probe_detectors = vec![probe.clone()];

@@ -380,10 +380,11 @@ fn a_copied_binary_finds_the_committed_models_from_any_directory() {
     let r = report(&o);
     assert_eq!(r["detector"], "small-detr", "{r}");
     assert_eq!(r["predictor"], "bilstm-kan", "{r}");
+    // each written once to the cache, as models/<hash>/<name>/
     for m in ["small-detr", "bilstm-kan"] {
         let found = std::fs::read_dir(d.join("cache").join("models"))
             .unwrap()
-            .any(|e| e.unwrap().file_name().to_string_lossy().starts_with(m));
+            .any(|e| e.unwrap().path().join(m).is_dir());
         assert!(found, "{m} not written to the cache");
     }
     // a name that is no model is still a clear error
@@ -394,5 +395,8 @@ fn a_copied_binary_finds_the_committed_models_from_any_directory() {
         .unwrap();
     assert_eq!(o.status.code(), Some(2));
     let e = String::from_utf8_lossy(&o.stderr);
-    assert!(e.contains("no-such-model") && e.contains("bilstm-kan"), "{e}");
+    assert!(
+        e.contains("no-such-model") && e.contains("bilstm-kan"),
+        "{e}"
+    );
 }

@@ -16,6 +16,7 @@ use vservo_run::{DetectorChoice, Observer, PredictorChoice, RunSpec, Scenario};
 /// Examples:
 ///   vservo run                                     # static target, oracle detector
 ///   vservo run --scenario moving --predictor kalman --latency 2 --out out/moving
+///   vservo run --detector small-detr --latency auto # the learned detector, its time as delay
 ///   vservo run --record out/run.mcap               # also a ROS 2 bag (Foxglove, rerun, ros2 bag)
 ///   vservo run --suite --seeds 3 --out out/suite   # the benchmark matrix (suite.md, suite.json)
 ///   vservo run --suite --shard 2/8 --out out/s2    # one slice of it, for a cluster job array
@@ -27,8 +28,10 @@ pub struct RunArgs {
     #[arg(long, default_value = "static")]
     scenario: String,
     /// Detector: oracle (renderer ground truth with the scenario's corruption), small-detr
-    /// (models/small-detr, trained here from scratch; it does not find the bottle yet, see its
-    /// README.md), or any DETR folder in Hugging Face layout.
+    /// (the committed servo detector, trained here from scratch and built into vservo; how well
+    /// it does: docs/results/detection.md), or any DETR folder in Hugging Face layout. A DETR
+    /// looks where the target is: a window around it while servoing, native-resolution tiles
+    /// when the side camera searches (`[detection.roi]` of the scenario).
     #[arg(long, default_value = "oracle")]
     detector: String,
     /// Predictor: none, hold, const-vel, const-acc, kalman, ridge, bilstm-kan (models/), or a
