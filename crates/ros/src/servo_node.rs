@@ -55,6 +55,7 @@ use vservo_robot::math::JointVec;
 use vservo_robot::{Chain, Frame};
 use vservo_run::box_servo::median_depth_of;
 use vservo_run::closed_loop::pick;
+use vservo_run::closed_loop::stages::ConvergenceGate;
 use vservo_run::detector::DetrDetector;
 use vservo_run::report::StageTimes;
 use vservo_run::{
@@ -517,7 +518,7 @@ pub fn run_servo(spec: &ServoSpec, stop: &AtomicBool) -> Result<ServoSummary> {
     let mut prev_box: Option<[f64; 4]> = None;
     let mut last_z: Option<f64> = None;
     let mut track = false;
-    let mut below = 0u32;
+    let mut gate = ConvergenceGate::new(sc.phases.converged_px, sc.phases.converged_frames);
     let mut latencies = Vec::new();
     let mut times = StageTimes::default();
     let mut frame_index = 0u64;
@@ -717,17 +718,10 @@ pub fn run_servo(spec: &ServoSpec, stop: &AtomicBool) -> Result<ServoSummary> {
                                 format!("predictor: {e}; no feed-forward")
                             });
                         }
-                        if !track {
-                            below = if step.error_px < sc.phases.converged_px {
-                                below + 1
-                            } else {
-                                0
-                            };
-                            if below >= sc.phases.converged_frames {
-                                track = true;
-                                bs.start_track();
-                                s.converged_after_s = Some(start.elapsed().as_secs_f64());
-                            }
+                        if !track && gate.update(step.error_px) {
+                            track = true;
+                            bs.start_track();
+                            s.converged_after_s = Some(start.elapsed().as_secs_f64());
                         }
                     }
                 }
@@ -794,8 +788,12 @@ mod tests {
         js.name.reverse();
         js.position.reverse();
         assert_eq!(joints_of(&chain, &js).unwrap(), q);
+        // Without names the positions are read in the chain's order: here the reversed ones.
         js.name.clear();
-        assert!(joints_of(&chain, &js).is_ok());
+        assert_eq!(
+            joints_of(&chain, &js).unwrap(),
+            JointVec::new(0.2, -1.0, 0.0, 0.3, -0.2, 0.1)
+        );
         js.position.pop();
         assert!(joints_of(&chain, &js).unwrap_err().contains("5 positions"));
         let mut js = crate::convert::joint_state(&chain, Time::default(), &q, None);

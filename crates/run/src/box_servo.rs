@@ -31,10 +31,10 @@ use serde::Serialize;
 use std::time::Instant;
 use vservo_robot::math::{JointVec, Pose, Twist, Vec3};
 use vservo_robot::{Chain, Frame};
+use vservo_servo::LawConfig;
 use vservo_servo::arm::{ArmConfig, ArmController};
 use vservo_servo::features::{BoundingBox, Feature, PointFeature};
 use vservo_servo::task::{LawInput, Task, Workspace};
-use vservo_servo::{InteractionKind, LawConfig};
 use vservo_vision::{Camera, Intrinsics};
 
 /// The desired view of the target: `s*`.
@@ -465,31 +465,14 @@ impl BoxServo {
             BoxFeatures::Corners => Feature::BoxCorners(bb),
             BoxFeatures::Compact => Feature::BoxCompact(bb),
         };
-        let de_dt: Option<Vec<f64>> = match (self.feed_forward, velocity) {
+        let de_dt = match (self.feed_forward, velocity) {
             (true, Some(v)) => {
-                let c_v = w_m_c_now.rotation.inverse() * Vec3::from(v);
-                // the law's own L̂, so that J⁺ turns the feed-forward into the camera's
-                // translation −ᶜv exactly when L̂ has full rank
                 let task = if track { &self.track_task } else { &self.task };
-                let current = || match self.features {
-                    BoxFeatures::Corners => nalgebra::DMatrix::from_column_slice(
-                        8,
-                        6,
-                        bb.corners_interaction().as_slice(),
-                    ),
-                    BoxFeatures::Compact => nalgebra::DMatrix::from_column_slice(
-                        4,
-                        6,
-                        bb.compact_interaction().as_slice(),
-                    ),
-                };
-                let l = match task.config().interaction {
-                    InteractionKind::Current => current(),
-                    InteractionKind::Desired => task.desired_interaction().clone(),
-                    InteractionKind::Mean => (current() + task.desired_interaction()) * 0.5,
-                };
-                let lv = l.columns(0, 3);
-                Some((lv * (-c_v)).iter().copied().collect())
+                feed_forward(
+                    task,
+                    &feature,
+                    &(w_m_c_now.rotation.inverse() * Vec3::from(v)),
+                )
             }
             _ => None,
         };
@@ -534,10 +517,23 @@ impl BoxServo {
     }
 }
 
+/// The features' rate `∂e/∂t = L̂_v (−ᶜv)` of a target moving at `ᶜv` (m/s, camera frame) in
+/// front of a still camera: the features move as if the camera moved at `−ᶜv`. `L̂_v` is the
+/// translational columns of the law's own `L̂` for `feature` ([`Task::interaction_for`]), so
+/// that `J⁺` turns the term back into the camera's translation `−ᶜv` exactly when `L̂` has full
+/// rank; with `L̂ = L(s)` it is the features' true rate to first order. `None` when `feature`
+/// does not pair with the task's.
+#[must_use]
+pub fn feed_forward(task: &Task, feature: &Feature, c_v: &Vec3) -> Option<Vec<f64>> {
+    let l = task.interaction_for(std::slice::from_ref(feature)).ok()?;
+    Some((l.columns(0, 3) * (-c_v)).iter().copied().collect())
+}
+
 #[cfg(test)]
 mod tests {
     #![allow(clippy::unwrap_used)]
     use super::*;
+    use vservo_servo::InteractionKind;
 
     #[test]
     fn the_track_phase_uses_its_own_interaction_matrix() {
@@ -636,5 +632,42 @@ mod tests {
             median_depth_of(&d[..3], w, h, &[0.0, 0.0, 4.0, 4.0], 1.0),
             None
         );
+    }
+
+    /// With `L̂ = L(s)` the feed-forward is the features' rate: the central difference of the
+    /// corner features of a box whose corners move at `v` in front of a still camera.
+    #[test]
+    fn the_feed_forward_is_the_rate_of_the_moving_targets_features() {
+        let bbox = |o: Vec3| {
+            let pts = [(-0.05, -0.08), (0.05, -0.08), (0.05, 0.08), (-0.05, 0.08)].map(|(x, y)| {
+                PointFeature::from_camera_point(&(o + Vec3::new(x, y, 0.0))).unwrap()
+            });
+            BoundingBox::from_points(pts).unwrap()
+        };
+        let config = |interaction| LawConfig {
+            interaction,
+            ..LawConfig::default()
+        };
+        let desired = vec![Feature::BoxCorners(bbox(Vec3::new(0.0, 0.0, 0.5)))];
+        let task = Task::new(desired.clone(), config(InteractionKind::Current)).unwrap();
+        let (p, v, h) = (
+            Vec3::new(0.03, -0.02, 0.7),
+            Vec3::new(0.2, -0.1, 0.15),
+            1e-5,
+        );
+        let ff = feed_forward(&task, &Feature::BoxCorners(bbox(p)), &v).unwrap();
+        let s = |o: Vec3| bbox(o).corners_value();
+        let fd = (s(p + v * h) - s(p - v * h)) / (2.0 * h);
+        assert_eq!(ff.len(), 8);
+        for (i, (a, b)) in ff.iter().zip(fd.iter()).enumerate() {
+            assert!((a - b).abs() < 1e-8, "row {i}: {a} vs {b}");
+        }
+        // the desired-matrix law uses L(s*): a different term, as the law inverts that matrix
+        let task_d = Task::new(desired, config(InteractionKind::Desired)).unwrap();
+        let ffd = feed_forward(&task_d, &Feature::BoxCorners(bbox(p)), &v).unwrap();
+        assert!(ffd.iter().zip(&ff).any(|(a, b)| (a - b).abs() > 1e-3));
+        // a feature that does not pair with the task's gives none
+        let point = Feature::Point(PointFeature::from_camera_point(&p).unwrap());
+        assert!(feed_forward(&task, &point, &v).is_none());
     }
 }

@@ -166,7 +166,10 @@ pub fn tiles(frame: (usize, usize), input: [usize; 2]) -> Vec<Window> {
     let axis = |extent: usize, len: usize| -> Vec<usize> {
         let len = len.min(extent);
         let step = (len / 2).max(1);
-        let mut v: Vec<usize> = (0..).map(|k| k * step).take_while(|&x| x + len < extent).collect();
+        let mut v: Vec<usize> = (0..)
+            .map(|k| k * step)
+            .take_while(|&x| x + len < extent)
+            .collect();
         v.push(extent - len);
         v
     };
@@ -292,7 +295,12 @@ impl<D: Detector> Detector for Focused<D> {
             _ if !self.roi.enabled => self.inner.detect(obs),
             Region::Full => self.inner.detect(obs),
             Region::Around(b) if b.iter().all(|v| v.is_finite()) => {
-                let win = roi_window(&b, (obs.width, obs.height), self.roi.input, self.roi.context);
+                let win = roi_window(
+                    &b,
+                    (obs.width, obs.height),
+                    self.roi.input,
+                    self.roi.context,
+                );
                 self.detect_in(obs, &win)
             }
             Region::Around(_) => self.inner.detect(obs),
@@ -720,7 +728,9 @@ mod tests {
         let bottle = full.iter().find(|d| d.class == "bottle").unwrap().clone();
         assert_eq!(bottle.box_px, [401.0, 303.0, 419.0, 373.0]);
         // around the bottle: only what the window holds, in frame pixels
-        let around = f.detect(&obs(Region::Around([400.0, 300.0, 420.0, 370.0]))).unwrap();
+        let around = f
+            .detect(&obs(Region::Around([400.0, 300.0, 420.0, 370.0])))
+            .unwrap();
         assert_eq!(around, vec![bottle.clone()]);
         // the search: each object once, at its frame box (the chair, larger than half a tile,
         // from the whole frame; its cut pieces in the tiles dropped)
@@ -735,14 +745,16 @@ mod tests {
                 ("chair", [10.0, 20.0, 250.0, 200.0])
             ]
         );
-        assert!(Focused::new(
-            OracleDetector::new(vec![], OracleConfig::default()).unwrap(),
-            RoiConfig {
-                context: 0.5,
-                ..RoiConfig::default()
-            }
-        )
-        .is_err());
+        assert!(
+            Focused::new(
+                OracleDetector::new(vec![], OracleConfig::default()).unwrap(),
+                RoiConfig {
+                    context: 0.5,
+                    ..RoiConfig::default()
+                }
+            )
+            .is_err()
+        );
     }
 
     #[test]
@@ -779,10 +791,7 @@ mod tests {
             0.5,
         );
         let s: Vec<(String, f64)> = kept.iter().map(|d| (d.class.clone(), d.score)).collect();
-        assert_eq!(
-            s,
-            [("a".into(), 0.9), ("a".into(), 0.7), ("b".into(), 0.5)]
-        );
+        assert_eq!(s, [("a".into(), 0.9), ("a".into(), 0.7), ("b".into(), 0.5)]);
     }
 
     #[test]

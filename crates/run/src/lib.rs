@@ -42,7 +42,7 @@ pub use figures::{run_to_folder, run_to_folder_observed};
 pub use observer::{ControlView, FrameView, NoObserver, Observer};
 pub use predictor::{FittedBaselines, Predictor, PredictorChoice};
 pub use record::StepRecord;
-pub use report::Report;
+pub use report::{EventKind, Report};
 pub use scenario::Scenario;
 
 /// The short name of a model folder in reports: its last component (the whole path when it has

@@ -51,9 +51,8 @@ impl Phase {
 pub struct Event {
     /// Time (s).
     pub t: f64,
-    /// Kind: `phase`, `lost`, `hold`, `search`, `depth-hole`, `law`, `features`, `joint-limit`,
-    /// `unreachable`, `predictor`, `timeout`.
-    pub kind: String,
+    /// What it is about.
+    pub kind: EventKind,
     /// Details.
     pub detail: String,
 }
@@ -61,12 +60,81 @@ pub struct Event {
 impl Event {
     /// An event.
     #[must_use]
-    pub fn new(t: f64, kind: &str, detail: &str) -> Self {
+    pub fn new(t: f64, kind: EventKind, detail: &str) -> Self {
         Self {
             t,
-            kind: kind.into(),
+            kind,
             detail: detail.into(),
         }
+    }
+}
+
+/// What an [`Event`] is about; serialised (and displayed) as its kebab-case name.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum EventKind {
+    /// A phase began (the detail names it).
+    Phase,
+    /// No detection for `lost_search_frames` frames: the side camera searches.
+    Lost,
+    /// No detection for `lost_hold_frames` frames: the arm holds still.
+    Hold,
+    /// The side camera does not see the target.
+    Search,
+    /// No depth inside the box: the last depth is reused.
+    DepthHole,
+    /// The law refused a step: the arm holds.
+    Law,
+    /// A degenerate box: the arm holds.
+    Features,
+    /// The integrator refused a step at a joint limit: the arm stops.
+    JointLimit,
+    /// A look-at pose out of reach.
+    Unreachable,
+    /// The predictor failed: the step goes on without it.
+    Predictor,
+    /// The servo phase did not converge within `servo_timeout`.
+    Timeout,
+}
+
+impl EventKind {
+    /// Every kind.
+    pub const ALL: [Self; 11] = [
+        Self::Phase,
+        Self::Lost,
+        Self::Hold,
+        Self::Search,
+        Self::DepthHole,
+        Self::Law,
+        Self::Features,
+        Self::JointLimit,
+        Self::Unreachable,
+        Self::Predictor,
+        Self::Timeout,
+    ];
+
+    /// The kebab-case name (as serialised).
+    #[must_use]
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Phase => "phase",
+            Self::Lost => "lost",
+            Self::Hold => "hold",
+            Self::Search => "search",
+            Self::DepthHole => "depth-hole",
+            Self::Law => "law",
+            Self::Features => "features",
+            Self::JointLimit => "joint-limit",
+            Self::Unreachable => "unreachable",
+            Self::Predictor => "predictor",
+            Self::Timeout => "timeout",
+        }
+    }
+}
+
+impl std::fmt::Display for EventKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.pad(self.name())
     }
 }
 
@@ -225,7 +293,6 @@ impl Report {
         track_start: Option<f64>,
         wall: f64,
         detector: String,
-        _predictor: Option<String>,
     ) -> Self {
         let sc = &spec.scenario;
         let tracking: Vec<f64> = match track_start {
@@ -245,7 +312,9 @@ impl Report {
             .iter()
             .rev()
             .find(|e| {
-                e.kind == "phase" && e.detail == "servo" && track_start.is_some_and(|t| e.t <= t)
+                e.kind == EventKind::Phase
+                    && e.detail == "servo"
+                    && track_start.is_some_and(|t| e.t <= t)
             })
             .map(|e| e.t);
         // Prediction error over the tracking phase.
@@ -379,6 +448,20 @@ impl Report {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    #[allow(clippy::unwrap_used)]
+    fn event_kinds_serialise_and_display_as_their_names() {
+        for k in EventKind::ALL {
+            assert_eq!(serde_json::to_value(k).unwrap(), k.name());
+            let back: EventKind = serde_json::from_value(k.name().into()).unwrap();
+            assert_eq!(back, k);
+            assert_eq!(format!("{k:>12}"), format!("{:>12}", k.name()));
+        }
+        let names: std::collections::BTreeSet<_> =
+            EventKind::ALL.iter().map(|k| k.name()).collect();
+        assert_eq!(names.len(), EventKind::ALL.len());
+    }
 
     #[test]
     fn percentile_matches_numpy_linear() {

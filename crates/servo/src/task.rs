@@ -298,15 +298,19 @@ impl Task {
         Workspace::new(self.dim())
     }
 
-    /// Applies the law (module doc) to the `current` features, paired in order with the desired
-    /// ones. Errors when the features do not pair up, a number is not finite, or `de_dt` has the
-    /// wrong length; a rank-deficient `J` is reported in the output, not an error.
-    pub fn compute(
-        &self,
-        current: &[Feature],
-        input: &LawInput<'_>,
-        ws: &mut Workspace,
-    ) -> Result<LawOutput> {
+    /// The interaction matrix `L̂` the law inverts for the `current` features (stages 1 and 3
+    /// of [`Task::compute`]): `L(s)`, `L(s*)` or their mean, as `config.interaction` says. A
+    /// feed-forward term `L̂_v (−ᶜv)` that `J⁺` must turn back into the camera's translation
+    /// needs this very matrix.
+    pub fn interaction_for(&self, current: &[Feature]) -> Result<DMatrix<f64>> {
+        let mut ws = self.workspace();
+        self.write_current(current, &mut ws)?;
+        self.blend_interaction(&mut ws)?;
+        Ok(ws.l)
+    }
+
+    /// Stage 1: `s` and `L(s)` of `current` into `ws` (checked to pair with the desired ones).
+    fn write_current(&self, current: &[Feature], ws: &mut Workspace) -> Result<()> {
         if current.len() != self.desired.len() {
             return Err(Error::DimensionMismatch {
                 what: "current features",
@@ -314,9 +318,7 @@ impl Task {
                 found: current.len(),
             });
         }
-        let dim = self.dim();
-        ws.resize(dim);
-        // Stage 1: current features and their interaction matrix.
+        ws.resize(self.dim());
         let mut row = 0;
         for (i, (c, d)) in current.iter().zip(&self.desired).enumerate() {
             if std::mem::discriminant(c) != std::mem::discriminant(d) {
@@ -329,11 +331,11 @@ impl Task {
             c.write(ws.s.as_mut_slice(), &mut ws.l, row);
             row += c.dim();
         }
-        // Stage 2: error.
-        ws.e.copy_from(&ws.s);
-        ws.e -= &self.s_star;
-        check_finite("feature error", ws.e.as_slice())?;
-        // Stage 3: the interaction matrix to invert and the task Jacobian J = L̂ c_J.
+        Ok(())
+    }
+
+    /// Stage 3: `ws.l` from `L(s)` to the `L̂` of `config.interaction`, checked finite.
+    fn blend_interaction(&self, ws: &mut Workspace) -> Result<()> {
         match self.config.interaction {
             InteractionKind::Current => {}
             InteractionKind::Desired => ws.l.copy_from(&self.l_star),
@@ -343,6 +345,27 @@ impl Task {
             }
         }
         check_finite("interaction entry", ws.l.as_slice())?;
+        Ok(())
+    }
+
+    /// Applies the law (module doc) to the `current` features, paired in order with the desired
+    /// ones. Errors when the features do not pair up, a number is not finite, or `de_dt` has the
+    /// wrong length; a rank-deficient `J` is reported in the output, not an error.
+    pub fn compute(
+        &self,
+        current: &[Feature],
+        input: &LawInput<'_>,
+        ws: &mut Workspace,
+    ) -> Result<LawOutput> {
+        let dim = self.dim();
+        // Stage 1: current features and their interaction matrix.
+        self.write_current(current, ws)?;
+        // Stage 2: error.
+        ws.e.copy_from(&ws.s);
+        ws.e -= &self.s_star;
+        check_finite("feature error", ws.e.as_slice())?;
+        // Stage 3: the interaction matrix to invert and the task Jacobian J = L̂ c_J.
+        self.blend_interaction(ws)?;
         match input.c_j {
             None => ws.j.copy_from(&ws.l),
             Some(c_j) => {
@@ -467,5 +490,37 @@ mod tests {
         };
         let task = Task::new(desired, config).unwrap();
         assert!(task.desired_inverse.is_none());
+    }
+
+    /// `interaction_for` is the `L̂` the law inverts: the workspace's matrix after `compute`,
+    /// bit for bit, for each interaction kind; `L(s)`, `L(s*)` and their mean as named.
+    #[test]
+    fn interaction_for_is_the_matrix_the_law_inverts() {
+        let desired = points(Vec3::new(0.0, 0.0, 0.75));
+        let current = points(Vec3::new(0.05, -0.03, 0.9));
+        let mut ls = Vec::new();
+        for interaction in [
+            InteractionKind::Current,
+            InteractionKind::Desired,
+            InteractionKind::Mean,
+        ] {
+            let config = LawConfig {
+                interaction,
+                ..LawConfig::default()
+            };
+            let task = Task::new(desired.clone(), config).unwrap();
+            let mut ws = task.workspace();
+            task.compute(&current, &LawInput::default(), &mut ws)
+                .unwrap();
+            let l = task.interaction_for(&current).unwrap();
+            assert_eq!(&l, ws.interaction(), "{interaction:?}");
+            ls.push(l);
+        }
+        let task = Task::new(desired.clone(), LawConfig::default()).unwrap();
+        assert_eq!(&ls[1], task.desired_interaction());
+        assert_eq!(ls[2], (&ls[0] + &ls[1]) * 0.5);
+        assert_ne!(ls[0], ls[1]);
+        // features that do not pair up are refused as by `compute`
+        assert!(task.interaction_for(&current[..3]).is_err());
     }
 }

@@ -1,13 +1,19 @@
-//! The closed loop of the paper's Fig. 13, stage by stage: render → detect → features →
-//! (predict) → law → integrate, on the embedded world.
+//! The closed loop of the paper's Fig. 13, stage by stage: sense → detect → measure → delay →
+//! control (predict, features, law, arm safety) → actuate, with every frame and step recorded,
+//! on the embedded world.
 //!
-//! Per physics tick (`clocks.physics_hz`), in this order:
-//! 1. **frame** (every camera period): the world is placed at the tick's time, the hand camera is
-//!    rendered, the detector runs, and the target's detection becomes a *measurement*: its box
-//!    (px), its depth `Z` (median of the depth pixels in the box's core), the camera pose
-//!    `w_m_c(q)` at capture, and the target position `p = w_m_c · Z (x, y, 1)` of the box
-//!    centre, all stamped with the capture time. It reaches the law `latency_frames` camera
-//!    periods later.
+//! One `Loop` holds each stage's state in a named part (the cameras, the target's track, the
+//! latency queue, the law, the phase machine, the arm, the log); its `tick` is one physics tick
+//! (`clocks.physics_hz`), in this order:
+//! 1. **sense, detect, measure, record** (every camera period): the world is placed at the
+//!    tick's time, the hand camera is rendered, the detector runs (on the region the target's
+//!    track asks for, [`crate::detector::RoiConfig`]), and the target's detection becomes a
+//!    *measurement*: its box (px), its depth `Z` (median of the depth pixels in the box's core),
+//!    the camera pose `w_m_c(q)` at capture, and the target position `p = w_m_c · Z (x, y, 1)`
+//!    of the box centre, all stamped with the capture time; the frame is recorded with the
+//!    ground-truth error.
+//!    **delay**: a measurement reaches the law `latency_frames` camera periods after its capture
+//!    ([`stages::LatencyQueue`]).
 //! 2. **control** (every control period): the phase machine picks the command:
 //!    - *retract*: a joint-space move from the seeded start to the viewing pose `view_q`;
 //!    - *acquire*: the side camera's detection, back-projected with its depth, locates the
@@ -32,12 +38,10 @@
 //!    pose; the predicted velocity `v̂` gives the feed-forward `∂e/∂t = L_v (−ᶜR_w v̂)` (the
 //!    features move as if the camera moved with `−v̂`; `L_v` the translational columns of the
 //!    interaction matrix).
-//! 3. **integrate** (every tick): an optional first-order actuator lag, then
+//! 3. **actuate** (every tick but the last): an optional first-order actuator lag, then
 //!    `vservo_servo::arm::JointIntegrator` under the velocity and acceleration limits.
 //!
-//! The desired box is taught, as IBVS is used in practice: before the run the arm is placed (by
-//! IK) at the desired view of the target, `desired_distance` away at `view_elevation` below the
-//! horizontal, the hand camera renders it, and the target's box and depth there are `s*`.
+//! The desired box is taught before the run ([`setup`]).
 //!
 //! Faults never crash a run; each is an [`Event`] of the report: no valid detection (hold after
 //! `lost_hold_frames`, search again with the side camera after `lost_search_frames`), a
@@ -52,25 +56,29 @@
 //! detector's cost shows as its measured wall time per frame (`stage_ms.detect`), which the
 //! `latency_frames` setting turns into delay.
 
-use crate::box_servo::{BoxServo, Hold, Measurement, back_project, median_depth_of};
+mod setup;
+pub mod stages;
+
+pub use setup::latency_frames_for;
+use stages::{Actuator, ArmState, ConvergenceGate, LatencyQueue, Sight, TargetTrack, after_move};
+
+use crate::box_servo::{BoxServo, Hold, Measurement, ServoStep, back_project, median_depth_of};
 pub use crate::box_servo::{DesiredView, box_corners, corner_rms};
-use crate::detector::{Detection, Detector, Observation, boxes_of_ids, iou};
+use crate::detector::{Detection, Detector, Observation, iou};
 use crate::error::{Error, Result};
+use crate::observer::Observer;
 use crate::predictor::{FittedBaselines, PredictorChoice};
 use crate::record::{Features, Joints, StepRecord, TargetState};
-use crate::report::{Event, Phase, Report, StageTimes};
+use crate::report::{Counters, Event, EventKind, Phase, Report, StageTimes};
 use crate::scenario::Scenario;
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 use std::path::Path;
 use std::time::Instant;
 use vservo_robot::math::{JointVec, Vec3};
 use vservo_robot::{AnalyticIk, Chain};
 use vservo_servo::arm::JointIntegrator;
-use vservo_sim::scene::MotionConfig;
-use vservo_sim::world::{OBJECT_ID0, look_at};
 use vservo_sim::{CameraId, World};
+use vservo_vision::Intrinsics;
 use vservo_vision::render::Frame as RenderFrame;
 
 /// Which detector a run uses.
@@ -191,133 +199,6 @@ pub fn median_depth(frame: &RenderFrame, b: &[f64; 4], core: f64) -> Option<f64>
     median_depth_of(&frame.depth, frame.width, frame.height, b, core)
 }
 
-/// The horizontal unit direction from `p` towards the robot base, turned by `azimuth` about z.
-fn view_direction(chain: &Chain, p: &Vec3, azimuth: f64, elevation: f64) -> Result<Vec3> {
-    let b = chain.base().translation.vector;
-    let h = Vec3::new(b.x - p.x, b.y - p.y, 0.0)
-        .try_normalize(1e-6)
-        .ok_or_else(|| Error::Unreachable {
-            what: "view pose",
-            message: "the target stands over the robot base".into(),
-        })?;
-    let (s, c) = azimuth.sin_cos();
-    let h = Vec3::new(c * h.x - s * h.y, s * h.x + c * h.y, 0.0);
-    Ok(h * elevation.cos() + Vec3::z() * elevation.sin())
-}
-
-/// Joints placing the camera `distance` from `aim` along `dir`, looking at `aim` (IK nearest
-/// `near`, within the limits).
-fn look_at_q(
-    chain: &Chain,
-    ik: &AnalyticIk,
-    aim: &Vec3,
-    dir: &Vec3,
-    distance: f64,
-    near: &JointVec,
-) -> Result<JointVec> {
-    let eye = aim + dir * distance;
-    let w_m_c = look_at([eye.x, eye.y, eye.z], [aim.x, aim.y, aim.z])?;
-    let b_m_e = w_m_c * chain.e_m_c().inverse();
-    let sol = ik
-        .solve_nearest(&b_m_e, near)
-        .map_err(|e| Error::Unreachable {
-            what: "look-at pose",
-            message: e.to_string(),
-        })?;
-    if !sol.within_limits {
-        return Err(Error::Unreachable {
-            what: "look-at pose",
-            message: format!(
-                "the IK solution nearest the current joints lies outside the joint limits (camera at {:.3}, {:.3}, {:.3} m)",
-                eye.x, eye.y, eye.z
-            ),
-        });
-    }
-    Ok(sol.q)
-}
-
-fn target_box(frame: &RenderFrame, id: u16) -> Option<[f64; 4]> {
-    boxes_of_ids(&frame.ids, frame.width, &[id])[0].map(|(b, _)| b)
-}
-
-/// Teaches the desired view (module doc).
-fn teach(
-    world: &mut World,
-    target: usize,
-    sc: &Scenario,
-    ik: &AnalyticIk,
-    frame: &mut RenderFrame,
-) -> Result<DesiredView> {
-    let chain = world.chain().clone();
-    let q0 = world.joints();
-    let p = world
-        .object_pose(target)
-        .ok_or_else(|| Error::NoTarget(sc.target.name.clone()))?
-        .translation
-        .vector;
-    let ph = &sc.phases;
-    let dir = view_direction(&chain, &p, ph.desired_azimuth, ph.view_elevation)?;
-    let intr = world.intrinsics(CameraId::Hand)?;
-    let id = OBJECT_ID0 + target as u16;
-    let mut aim = p + Vec3::new(0.0, 0.0, 0.1);
-    let mut near = JointVec::from(ph.view_q);
-    let mut out = None;
-    for pass in 0..3 {
-        let q = look_at_q(&chain, ik, &aim, &dir, ph.desired_distance, &near).map_err(|e| {
-            Error::Unreachable {
-                what: "desired view",
-                message: e.to_string(),
-            }
-        })?;
-        world.set_joints(&q)?;
-        world.render(CameraId::Hand, frame)?;
-        let b = target_box(frame, id).ok_or_else(|| Error::Unreachable {
-            what: "desired view",
-            message: "the target is not visible from the desired view".into(),
-        })?;
-        let z =
-            median_depth(frame, &b, sc.detection.depth_core).ok_or_else(|| Error::Unreachable {
-                what: "desired view",
-                message: "no depth on the target in the desired view".into(),
-            })?;
-        out = Some(DesiredView {
-            box_px: b,
-            z,
-            q: q.into(),
-        });
-        if pass < 2 {
-            let w_m_c = world.camera_pose(CameraId::Hand)?;
-            let c = [(b[0] + b[2]) / 2.0, (b[1] + b[3]) / 2.0];
-            aim = back_project(&intr, &w_m_c, c[0], c[1], z);
-            near = q;
-        }
-    }
-    world.set_joints(&q0)?;
-    out.ok_or_else(|| Error::Unreachable {
-        what: "desired view",
-        message: "not taught".into(),
-    })
-}
-
-/// Random start: `view_q` plus a seeded offset per joint, within the limits.
-fn draw_start(chain: &Chain, sc: &Scenario, rng: &mut ChaCha8Rng) -> Result<JointVec> {
-    let v = JointVec::from(sc.phases.view_q);
-    chain
-        .check_configuration(&v)
-        .map_err(|e| Error::Unreachable {
-            what: "phases.view_q",
-            message: e.to_string(),
-        })?;
-    let s = sc.phases.start_spread;
-    for _ in 0..1000 {
-        let q = v + JointVec::from_fn(|_, _| rng.random_range(-1.0..=1.0) * s);
-        if chain.check_configuration(&q).is_ok() {
-            return Ok(q);
-        }
-    }
-    Ok(v)
-}
-
 /// Velocity of a joint-space move to `goal`: proportional (3 /s), each joint at most `frac` of
 /// its velocity limit; `done` within 2 mrad.
 fn joint_move(chain: &Chain, q: &JointVec, goal: &JointVec, frac: f64) -> (JointVec, bool) {
@@ -328,35 +209,6 @@ fn joint_move(chain: &Chain, q: &JointVec, goal: &JointVec, frac: f64) -> (Joint
         (3.0 * d[i]).clamp(-m, m)
     });
     (v, d.amax() < 2e-3)
-}
-
-/// [`crate::scenario::Clocks::latency_auto`]: `⌈t · camera_hz⌉` frames (at most 60) for the
-/// median time `t` of 5 detections of `frame` after one warm-up.
-fn detector_latency(detector: &mut dyn Detector, frame: &RenderFrame, camera_hz: u32) -> Result<u32> {
-    let obs = Observation {
-        width: frame.width,
-        height: frame.height,
-        rgb: &frame.rgb,
-        depth: &frame.depth,
-        truth_ids: Some(&frame.ids),
-        frame_index: u64::MAX,
-        region: crate::detector::Region::Full,
-    };
-    detector.detect(&obs)?;
-    let mut t: Vec<f64> = (0..5)
-        .map(|_| {
-            let t0 = Instant::now();
-            detector.detect(&obs).map(|_| t0.elapsed().as_secs_f64())
-        })
-        .collect::<Result<_>>()?;
-    t.sort_by(f64::total_cmp);
-    Ok(latency_frames_for(t[2], camera_hz))
-}
-
-/// `⌈seconds · camera_hz⌉`, at most 60 frames.
-#[must_use]
-pub fn latency_frames_for(seconds: f64, camera_hz: u32) -> u32 {
-    ((seconds * f64::from(camera_hz)).ceil().max(0.0) as u32).min(60)
 }
 
 /// Picks the target among `dets`: its class, score ≥ `threshold`, valid; the one overlapping
@@ -414,12 +266,638 @@ fn draw_box(rgb: &mut [u8], w: usize, h: usize, b: &[f64; 4], colour: [u8; 3]) {
     }
 }
 
-/// Mutable state of the phase machine.
+/// Physics ticks per camera frame and per control step, the tick (s) and the run's last tick.
+#[derive(Debug, Clone, Copy)]
+struct Ticks {
+    frame: u64,
+    control: u64,
+    dt: f64,
+    last: u64,
+}
+
+impl Ticks {
+    fn of(sc: &Scenario) -> Result<Self> {
+        let (frame, control) = sc.clocks.ticks()?;
+        let dt = 1.0 / f64::from(sc.clocks.physics_hz);
+        Ok(Self {
+            frame,
+            control,
+            dt,
+            last: (sc.seconds / dt).round() as u64,
+        })
+    }
+}
+
+/// The phase machine's state.
 struct PhaseState {
     phase: Phase,
+    /// Goal of the joint-space move (retract, approach).
     goal: Option<JointVec>,
+    /// Start of the target's motion clock: the first convergence.
     track_start: Option<f64>,
-    below: u32,
+    /// The servo → track gate.
+    gate: ConvergenceGate,
+}
+
+impl PhaseState {
+    /// Whether the law runs (servo or track phase).
+    fn servoing(&self) -> bool {
+        matches!(self.phase, Phase::Servo | Phase::Track)
+    }
+}
+
+/// What a run writes down.
+#[derive(Default)]
+struct Log {
+    trace: Trace,
+    events: Vec<Event>,
+    counters: Counters,
+    times: StageTimes,
+}
+
+impl Log {
+    fn event(&mut self, t: f64, kind: EventKind, detail: &str) {
+        self.events.push(Event::new(t, kind, detail));
+    }
+}
+
+/// The two cameras and their images, rendered in place.
+struct Cameras {
+    hand: Intrinsics,
+    side: Intrinsics,
+    hand_frame: RenderFrame,
+    side_frame: RenderFrame,
+    /// Hand-camera frames taken so far.
+    index: u64,
+}
+
+/// The target as the loop knows it from the scene.
+struct Target {
+    /// Index among the scene's objects.
+    index: usize,
+    /// Id in the renderer's id buffer.
+    id: u16,
+    /// Class name.
+    class: String,
+}
+
+/// One closed loop under way: the world, each stage's state, what is written down.
+struct Loop {
+    spec: RunSpec,
+    ticks: Ticks,
+    world: World,
+    chain: Chain,
+    ik: AnalyticIk,
+    cams: Cameras,
+    target: Target,
+    detector: Box<dyn Detector>,
+    track: TargetTrack,
+    delay: LatencyQueue<Measurement>,
+    servo: BoxServo,
+    phases: PhaseState,
+    arm: ArmState,
+    actuator: Actuator,
+    log: Log,
+    animation: (Vec<Vec<u8>>, (usize, usize)),
+}
+
+impl Loop {
+    /// The world, the detector, the desired view and the law, before the first tick
+    /// ([`setup`]).
+    fn new(spec: &RunSpec, baselines: Option<&FittedBaselines>) -> Result<Self> {
+        spec.scenario.validate()?;
+        let ticks = Ticks::of(&spec.scenario)?;
+        let setup::Setup {
+            mut world,
+            target,
+            class,
+            id,
+            q_start,
+        } = setup::world(spec)?;
+        let chain = world.chain().clone();
+        let ik = chain.analytic_ik()?;
+        let (hand, side) = (
+            world.intrinsics(CameraId::Hand)?,
+            world.intrinsics(CameraId::Side)?,
+        );
+        let mut cams = Cameras {
+            hand,
+            side,
+            hand_frame: RenderFrame::new(&hand),
+            side_frame: RenderFrame::new(&side),
+            index: 0,
+        };
+        let mut detector = setup::detector(spec, &mut world, &class)?;
+        let predictor = spec.predictor.build(baselines)?;
+        let desired = setup::teach(
+            &mut world,
+            target,
+            &spec.scenario,
+            &ik,
+            &mut cams.hand_frame,
+        )?;
+        world.set_joints(&q_start)?;
+        // With `latency_auto`, the run (and its report) goes on with the measured latency.
+        let mut spec = spec.clone();
+        let clocks = &mut spec.scenario.clocks;
+        if clocks.latency_auto {
+            clocks.latency_frames =
+                setup::detector_latency(detector.as_mut(), &cams.hand_frame, clocks.camera_hz)?;
+        }
+        let sc = &spec.scenario;
+        let control_dt = ticks.control as f64 * ticks.dt;
+        let mut servo = BoxServo::new(chain.clone(), hand, desired, &sc.control, control_dt)?;
+        if spec.predictor.compensates() {
+            servo = servo.with_prediction(predictor, sc.units());
+        }
+        let actuator = Actuator::new(
+            JointIntegrator::new(&chain, ticks.dt)?,
+            sc.clocks.actuator_lag,
+            ticks.dt,
+        );
+        let mut log = Log::default();
+        log.event(0.0, EventKind::Phase, "retract");
+        Ok(Self {
+            ticks,
+            world,
+            ik,
+            cams,
+            target: Target {
+                index: target,
+                id,
+                class,
+            },
+            detector,
+            track: TargetTrack::new(desired.z),
+            delay: LatencyQueue::new(sc.clocks.latency_frames, sc.clocks.camera_hz),
+            servo,
+            phases: PhaseState {
+                phase: Phase::Retract,
+                goal: Some(JointVec::from(sc.phases.view_q)),
+                track_start: None,
+                gate: ConvergenceGate::new(sc.phases.converged_px, sc.phases.converged_frames),
+            },
+            arm: ArmState::at_rest(q_start),
+            actuator,
+            log,
+            animation: (Vec::new(), (0, 0)),
+            chain,
+            spec,
+        })
+    }
+
+    /// One physics tick: on a camera frame sense, detect, measure and record; then the delay
+    /// hands the law what is due; on a control step control; then (but after the last tick)
+    /// actuate.
+    fn tick(
+        &mut self,
+        tick: u64,
+        progress: &mut dyn FnMut(f64, f64),
+        observer: &mut dyn Observer,
+    ) -> Result<()> {
+        let t = tick as f64 * self.ticks.dt;
+        if tick.is_multiple_of(self.ticks.frame) {
+            let motion_t = self.phases.track_start.map_or(0.0, |t0| (t - t0).max(0.0));
+            let true_box = self.sense(motion_t)?;
+            let dets = self.detect(t, observer)?;
+            let used = self.measure(t, &dets)?;
+            self.record(t, true_box, used);
+            self.animate(used.map(|(b, _)| b))?;
+            self.cams.index += 1;
+            progress(t, self.spec.scenario.seconds);
+        }
+        for m in self.delay.release(t) {
+            self.servo.push(m);
+        }
+        if tick.is_multiple_of(self.ticks.control) {
+            self.control(t, observer)?;
+        }
+        if tick < self.ticks.last {
+            self.actuate(t);
+        }
+        Ok(())
+    }
+
+    /// *Sense*: the world at the tick's joints and target-motion time `motion_t`, the hand
+    /// camera rendered; returns the target's ground-truth box.
+    fn sense(&mut self, motion_t: f64) -> Result<Option<[f64; 4]>> {
+        let t0 = Instant::now();
+        self.world.set_joints(&self.arm.q)?;
+        self.world.set_time(motion_t)?;
+        self.world
+            .render(CameraId::Hand, &mut self.cams.hand_frame)?;
+        self.log.times.render.add(t0.elapsed());
+        Ok(setup::target_box(&self.cams.hand_frame, self.target.id))
+    }
+
+    /// *Detect*: the detector on the hand camera's frame, in the region the target's track
+    /// asks for; the frame is shown to `observer`.
+    fn detect(&mut self, t: f64, observer: &mut dyn Observer) -> Result<Vec<Detection>> {
+        let t0 = Instant::now();
+        let f = &self.cams.hand_frame;
+        let obs = Observation {
+            width: f.width,
+            height: f.height,
+            rgb: &f.rgb,
+            depth: &f.depth,
+            truth_ids: Some(&f.ids),
+            frame_index: self.cams.index,
+            region: self
+                .spec
+                .scenario
+                .detection
+                .roi
+                .region(self.track.last_box, self.track.frames_since_detection),
+        };
+        let dets = self.detector.detect(&obs)?;
+        self.log.times.detect.add(t0.elapsed());
+        observer.frame(&crate::observer::FrameView {
+            t,
+            q: self.arm.q.into(),
+            q_dot: self.arm.q_dot.into(),
+            chain: &self.chain,
+            intrinsics: &self.cams.hand,
+            rgb: &f.rgb,
+            depth: &f.depth,
+            detections: &dets,
+            phase: self.phases.phase.name(),
+        })?;
+        Ok(dets)
+    }
+
+    /// *Measure*: the target's detection ([`pick`]) with its depth becomes a measurement on
+    /// its way to the law; the track notes the hit or the miss. Returns the box used and the
+    /// target position estimated from it.
+    fn measure(&mut self, t: f64, dets: &[Detection]) -> Result<Option<([f64; 4], [f64; 3])>> {
+        let t0 = Instant::now();
+        let det = &self.spec.scenario.detection;
+        let (picked, invalid) = pick(
+            dets,
+            &self.target.class,
+            det.threshold,
+            self.track.last_box.as_ref(),
+        );
+        self.log.counters.invalid_detections += invalid;
+        let w_m_c = self.world.camera_pose(CameraId::Hand)?;
+        let servoing = self.phases.servoing();
+        let used = if let Some(d) = picked {
+            let b = d.box_px;
+            let z = median_depth(&self.cams.hand_frame, &b, det.depth_core);
+            if z.is_none() {
+                self.log.counters.depth_holes += 1;
+                if servoing {
+                    self.log.event(
+                        t,
+                        EventKind::DepthHole,
+                        "no depth inside the box; the last depth is reused",
+                    );
+                }
+            }
+            let z = self.track.hit(b, z);
+            let m = Measurement::new(&self.cams.hand, t, b, z, w_m_c);
+            if servoing && m.truncated {
+                self.log.counters.truncated_frames += 1;
+            }
+            let p = m.p;
+            self.delay.push(t, m);
+            Some((b, p))
+        } else {
+            self.track.miss();
+            if servoing {
+                self.log.counters.frames_without_detection += 1;
+            }
+            None
+        };
+        self.log.times.features.add(t0.elapsed());
+        Ok(used)
+    }
+
+    /// *Record* a frame: the ground-truth error against the desired box, the detection used,
+    /// the estimated and the true target position.
+    fn record(&mut self, t: f64, true_box: Option<[f64; 4]>, used: Option<([f64; 4], [f64; 3])>) {
+        let error_px = true_box.map(|b| corner_rms(&box_corners(&b), self.servo.desired_corners()));
+        if self.phases.servoing() && true_box.is_none() {
+            self.log.counters.frames_lost += 1;
+        }
+        let true_target = self
+            .world
+            .object_pose(self.target.index)
+            .map_or([f64::NAN; 3], |p| p.translation.vector.into());
+        self.log.trace.frames.push(FrameRecord {
+            t,
+            phase: self.phases.phase,
+            true_box,
+            detected_box: used.map(|(b, _)| b),
+            error_px,
+            estimated_target: used.map(|(_, p)| p),
+            true_target,
+        });
+    }
+
+    /// Every `output.animation_every` frames (when the run keeps them): the hand view with the
+    /// desired (red) and the detected (green) box beside the side view, at half size.
+    fn animate(&mut self, detected: Option<[f64; 4]>) -> Result<()> {
+        let every = u64::from(self.spec.scenario.output.animation_every);
+        if !self.spec.animate || every == 0 || !self.cams.index.is_multiple_of(every) {
+            return Ok(());
+        }
+        let t0 = Instant::now();
+        self.world
+            .render(CameraId::Side, &mut self.cams.side_frame)?;
+        let mut hv = self.cams.hand_frame.clone();
+        let desired = self.servo.desired().box_px;
+        draw_box(&mut hv.rgb, hv.width, hv.height, &desired, [230, 40, 40]);
+        if let Some(b) = detected {
+            draw_box(&mut hv.rgb, hv.width, hv.height, &b, [40, 220, 60]);
+        }
+        let (w, h, both) = vservo_sim::output::side_by_side(&hv, &self.cams.side_frame);
+        let (w, h, small) = vservo_sim::output::half(w, h, &both);
+        self.animation.1 = (w, h);
+        self.animation.0.push(small);
+        self.log.times.output.add(t0.elapsed());
+        Ok(())
+    }
+
+    /// *Control*: the phase machine's command for this step (a joint move, the side camera's
+    /// search, or the law), recorded with the joints.
+    fn control(&mut self, t: f64, observer: &mut dyn Observer) -> Result<()> {
+        let t0 = Instant::now();
+        let mut rec = StepRecord::new(self.log.trace.control.len(), t, Some(self.phases.phase));
+        self.arm.cmd = JointVec::zeros();
+        match self.phases.phase {
+            Phase::Retract | Phase::Approach => self.joint_move(t),
+            Phase::Acquire => self.acquire(t)?,
+            Phase::Servo | Phase::Track => self.servo(t, &mut rec, observer)?,
+        }
+        rec.joints = Some(Joints {
+            q: self.arm.q.into(),
+            q_dot: self.arm.cmd.into(),
+            stages: None,
+        });
+        self.log.times.control.add(t0.elapsed());
+        self.log.trace.control.push(rec);
+        Ok(())
+    }
+
+    /// The retract and approach moves; at rest on the goal the phase machine moves on
+    /// ([`stages::after_move`]), a servo or track phase starting from fresh measurements.
+    fn joint_move(&mut self, t: f64) {
+        let Some(goal) = self.phases.goal else {
+            return;
+        };
+        let speed = self.spec.scenario.phases.move_speed;
+        let (v, done) = joint_move(&self.chain, &self.arm.q, &goal, speed);
+        self.arm.cmd = v;
+        if !(done && self.arm.q_dot.amax() < 0.05) {
+            return;
+        }
+        self.arm.cmd = JointVec::zeros();
+        let next = after_move(self.phases.phase, self.phases.track_start.is_some());
+        self.phases.phase = next;
+        self.phases.goal = None;
+        if next != Phase::Acquire {
+            self.phases.gate.reset();
+            self.delay.clear();
+            self.servo.start_servo(t);
+        }
+        if next == Phase::Track {
+            self.servo.start_track();
+        }
+        self.log.event(t, EventKind::Phase, next.name());
+    }
+
+    /// The side camera's look for the target: its detection back-projected at its depth
+    /// (world, m).
+    fn locate(&mut self) -> Result<Option<Vec3>> {
+        self.world.set_joints(&self.arm.q)?;
+        self.world
+            .render(CameraId::Side, &mut self.cams.side_frame)?;
+        let f = &self.cams.side_frame;
+        let det = &self.spec.scenario.detection;
+        let obs = Observation {
+            width: f.width,
+            height: f.height,
+            rgb: &f.rgb,
+            depth: &f.depth,
+            truth_ids: Some(&f.ids),
+            frame_index: (1 << 40) + self.cams.index,
+            region: det.roi.search(),
+        };
+        let dets = self.detector.detect(&obs)?;
+        let (picked, _) = pick(&dets, &self.target.class, det.threshold, None);
+        Ok(picked.and_then(|d| {
+            let z = median_depth(f, &d.box_px, det.depth_core)?;
+            let c = d.centre();
+            let w_m_c = self.world.camera_pose(CameraId::Side).ok()?;
+            Some(back_project(&self.cams.side, &w_m_c, c[0], c[1], z))
+        }))
+    }
+
+    /// *Acquire*: the side camera locates the target; the arm turns the hand camera onto a
+    /// look-at pose `approach_distance` away.
+    fn acquire(&mut self, t: f64) -> Result<()> {
+        let Some(p) = self.locate()? else {
+            let c = &mut self.log.counters;
+            c.side_misses += 1;
+            if c.side_misses == 1 || c.side_misses.is_multiple_of(20) {
+                self.log.event(
+                    t,
+                    EventKind::Search,
+                    "the side camera does not see the target",
+                );
+            }
+            return Ok(());
+        };
+        let ph = &self.spec.scenario.phases;
+        let dir = setup::view_direction(&self.chain, &p, 0.0, ph.view_elevation)?;
+        match setup::look_at_q(
+            &self.chain,
+            &self.ik,
+            &p,
+            &dir,
+            ph.approach_distance,
+            &self.arm.q,
+        ) {
+            Ok(goal) => {
+                self.phases.goal = Some(goal);
+                self.phases.phase = Phase::Approach;
+                self.log.event(
+                    t,
+                    EventKind::Phase,
+                    &format!(
+                        "approach (side camera: target at {:.3}, {:.3}, {:.3} m)",
+                        p.x, p.y, p.z
+                    ),
+                );
+            }
+            Err(e) => {
+                self.log.counters.unreachable += 1;
+                self.log.event(t, EventKind::Unreachable, &e.to_string());
+            }
+        }
+        Ok(())
+    }
+
+    /// *Servo* and *track*: the law on the latest measurement while the target is in sight;
+    /// hold still, then search, when it is not.
+    fn servo(&mut self, t: f64, rec: &mut StepRecord, observer: &mut dyn Observer) -> Result<()> {
+        let ph = &self.spec.scenario.phases;
+        match self.track.sight(ph.lost_hold_frames, ph.lost_search_frames) {
+            Sight::Search => {
+                self.log.event(
+                    t,
+                    EventKind::Lost,
+                    "no detection: searching with the side camera",
+                );
+                self.log.counters.searches += 1;
+                self.phases.phase = Phase::Acquire;
+                self.log.event(t, EventKind::Phase, "acquire");
+                return Ok(());
+            }
+            Sight::Hold { just_lost } => {
+                if just_lost {
+                    self.log
+                        .event(t, EventKind::Hold, "no detection: holding still");
+                }
+                return Ok(());
+            }
+            Sight::Seen if self.servo.latest().is_none() => return Ok(()),
+            Sight::Seen => {}
+        }
+        let tracking = self.phases.phase == Phase::Track;
+        let Some(step) = self
+            .servo
+            .step(t, &self.arm.q, tracking, &mut self.log.times)?
+        else {
+            return Ok(());
+        };
+        self.command(t, &step, rec, observer)?;
+        self.converge(t, &step);
+        Ok(())
+    }
+
+    /// The law's step as the command (or a hold), written into `rec`.
+    fn command(
+        &mut self,
+        t: f64,
+        step: &ServoStep,
+        rec: &mut StepRecord,
+        observer: &mut dyn Observer,
+    ) -> Result<()> {
+        let c = &mut self.log.counters;
+        if let Some(e) = &step.predictor_error {
+            c.predictor_errors += 1;
+            if c.predictor_errors == 1 {
+                self.log.event(t, EventKind::Predictor, e);
+            }
+        }
+        rec.target = Some(TargetState {
+            predicted_target: step.predicted_target,
+            measurement_age: step.measurement_age,
+        });
+        let (w, h) = (
+            f64::from(self.cams.hand.width_px),
+            f64::from(self.cams.hand.height_px),
+        );
+        rec.features = Some(Features {
+            s: Vec::new(),
+            norm_e: step.feature_error.iter().map(|e| e * e).sum::<f64>().sqrt(),
+            e: step.feature_error.clone(),
+            pixels: step.corners_px.to_vec(),
+            visible: step
+                .corners_px
+                .iter()
+                .filter(|p| (0.0..w).contains(&p[0]) && (0.0..h).contains(&p[1]))
+                .count(),
+            error_px: Some(step.error_px),
+        });
+        match &step.hold {
+            Some(Hold::DegenerateBox) => {
+                self.log.counters.law_errors += 1;
+                self.log
+                    .event(t, EventKind::Features, "degenerate box: holding");
+            }
+            Some(Hold::Law(e)) => {
+                self.log.counters.law_errors += 1;
+                if self.log.counters.law_errors <= 3 {
+                    self.log.event(t, EventKind::Law, &format!("{e}: holding"));
+                }
+            }
+            None => {
+                observer.control(&crate::observer::ControlView {
+                    t,
+                    feature_error: &step.feature_error,
+                    camera_twist: step.camera_twist,
+                })?;
+                self.arm.cmd = step.q_dot;
+                rec.camera_twist = step.camera_twist;
+                rec.law.clone_from(&step.law);
+                let c = &mut self.log.counters;
+                c.singularity_scaled += usize::from(step.singularity_scaled);
+                c.limit_scaled += usize::from(step.limit_scaled);
+            }
+        }
+        Ok(())
+    }
+
+    /// The servo phase's gate ([`ConvergenceGate`]): converged, the target's motion clock
+    /// starts (once) and the track phase begins; past `servo_timeout` the run notes it and
+    /// servos on.
+    fn converge(&mut self, t: f64, step: &ServoStep) {
+        if self.phases.phase != Phase::Servo || step.hold == Some(Hold::DegenerateBox) {
+            return;
+        }
+        if self.phases.gate.update(step.error_px) {
+            self.phases.phase = Phase::Track;
+            self.phases.track_start.get_or_insert(t);
+            self.log.event(t, EventKind::Phase, "track");
+            self.servo.start_track();
+        } else if t - self.servo.servo_start() > self.spec.scenario.phases.servo_timeout
+            && !self.log.counters.servo_timed_out
+        {
+            self.log.counters.servo_timed_out = true;
+            self.log.event(
+                t,
+                EventKind::Timeout,
+                "the servo phase did not converge in time; servoing on",
+            );
+        }
+    }
+
+    /// *Actuate*: one physics tick of the arm ([`Actuator`]); a refused step stops it.
+    fn actuate(&mut self, t: f64) {
+        let t0 = Instant::now();
+        if let Err(e) = self.actuator.step(&mut self.arm) {
+            self.log.counters.joint_limit_hits += 1;
+            if self.log.counters.joint_limit_hits <= 3 {
+                self.log
+                    .event(t, EventKind::JointLimit, &format!("{e}: stopped"));
+            }
+        }
+        self.log.times.integrate.add(t0.elapsed());
+    }
+
+    /// The report and the records.
+    fn finish(self, wall: f64) -> RunOutput {
+        let report = Report::build(
+            &self.spec,
+            self.servo.desired(),
+            &self.log.trace,
+            &self.log.events,
+            &self.log.counters,
+            &self.log.times,
+            self.phases.track_start,
+            wall,
+            self.detector.name(),
+        );
+        RunOutput {
+            report,
+            trace: self.log.trace,
+            animation: self.animation.0,
+            animation_size: self.animation.1,
+            animation_every: self.spec.scenario.output.animation_every,
+        }
+    }
 }
 
 /// Runs one closed loop (module doc). `baselines` supplies the fitted classical predictors
@@ -438,506 +916,14 @@ pub fn run_observed(
     spec: &RunSpec,
     baselines: Option<&FittedBaselines>,
     progress: &mut dyn FnMut(f64, f64),
-    observer: &mut dyn crate::observer::Observer,
+    observer: &mut dyn Observer,
 ) -> Result<RunOutput> {
     let wall0 = Instant::now();
-    let sc = &spec.scenario;
-    sc.validate()?;
-    let (ticks_frame, ticks_control) = sc.clocks.ticks()?;
-    let dt_phys = 1.0 / f64::from(sc.clocks.physics_hz);
-    let control_dt = ticks_control as f64 * dt_phys;
-    let total_ticks = (sc.seconds / dt_phys).round() as u64;
-    let mut rng = ChaCha8Rng::seed_from_u64(spec.seed);
-
-    // The world, with the target's start offset and motion.
-    let mut scene = sc.scene()?;
-    let target = scene
-        .objects
-        .iter()
-        .position(|o| o.name == sc.target.name)
-        .ok_or_else(|| Error::NoTarget(sc.target.name.clone()))?;
-    let target_class;
-    {
-        let o = &mut scene.objects[target];
-        let j = sc.target.start_jitter;
-        o.position[0] += rng.random_range(-1.0..=1.0) * j;
-        o.position[1] += rng.random_range(-1.0..=1.0) * j;
-        o.motion = match &sc.target.motion {
-            MotionConfig::Trajectory353 {
-                seed,
-                scale,
-                slowdown,
-            } => MotionConfig::Trajectory353 {
-                seed: seed.wrapping_add(spec.seed),
-                scale: *scale,
-                slowdown: *slowdown,
-            },
-            m => m.clone(),
-        };
-        target_class = o.class.name().to_owned();
+    let mut lp = Loop::new(spec, baselines)?;
+    for tick in 0..=lp.ticks.last {
+        lp.tick(tick, progress, observer)?;
     }
-    let source = crate::target::displacement_source;
-    let scene_path = sc
-        .scene_file
-        .clone()
-        .unwrap_or_else(|| Path::new("built-in scene").to_path_buf());
-    let mut world = World::new(scene, &scene_path, Some(&source))?;
-    world.set_time(0.0)?;
-    let chain = world.chain().clone();
-    let ik = chain.analytic_ik()?;
-    let q_start = draw_start(&chain, sc, &mut rng)?;
-    world.set_joints(&q_start)?;
-    let hand = world.intrinsics(CameraId::Hand)?;
-    let side = world.intrinsics(CameraId::Side)?;
-    let mut frame = RenderFrame::new(&hand);
-    let mut side_frame = RenderFrame::new(&side);
-    let target_id = OBJECT_ID0 + target as u16;
-
-    // The detector sees every object of the scene.
-    let classes: Vec<(u16, String)> = {
-        let mut f = RenderFrame::new(&side);
-        world.render(CameraId::Side, &mut f)?;
-        world
-            .truth(CameraId::Side, &f)?
-            .into_iter()
-            .enumerate()
-            .map(|(i, t)| (OBJECT_ID0 + i as u16, t.class.to_string()))
-            .collect()
-    };
-    let mut detector: Box<dyn Detector> = match &spec.detector {
-        DetectorChoice::Oracle => {
-            let mut cfg = sc.detection.oracle;
-            cfg.seed = cfg.seed.wrapping_add(spec.seed);
-            Box::new(crate::detector::OracleDetector::new(classes, cfg)?)
-        }
-        DetectorChoice::Detr(dir) => {
-            let d = crate::detector::DetrDetector::load_for_class(
-                dir,
-                sc.detection.threshold,
-                &target_class,
-            )?;
-            Box::new(crate::detector::Focused::new(d, sc.detection.roi)?)
-        }
-    };
-
-    // The predictor.
-    let predictor = spec.predictor.build(baselines)?;
-    // The desired view, and the law.
-    let desired = teach(&mut world, target, sc, &ik, &mut frame)?;
-    world.set_joints(&q_start)?;
-    // With `latency_auto`, the run (and its report) goes on with the measured latency.
-    let tuned;
-    let (spec, sc) = if sc.clocks.latency_auto {
-        let mut s = spec.clone();
-        s.scenario.clocks.latency_frames =
-            detector_latency(detector.as_mut(), &frame, sc.clocks.camera_hz)?;
-        tuned = s;
-        (&tuned, &tuned.scenario)
-    } else {
-        (spec, sc)
-    };
-    let mut servo = BoxServo::new(chain.clone(), hand, desired, &sc.control, control_dt)?;
-    if spec.predictor.compensates() {
-        servo = servo.with_prediction(predictor, sc.units());
-    }
-    let integrator = JointIntegrator::new(&chain, dt_phys)?;
-
-    // State.
-    let mut q = q_start;
-    let mut q_dot = JointVec::zeros();
-    let mut q_dot_ref = JointVec::zeros();
-    let mut cmd = JointVec::zeros();
-    let mut st = PhaseState {
-        phase: Phase::Retract,
-        goal: Some(JointVec::from(sc.phases.view_q)),
-        track_start: None,
-        below: 0,
-    };
-    let mut trace = Trace::default();
-    let mut events: Vec<Event> = vec![Event::new(0.0, "phase", "retract")];
-    let mut pending: std::collections::VecDeque<(f64, Measurement)> = Default::default();
-    let mut frames_since_detection: u32 = 0;
-    let mut last_z = desired.z;
-    let mut prev_box: Option<[f64; 4]> = None;
-    let mut times = StageTimes::default();
-    let mut counters = crate::report::Counters::default();
-    let mut animation = Vec::new();
-    let mut anim_size = (0, 0);
-    let mut frame_index: u64 = 0;
-    let latency = f64::from(sc.clocks.latency_frames) / f64::from(sc.clocks.camera_hz);
-    let lag = sc.clocks.actuator_lag;
-
-    for tick in 0..=total_ticks {
-        let t = tick as f64 * dt_phys;
-        let motion_t = st.track_start.map_or(0.0, |t0| (t - t0).max(0.0));
-        // 1. Frame.
-        if tick.is_multiple_of(ticks_frame) {
-            let t0 = Instant::now();
-            world.set_joints(&q)?;
-            world.set_time(motion_t)?;
-            world.render(CameraId::Hand, &mut frame)?;
-            times.render.add(t0.elapsed());
-            let true_box = target_box(&frame, target_id);
-            let t1 = Instant::now();
-            let obs = Observation {
-                width: frame.width,
-                height: frame.height,
-                rgb: &frame.rgb,
-                depth: &frame.depth,
-                truth_ids: Some(&frame.ids),
-                frame_index,
-                region: sc.detection.roi.region(prev_box, frames_since_detection),
-            };
-            let dets = detector.detect(&obs)?;
-            times.detect.add(t1.elapsed());
-            observer.frame(&crate::observer::FrameView {
-                t,
-                q: q.into(),
-                q_dot: q_dot.into(),
-                chain: &chain,
-                intrinsics: &hand,
-                rgb: &frame.rgb,
-                depth: &frame.depth,
-                detections: &dets,
-                phase: st.phase.name(),
-            })?;
-            let t2 = Instant::now();
-            let (det, invalid) = pick(
-                &dets,
-                &target_class,
-                sc.detection.threshold,
-                prev_box.as_ref(),
-            );
-            counters.invalid_detections += invalid;
-            let w_m_c = world.camera_pose(CameraId::Hand)?;
-            let mut estimated = None;
-            let servoing = matches!(st.phase, Phase::Servo | Phase::Track);
-            if let Some(d) = det {
-                frames_since_detection = 0;
-                prev_box = Some(d.box_px);
-                let b = d.box_px;
-                let z = match median_depth(&frame, &b, sc.detection.depth_core) {
-                    Some(z) => {
-                        last_z = z;
-                        z
-                    }
-                    None => {
-                        counters.depth_holes += 1;
-                        if servoing {
-                            events.push(Event::new(
-                                t,
-                                "depth-hole",
-                                "no depth inside the box; the last depth is reused",
-                            ));
-                        }
-                        last_z
-                    }
-                };
-                let m = Measurement::new(&hand, t, b, z, w_m_c);
-                if servoing && m.truncated {
-                    counters.truncated_frames += 1;
-                }
-                estimated = Some(m.p);
-                pending.push_back((t + latency - 1e-9, m));
-            } else {
-                frames_since_detection = frames_since_detection.saturating_add(1);
-                if servoing {
-                    counters.frames_without_detection += 1;
-                }
-            }
-            times.features.add(t2.elapsed());
-            let error_px = true_box.map(|b| corner_rms(&box_corners(&b), servo.desired_corners()));
-            if servoing && true_box.is_none() {
-                counters.frames_lost += 1;
-            }
-            let tp = world
-                .object_pose(target)
-                .map_or([f64::NAN; 3], |p| p.translation.vector.into());
-            trace.frames.push(FrameRecord {
-                t,
-                phase: st.phase,
-                true_box,
-                detected_box: det.map(|d| d.box_px),
-                error_px,
-                estimated_target: estimated,
-                true_target: tp,
-            });
-            // Animation.
-            let every = u64::from(sc.output.animation_every);
-            if spec.animate && every > 0 && frame_index.is_multiple_of(every) {
-                let t3 = Instant::now();
-                world.render(CameraId::Side, &mut side_frame)?;
-                let mut hv = frame.clone();
-                draw_box(
-                    &mut hv.rgb,
-                    hv.width,
-                    hv.height,
-                    &desired.box_px,
-                    [230, 40, 40],
-                );
-                if let Some(d) = det {
-                    draw_box(&mut hv.rgb, hv.width, hv.height, &d.box_px, [40, 220, 60]);
-                }
-                let (w, h, both) = vservo_sim::output::side_by_side(&hv, &side_frame);
-                let (w, h, small) = vservo_sim::output::half(w, h, &both);
-                anim_size = (w, h);
-                animation.push(small);
-                times.output.add(t3.elapsed());
-            }
-            frame_index += 1;
-            progress(t, sc.seconds);
-        }
-        // Measurements reaching the law.
-        while pending
-            .front()
-            .is_some_and(|(available, _)| *available <= t)
-        {
-            if let Some((_, m)) = pending.pop_front() {
-                servo.push(m);
-            }
-        }
-        // 2. Control.
-        if tick.is_multiple_of(ticks_control) {
-            let t0 = Instant::now();
-            let mut rec = StepRecord::new(trace.control.len(), t, Some(st.phase));
-            cmd = JointVec::zeros();
-            match st.phase {
-                Phase::Retract | Phase::Approach => {
-                    if let Some(goal) = st.goal {
-                        let (v, done) = joint_move(&chain, &q, &goal, sc.phases.move_speed);
-                        cmd = v;
-                        if done && q_dot.amax() < 0.05 {
-                            cmd = JointVec::zeros();
-                            // Once the target moves (the first convergence started its
-                            // clock), a re-acquired target is tracked at once: the clock runs
-                            // on, and waiting for a sub-pixel convergence on a moving target
-                            // would leave the predictor out.
-                            let next = match (st.phase, st.track_start) {
-                                (Phase::Retract, _) => Phase::Acquire,
-                                (_, None) => Phase::Servo,
-                                (_, Some(_)) => Phase::Track,
-                            };
-                            st.phase = next;
-                            st.goal = None;
-                            if next != Phase::Acquire {
-                                st.below = 0;
-                                pending.clear();
-                                servo.start_servo(t);
-                            }
-                            if next == Phase::Track {
-                                servo.start_track();
-                            }
-                            events.push(Event::new(t, "phase", next.name()));
-                        }
-                    }
-                }
-                Phase::Acquire => {
-                    // The side camera locates the target; the arm turns the hand camera to it.
-                    world.set_joints(&q)?;
-                    world.render(CameraId::Side, &mut side_frame)?;
-                    let obs = Observation {
-                        width: side_frame.width,
-                        height: side_frame.height,
-                        rgb: &side_frame.rgb,
-                        depth: &side_frame.depth,
-                        truth_ids: Some(&side_frame.ids),
-                        frame_index: (1 << 40) + frame_index,
-                        region: sc.detection.roi.search(),
-                    };
-                    let dets = detector.detect(&obs)?;
-                    let (det, _) = pick(&dets, &target_class, sc.detection.threshold, None);
-                    let found = det.and_then(|d| {
-                        let z = median_depth(&side_frame, &d.box_px, sc.detection.depth_core)?;
-                        let c = d.centre();
-                        let w_m_c = world.camera_pose(CameraId::Side).ok()?;
-                        Some(back_project(&side, &w_m_c, c[0], c[1], z))
-                    });
-                    match found {
-                        Some(p) => {
-                            let dir = view_direction(&chain, &p, 0.0, sc.phases.view_elevation)?;
-                            match look_at_q(&chain, &ik, &p, &dir, sc.phases.approach_distance, &q)
-                            {
-                                Ok(goal) => {
-                                    st.goal = Some(goal);
-                                    st.phase = Phase::Approach;
-                                    events.push(Event::new(
-                                        t,
-                                        "phase",
-                                        &format!(
-                                            "approach (side camera: target at {:.3}, {:.3}, {:.3} m)",
-                                            p.x, p.y, p.z
-                                        ),
-                                    ));
-                                }
-                                Err(e) => {
-                                    counters.unreachable += 1;
-                                    events.push(Event::new(t, "unreachable", &e.to_string()));
-                                }
-                            }
-                        }
-                        None => {
-                            counters.side_misses += 1;
-                            if counters.side_misses == 1 || counters.side_misses % 20 == 0 {
-                                events.push(Event::new(
-                                    t,
-                                    "search",
-                                    "the side camera does not see the target",
-                                ));
-                            }
-                        }
-                    }
-                }
-                Phase::Servo | Phase::Track => {
-                    let lost = frames_since_detection > sc.phases.lost_hold_frames
-                        || servo.latest().is_none();
-                    if frames_since_detection > sc.phases.lost_search_frames {
-                        events.push(Event::new(
-                            t,
-                            "lost",
-                            "no detection: searching with the side camera",
-                        ));
-                        counters.searches += 1;
-                        st.phase = Phase::Acquire;
-                        events.push(Event::new(t, "phase", "acquire"));
-                    } else if lost {
-                        if frames_since_detection == sc.phases.lost_hold_frames + 1 {
-                            events.push(Event::new(t, "hold", "no detection: holding still"));
-                        }
-                    } else if let Some(step) =
-                        servo.step(t, &q, st.phase == Phase::Track, &mut times)?
-                    {
-                        if let Some(e) = &step.predictor_error {
-                            counters.predictor_errors += 1;
-                            if counters.predictor_errors == 1 {
-                                events.push(Event::new(t, "predictor", e));
-                            }
-                        }
-                        rec.target = Some(TargetState {
-                            predicted_target: step.predicted_target,
-                            measurement_age: step.measurement_age,
-                        });
-                        let (w, h) = (f64::from(hand.width_px), f64::from(hand.height_px));
-                        rec.features = Some(Features {
-                            s: Vec::new(),
-                            norm_e: step.feature_error.iter().map(|e| e * e).sum::<f64>().sqrt(),
-                            e: step.feature_error.clone(),
-                            pixels: step.corners_px.to_vec(),
-                            visible: step
-                                .corners_px
-                                .iter()
-                                .filter(|p| (0.0..w).contains(&p[0]) && (0.0..h).contains(&p[1]))
-                                .count(),
-                            error_px: Some(step.error_px),
-                        });
-                        match &step.hold {
-                            Some(Hold::DegenerateBox) => {
-                                counters.law_errors += 1;
-                                events.push(Event::new(t, "features", "degenerate box: holding"));
-                            }
-                            Some(Hold::Law(e)) => {
-                                counters.law_errors += 1;
-                                if counters.law_errors <= 3 {
-                                    events.push(Event::new(t, "law", &format!("{e}: holding")));
-                                }
-                            }
-                            None => {
-                                observer.control(&crate::observer::ControlView {
-                                    t,
-                                    feature_error: &step.feature_error,
-                                    camera_twist: step.camera_twist,
-                                })?;
-                                cmd = step.q_dot;
-                                rec.camera_twist = step.camera_twist;
-                                rec.law.clone_from(&step.law);
-                                if step.singularity_scaled {
-                                    counters.singularity_scaled += 1;
-                                }
-                                if step.limit_scaled {
-                                    counters.limit_scaled += 1;
-                                }
-                            }
-                        }
-                        // Convergence of the servo phase.
-                        if st.phase == Phase::Servo && step.hold != Some(Hold::DegenerateBox) {
-                            if step.error_px < sc.phases.converged_px {
-                                st.below += 1;
-                            } else {
-                                st.below = 0;
-                            }
-                            if st.below >= sc.phases.converged_frames {
-                                st.phase = Phase::Track;
-                                // the first convergence starts the target's motion clock
-                                st.track_start.get_or_insert(t);
-                                events.push(Event::new(t, "phase", "track"));
-                                servo.start_track();
-                            } else if t - servo.servo_start() > sc.phases.servo_timeout
-                                && !counters.servo_timed_out
-                            {
-                                counters.servo_timed_out = true;
-                                events.push(Event::new(
-                                    t,
-                                    "timeout",
-                                    "the servo phase did not converge in time; servoing on",
-                                ));
-                            }
-                        }
-                    }
-                }
-            }
-            rec.joints = Some(Joints {
-                q: q.into(),
-                q_dot: cmd.into(),
-                stages: None,
-            });
-            times.control.add(t0.elapsed());
-            trace.control.push(rec);
-        }
-        // 3. Integrate.
-        if tick == total_ticks {
-            break;
-        }
-        let ti = Instant::now();
-        if lag > 0.0 {
-            q_dot_ref += (cmd - q_dot_ref) * (dt_phys / lag).min(1.0);
-        } else {
-            q_dot_ref = cmd;
-        }
-        match integrator.step(&q, &q_dot, &q_dot_ref) {
-            Ok(s) => {
-                q = s.q;
-                q_dot = s.q_dot;
-            }
-            Err(e) => {
-                counters.joint_limit_hits += 1;
-                if counters.joint_limit_hits <= 3 {
-                    events.push(Event::new(t, "joint-limit", &format!("{e}: stopped")));
-                }
-                q_dot = JointVec::zeros();
-                q_dot_ref = JointVec::zeros();
-            }
-        }
-        times.integrate.add(ti.elapsed());
-    }
-    let wall = wall0.elapsed().as_secs_f64();
-    let report = Report::build(
-        spec,
-        &desired,
-        &trace,
-        &events,
-        &counters,
-        &times,
-        st.track_start,
-        wall,
-        detector.name(),
-        servo.predictor_name(),
-    );
-    Ok(RunOutput {
-        report,
-        trace,
-        animation,
-        animation_size: anim_size,
-        animation_every: sc.output.animation_every,
-    })
+    Ok(lp.finish(wall0.elapsed().as_secs_f64()))
 }
 
 #[cfg(test)]
