@@ -24,8 +24,8 @@
 
 use crate::error::Result;
 use crate::predictor::{MotionEstimate, Predictor, PredictorUnits};
-use crate::report::StageTimes;
 use crate::scenario::{BoxFeatures, ControlConfig};
+use crate::timing::StageTimes;
 use nalgebra::{Point2, Point3};
 use serde::Serialize;
 use std::time::Instant;

@@ -12,7 +12,9 @@
 //! - [`box_servo`]: the law's half of the loop, measured boxes in, joint velocities out (also
 //!   what `vservo-ros` runs against a robot over ROS 2);
 //! - [`closed_loop`]: clocks, phases, latency, faults ([`closed_loop::run`]);
-//! - [`record`]: the one per-step record of every run;
+//! - [`spec`]: what one run is ([`RunSpec`]: scenario, detector, predictor, seed);
+//! - [`record`]: the one per-step record of every run, the loop's phases and its trace;
+//! - [`timing`]: wall time per stage;
 //! - [`report`]: `report.json`; [`figures`]: the PNG plots and the animation;
 //! - [`suite`]: the benchmark matrix, sharded and merged;
 //! - [`experiments`]: the geometric experiments (ViSP's four-point replay, the arm campaign).
@@ -31,8 +33,10 @@ pub mod predictor;
 pub mod record;
 pub mod report;
 pub mod scenario;
+pub mod spec;
 pub mod suite;
 pub mod target;
+pub mod timing;
 
 pub use box_servo::{BoxServo, DesiredView, Measurement, ServoStep};
 pub use closed_loop::{DetectorChoice, RunOutput, RunSpec, run, run_observed};

@@ -14,9 +14,7 @@
 //! points and boxes); pixels continuous (pixel `(i, j)` spans `[i, i+1) × [j, j+1)`). The
 //! camera pose is the one after the step's command was applied, as ViSP's tutorial logs it.
 
-use serde::Serialize;
-
-use crate::report::Phase;
+use serde::{Deserialize, Serialize};
 
 /// One control step of any run (module doc).
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -222,4 +220,63 @@ mod tests {
         }
         assert_eq!(r.norm_e(), Some(0.5_f64.hypot(0.5)));
     }
+}
+
+/// The phases of a run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Phase {
+    /// Joint-space move to the viewing pose.
+    Retract,
+    /// The side camera looks for the target.
+    Acquire,
+    /// Joint-space move to the look-at pose.
+    Approach,
+    /// IBVS until the box matches the desired one.
+    Servo,
+    /// IBVS on the moving target.
+    Track,
+}
+
+impl Phase {
+    /// Its name.
+    #[must_use]
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Retract => "retract",
+            Self::Acquire => "acquire",
+            Self::Approach => "approach",
+            Self::Servo => "servo",
+            Self::Track => "track",
+        }
+    }
+}
+
+/// The records of a run.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct Trace {
+    /// One per control step: phase and joints always; the features, the law and the target
+    /// state in the steps where the law ran.
+    pub control: Vec<StepRecord>,
+    /// One per camera frame.
+    pub frames: Vec<FrameRecord>,
+}
+
+/// One camera frame.
+#[derive(Debug, Clone, Serialize)]
+pub struct FrameRecord {
+    /// Capture time (s).
+    pub t: f64,
+    /// Phase.
+    pub phase: Phase,
+    /// Ground-truth box of the target (px), when visible.
+    pub true_box: Option<[f64; 4]>,
+    /// The detection used as the target (px).
+    pub detected_box: Option<[f64; 4]>,
+    /// RMS corner error of the true box against the desired box (px), when visible.
+    pub error_px: Option<f64>,
+    /// Target position estimated from the measurement (m, world).
+    pub estimated_target: Option<[f64; 3]>,
+    /// True position of the target object's frame (m, world).
+    pub true_target: [f64; 3],
 }

@@ -11,40 +11,13 @@
 //! Wall-clock fields (`wall_s`, `real_time_factor`, `stage_ms`) are the only ones that differ
 //! between two runs of the same seed.
 
-use crate::closed_loop::{DesiredView, RunSpec, Trace};
+use crate::box_servo::DesiredView;
+pub use crate::record::Phase;
+use crate::record::Trace;
+use crate::spec::RunSpec;
+pub use crate::timing::{Stage, StageTimes};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
-use std::time::Duration;
-
-/// The phases of a run.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Phase {
-    /// Joint-space move to the viewing pose.
-    Retract,
-    /// The side camera looks for the target.
-    Acquire,
-    /// Joint-space move to the look-at pose.
-    Approach,
-    /// IBVS until the box matches the desired one.
-    Servo,
-    /// IBVS on the moving target.
-    Track,
-}
-
-impl Phase {
-    /// Its name.
-    #[must_use]
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::Retract => "retract",
-            Self::Acquire => "acquire",
-            Self::Approach => "approach",
-            Self::Servo => "servo",
-            Self::Track => "track",
-        }
-    }
-}
 
 /// Something that happened during a run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -169,42 +142,6 @@ pub struct Counters {
     pub predictor_errors: usize,
     /// Whether the servo phase exceeded its timeout.
     pub servo_timed_out: bool,
-}
-
-/// Accumulated wall time of one stage.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct Stage {
-    calls: usize,
-    total: Duration,
-}
-
-impl Stage {
-    /// Adds one call.
-    pub fn add(&mut self, d: Duration) {
-        self.calls += 1;
-        self.total += d;
-    }
-}
-
-/// Wall time per stage.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct StageTimes {
-    /// Rendering the hand camera.
-    pub render: Stage,
-    /// The detector.
-    pub detect: Stage,
-    /// Measurements and features.
-    pub features: Stage,
-    /// The predictor.
-    pub predict: Stage,
-    /// The law and the arm's safety stages.
-    pub law: Stage,
-    /// The whole control step.
-    pub control: Stage,
-    /// Joint integration.
-    pub integrate: Stage,
-    /// Animation frames.
-    pub output: Stage,
 }
 
 /// One stage in the report.
@@ -348,11 +285,11 @@ impl Report {
             }
             (!se.is_empty()).then(|| (se.iter().sum::<f64>() / se.len() as f64).sqrt() * 1e3)
         });
-        let stage = |s: &crate::report::Stage| StageReport {
-            calls: s.calls,
-            total_ms: s.total.as_secs_f64() * 1e3,
-            mean_ms: if s.calls > 0 {
-                s.total.as_secs_f64() * 1e3 / s.calls as f64
+        let stage = |s: &Stage| StageReport {
+            calls: s.calls(),
+            total_ms: s.total().as_secs_f64() * 1e3,
+            mean_ms: if s.calls() > 0 {
+                s.total().as_secs_f64() * 1e3 / s.calls() as f64
             } else {
                 0.0
             },

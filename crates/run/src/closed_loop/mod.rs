@@ -65,14 +65,15 @@ use stages::{Actuator, ArmState, ConvergenceGate, LatencyQueue, Sight, TargetTra
 use crate::box_servo::{BoxServo, Hold, Measurement, ServoStep, back_project, median_depth_of};
 pub use crate::box_servo::{DesiredView, box_corners, corner_rms};
 use crate::detector::{Detection, Detector, Observation, iou};
-use crate::error::{Error, Result};
+use crate::error::Result;
 use crate::observer::Observer;
-use crate::predictor::{FittedBaselines, PredictorChoice};
-use crate::record::{Features, Joints, StepRecord, TargetState};
-use crate::report::{Counters, Event, EventKind, Phase, Report, StageTimes};
+use crate::predictor::FittedBaselines;
+use crate::record::{Features, Joints, Phase, StepRecord, TargetState};
+pub use crate::record::{FrameRecord, Trace};
+use crate::report::{Counters, Event, EventKind, Report};
 use crate::scenario::Scenario;
-use serde::Serialize;
-use std::path::Path;
+pub use crate::spec::{DetectorChoice, RunSpec};
+use crate::timing::StageTimes;
 use std::time::Instant;
 use vservo_robot::math::{JointVec, Vec3};
 use vservo_robot::{AnalyticIk, Chain};
@@ -80,74 +81,6 @@ use vservo_servo::arm::JointIntegrator;
 use vservo_sim::{CameraId, World};
 use vservo_vision::Intrinsics;
 use vservo_vision::render::Frame as RenderFrame;
-
-/// Which detector a run uses.
-#[derive(Debug, Clone, PartialEq, Eq, Hash, Serialize, serde::Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum DetectorChoice {
-    /// The renderer's ground truth, with the scenario's corruption.
-    Oracle,
-    /// A DETR folder (Hugging Face layout, see `vservo_detect::hf`): `small-detr` names
-    /// `models/small-detr` of this repository, any other value is a folder.
-    Detr(std::path::PathBuf),
-}
-
-impl DetectorChoice {
-    /// Parses a detector name: `oracle`, `small-detr` (the committed model, found by
-    /// `vservo_models::find` from `models` on) or the path of a DETR folder.
-    pub fn parse(s: &str, models: Option<&Path>) -> Result<Self> {
-        match s {
-            "oracle" => Ok(Self::Oracle),
-            "" => Err(Error::Detector {
-                name: s.into(),
-                message: "empty detector name (available: oracle, small-detr, a DETR folder)"
-                    .into(),
-            }),
-            other => {
-                let dir =
-                    vservo_detect::resolve_weights(other, models).map_err(|e| Error::Detector {
-                        name: other.into(),
-                        message: e.to_string(),
-                    })?;
-                if dir.join("config.json").is_file() {
-                    Ok(Self::Detr(dir))
-                } else {
-                    Err(Error::Detector {
-                        name: other.into(),
-                        message: format!(
-                            "not a detector name (oracle, small-detr) nor a DETR folder ({} has no config.json)",
-                            dir.display()
-                        ),
-                    })
-                }
-            }
-        }
-    }
-
-    /// Short name for reports.
-    #[must_use]
-    pub fn label(&self) -> String {
-        match self {
-            Self::Oracle => "oracle".into(),
-            Self::Detr(dir) => crate::folder_label(dir),
-        }
-    }
-}
-
-/// One run: a scenario and the choices the command line makes over it.
-#[derive(Debug, Clone)]
-pub struct RunSpec {
-    /// The scenario.
-    pub scenario: Scenario,
-    /// Seed of the start configuration, the target's start offset and its trajectory.
-    pub seed: u64,
-    /// The detector.
-    pub detector: DetectorChoice,
-    /// The predictor.
-    pub predictor: PredictorChoice,
-    /// Keep the animation frames.
-    pub animate: bool,
-}
 
 /// What a run produces.
 #[derive(Debug, Clone)]
@@ -162,35 +95,6 @@ pub struct RunOutput {
     pub animation_size: (usize, usize),
     /// Camera frames per animation frame.
     pub animation_every: u32,
-}
-
-/// The records of a run.
-#[derive(Debug, Clone, Default, Serialize)]
-pub struct Trace {
-    /// One per control step: phase and joints always; the features, the law and the target
-    /// state in the steps where the law ran.
-    pub control: Vec<StepRecord>,
-    /// One per camera frame.
-    pub frames: Vec<FrameRecord>,
-}
-
-/// One camera frame.
-#[derive(Debug, Clone, Serialize)]
-pub struct FrameRecord {
-    /// Capture time (s).
-    pub t: f64,
-    /// Phase.
-    pub phase: Phase,
-    /// Ground-truth box of the target (px), when visible.
-    pub true_box: Option<[f64; 4]>,
-    /// The detection used as the target (px).
-    pub detected_box: Option<[f64; 4]>,
-    /// RMS corner error of the true box against the desired box (px), when visible.
-    pub error_px: Option<f64>,
-    /// Target position estimated from the measurement (m, world).
-    pub estimated_target: Option<[f64; 3]>,
-    /// True position of the target object's frame (m, world).
-    pub true_target: [f64; 3],
 }
 
 /// Median depth (m) of the finite, positive depth pixels in the centred `core` fraction of `b`.

@@ -16,7 +16,7 @@
 //!   gain `dt/τ` capped at 1 (no lag for `τ = 0`), then the arm's
 //!   [`JointIntegrator`] under the velocity and acceleration limits.
 
-use crate::report::Phase;
+use crate::record::Phase;
 use std::collections::VecDeque;
 use vservo_robot::math::JointVec;
 use vservo_servo::arm::JointIntegrator;
