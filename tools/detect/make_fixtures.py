@@ -2,9 +2,11 @@
 transformers (torch CPU, float32), saved with `save_pretrained`, plus input images and HF's
 pixel values, pixel masks, logits, boxes and post-processed detections.
 
-Run: tools/detect/make_fixtures.sh  (makes the venv, then this script).
+Run: tools/detect/make_fixtures.sh [CASE ...]  (makes the venv, then this script).
 Writes crates/detect/tests/fixtures/<case>/{config.json, model.safetensors,
-preprocessor_config.json, image0.png, image1.png, expected.safetensors, expected.json}.
+preprocessor_config.json, image0.png, image1.png, expected.safetensors, expected.json},
+for every case or only the named ones (`make_fixtures.py OUT basic_stride16`): a skipped case
+still draws its model's initial weights, so each case's weights are the same either way.
 """
 import json
 import os
@@ -16,7 +18,13 @@ from PIL import Image
 from safetensors.torch import save_file
 from transformers import DetrConfig, DetrForObjectDetection, DetrImageProcessor, ResNetConfig
 
+# DetrImageProcessor's default backend, which crates/detect/src/preprocess.rs follows bit for bit;
+# without torchvision transformers falls back to DetrImageProcessorPil, whose resized uint8
+# values differ by 1 here and there (0.0175 in pixel values, far above the test's 1e-3).
+import torchvision
+
 OUT = sys.argv[1] if len(sys.argv) > 1 else "crates/detect/tests/fixtures"
+ONLY = set(sys.argv[2:])
 
 
 def image(w, h, seed):
@@ -31,10 +39,26 @@ def image(w, h, seed):
     return Image.fromarray(np.clip(img, 0, 255).astype(np.uint8), "RGB")
 
 
-def randomize(model, seed):
+def randomize(model, seed, spread=False):
+    """Random batch-norm statistics and norm affines; with `spread`, also every weight after the
+    backbone: transformers' init (std 0.02, zero biases) leaves a small DETR's outputs equal
+    across queries and within ~1e-5 across images, so a wrong backbone or mask would move them
+    by less than the tolerance. N(0, 1/fan_in) weights, N(0, 0.1²) biases and N(0, 1) query
+    embeddings make them depend on both."""
     g = torch.Generator().manual_seed(seed)
     with torch.no_grad():
         for name, t in list(model.state_dict().items()):
+            if spread and "backbone" not in name and "norm" not in name:
+                if name.endswith("query_position_embeddings.weight"):
+                    t.copy_(torch.randn(t.shape, generator=g))
+                    continue
+                if name.endswith(".weight") and t.dim() >= 2:
+                    fan_in = t[0].numel()
+                    t.copy_(torch.randn(t.shape, generator=g) / fan_in**0.5)
+                    continue
+                if name.endswith(".bias"):
+                    t.copy_(torch.randn(t.shape, generator=g) * 0.1)
+                    continue
             if name.endswith("running_var"):
                 t.copy_(torch.rand(t.shape, generator=g) * 1.5 + 0.25)
             elif name.endswith("running_mean") or "normalization.bias" in name or "layer_norm.bias" in name or "layernorm.bias" in name:
@@ -75,20 +99,40 @@ CASES = [
         size={"shortest_edge": 48, "longest_edge": 80},
         images=[(40, 30), (60, 20)],
     ),
+    # a 3-stage ResNet (out_features ["stage3"], stride 16: tools/detect/small-detr-s16.toml's
+    # shape, last stage wider than the others); one image unresized, one upsampled (40 → 48),
+    # padded to a batch whose 5 × 5 feature grid (3 × 3 at stride 32) masks their 5 × 3 and 3 × 5
+    dict(
+        name="basic_stride16",
+        backbone=dict(layer_type="basic", embedding_size=8, hidden_sizes=[8, 16, 24], depths=[1, 1, 1]),
+        model=dict(d_model=32, encoder_layers=1, decoder_layers=2, encoder_attention_heads=4,
+                   decoder_attention_heads=2, encoder_ffn_dim=48, decoder_ffn_dim=40, num_queries=6),
+        labels=["bottle", "box", "cylinder", "sphere"],
+        size={"shortest_edge": 48, "longest_edge": 80},
+        images=[(72, 48), (40, 64)],
+        spread=True,
+    ),
 ]
 
 
 def main():
     torch.manual_seed(0)
+    unknown = ONLY - {c["name"] for c in CASES}
+    if unknown:
+        sys.exit(f"unknown cases {sorted(unknown)}; known: {[c['name'] for c in CASES]}")
     for ci, case in enumerate(CASES):
         d = os.path.join(OUT, case["name"])
-        os.makedirs(d, exist_ok=True)
-        bb = ResNetConfig(out_features=["stage4"], **case["backbone"])
+        # DETR reads the last stage: stage4 of a standard ResNet, stage3 of a 3-stage one
+        last = f"stage{len(case['backbone']['depths'])}"
+        bb = ResNetConfig(out_features=[last], **case["backbone"])
         id2label = {i: n for i, n in enumerate(case["labels"])}
         cfg = DetrConfig(backbone_config=bb, use_timm_backbone=False, id2label=id2label,
                          label2id={n: i for i, n in id2label.items()}, **case["model"])
         model = DetrForObjectDetection(cfg).eval()
-        randomize(model, 100 + ci)
+        if ONLY and case["name"] not in ONLY:
+            continue  # its initial weights drawn all the same, so the next case's are unchanged
+        os.makedirs(d, exist_ok=True)
+        randomize(model, 100 + ci, case.get("spread", False))
         model.save_pretrained(d)
         proc = DetrImageProcessor(size=case["size"])
         proc.save_pretrained(d)
@@ -133,6 +177,7 @@ def main():
             ],
             "torch": torch.__version__,
             "transformers": __import__("transformers").__version__,
+            "torchvision": torchvision.__version__,
         }
         with open(os.path.join(d, "expected.json"), "w") as f:
             json.dump(meta, f, indent=1)

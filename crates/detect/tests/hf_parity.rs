@@ -1,6 +1,11 @@
 //! Parity with Hugging Face transformers 5 + PyTorch on small random-weight DETRs saved by
 //! `save_pretrained` (fixtures from `tools/detect/make_fixtures.sh`): pixel values, logits,
-//! boxes and post-processed detections, single images and padded batches.
+//! boxes and post-processed detections, single images and padded batches. The cases: basic
+//! and bottleneck 4-stage ResNets (stride 32) on resized, unresized and upsampled images, and
+//! `basic_stride16`, a 3-stage ResNet (`out_features: ["stage3"]`, stride 16, the shape of
+//! `tools/detect/small-detr-s16.toml`) whose transformer weights are drawn wide enough that
+//! the outputs differ across queries and images (transformers' own init leaves them equal to
+//! ~1e-5, below the tolerance, in the other cases).
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::collections::HashMap;
@@ -11,7 +16,12 @@ use vservo_detect::model::PixelMask;
 use vservo_detect::preprocess::{pad_batch, preprocess};
 use vservo_detect::{Detr, postprocess};
 
-const CASES: [&str; 3] = ["basic_resize", "bottleneck_noresize", "basic_upsample"];
+const CASES: [&str; 4] = [
+    "basic_resize",
+    "bottleneck_noresize",
+    "basic_upsample",
+    "basic_stride16",
+];
 
 fn dir(case: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
