@@ -207,6 +207,19 @@ pub struct ServoStep {
     pub predictor_error: Option<String>,
 }
 
+/// The target's motion since a measurement's capture, as the predictor sees it.
+#[derive(Debug, Clone, Default)]
+struct Motion {
+    /// Displacement from the capture to now (m, world).
+    displacement: [f64; 3],
+    /// Velocity now (m/s, world).
+    velocity: Option<[f64; 3]>,
+    /// Position now (m, world).
+    predicted_target: Option<[f64; 3]>,
+    /// Why the predictor failed.
+    predictor_error: Option<String>,
+}
+
 /// Why a [`ServoStep`] holds.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum Hold {
@@ -372,6 +385,9 @@ impl BoxServo {
 
     /// One control step at time `t` with the arm at `q`; `track`: the target may move (the
     /// predictor runs). `None` without a measurement. Stage times are added to `times`.
+    ///
+    /// Three stages: the target's motion since the capture ([`Self::motion`]), the box moved by
+    /// it and seen from the current pose ([`Self::observed_box`]), the law ([`Self::law`]).
     pub fn step(
         &mut self,
         t: f64,
@@ -383,64 +399,11 @@ impl BoxServo {
             return Ok(None);
         };
         let tp = Instant::now();
-        // Latency compensation and feed-forward.
-        let mut velocity = None;
-        let mut displacement = [0.0; 3];
-        let mut predicted_target = None;
-        let mut predictor_error = None;
-        if self.compensates
-            && track
-            && let Some(p) = self.predictor.as_mut()
-            && let span = (p.window() - 1) as f64 * p.period() * self.units.time_scale
-            && !still(&self.history, span, self.still_within)
-            && !stale(&self.history, m.t, span)
-        {
-            match MotionEstimate::from_history(p.as_mut(), &self.history, self.units) {
-                Ok(Some(est)) => {
-                    let now = est.position(t);
-                    let then = est.position(m.t);
-                    displacement = [0, 1, 2].map(|i| now[i] - then[i]);
-                    velocity = Some(est.velocity(t));
-                    predicted_target = Some(now);
-                }
-                Ok(None) => {}
-                Err(e) => predictor_error = Some(e.to_string()),
-            }
-        }
+        let motion = self.motion(t, &m, track);
         times.predict.add(tp.elapsed());
         let tf = Instant::now();
         let w_m_c_now = self.chain.fk_frame(q, Frame::Camera);
-        let corners_px: [[f64; 2]; 4];
-        let bb = if self.compensates {
-            let c_m_w = w_m_c_now.inverse();
-            let mut pts = [PointFeature::try_new(0.0, 0.0, 1.0)?; 4];
-            let mut px = [[0.0; 2]; 4];
-            let mut ok = true;
-            for (k, c) in box_corners(&m.box_px).iter().enumerate() {
-                let w = back_project(&self.intrinsics, &m.w_m_c, c[0], c[1], m.z)
-                    + Vec3::from(displacement);
-                let cp = c_m_w * Point3::from(w);
-                match PointFeature::from_camera_point(&cp.coords) {
-                    Ok(f) => {
-                        pts[k] = f;
-                        let pp = self
-                            .intrinsics
-                            .normalized_to_pixel(&Point2::new(f.x(), f.y()));
-                        px[k] = [pp.x, pp.y];
-                    }
-                    Err(_) => ok = false,
-                }
-            }
-            corners_px = px;
-            if ok {
-                BoundingBox::from_points(pts).ok()
-            } else {
-                None
-            }
-        } else {
-            corners_px = box_corners(&m.box_px);
-            BoundingBox::from_pixels(&self.camera, m.box_px, m.z).ok()
-        };
+        let (corners_px, bb) = self.observed_box(&m, motion.displacement, &w_m_c_now)?;
         let error_px = corner_rms(&corners_px, &self.desired_corners);
         times.features.add(tf.elapsed());
         let mut out = ServoStep {
@@ -450,12 +413,12 @@ impl BoxServo {
             error_px,
             feature_error: Vec::new(),
             law: None,
-            predicted_target,
+            predicted_target: motion.predicted_target,
             measurement_age: t - m.t,
             singularity_scaled: false,
             limit_scaled: false,
             hold: None,
-            predictor_error,
+            predictor_error: motion.predictor_error,
         };
         let Some(bb) = bb else {
             out.hold = Some(Hold::DegenerateBox);
@@ -465,7 +428,7 @@ impl BoxServo {
             BoxFeatures::Corners => Feature::BoxCorners(bb),
             BoxFeatures::Compact => Feature::BoxCompact(bb),
         };
-        let de_dt = match (self.feed_forward, velocity) {
+        let de_dt = match (self.feed_forward, motion.velocity) {
             (true, Some(v)) => {
                 let task = if track { &self.track_task } else { &self.task };
                 feed_forward(
@@ -477,6 +440,90 @@ impl BoxServo {
             _ => None,
         };
         let tl = Instant::now();
+        self.law(t, q, track, &feature, de_dt.as_deref(), &mut out);
+        times.law.add(tl.elapsed());
+        Ok(Some(out))
+    }
+
+    /// The target's predicted motion between the capture of `m` and `t`: only while tracking,
+    /// with a compensating predictor, a history spanning its window, not stale, and a target
+    /// that is not still (module doc).
+    fn motion(&mut self, t: f64, m: &Measurement, track: bool) -> Motion {
+        let mut out = Motion::default();
+        if self.compensates
+            && track
+            && let Some(p) = self.predictor.as_mut()
+            && let span = (p.window() - 1) as f64 * p.period() * self.units.time_scale
+            && !still(&self.history, span, self.still_within)
+            && !stale(&self.history, m.t, span)
+        {
+            match MotionEstimate::from_history(p.as_mut(), &self.history, self.units) {
+                Ok(Some(est)) => {
+                    let now = est.position(t);
+                    let then = est.position(m.t);
+                    out.displacement = [0, 1, 2].map(|i| now[i] - then[i]);
+                    out.velocity = Some(est.velocity(t));
+                    out.predicted_target = Some(now);
+                }
+                Ok(None) => {}
+                Err(e) => out.predictor_error = Some(e.to_string()),
+            }
+        }
+        out
+    }
+
+    /// The box of `m` as the camera at `w_m_c_now` sees it: with compensation, its corners
+    /// back-projected at `Z` in the capture pose, moved by `displacement` (world, m) and
+    /// projected into the current pose; without, the measured box. Returns the corners (px)
+    /// and the box feature, `None` when it degenerates (a corner behind the camera, no area).
+    fn observed_box(
+        &self,
+        m: &Measurement,
+        displacement: [f64; 3],
+        w_m_c_now: &Pose,
+    ) -> Result<([[f64; 2]; 4], Option<BoundingBox>)> {
+        if !self.compensates {
+            let bb = BoundingBox::from_pixels(&self.camera, m.box_px, m.z).ok();
+            return Ok((box_corners(&m.box_px), bb));
+        }
+        let c_m_w = w_m_c_now.inverse();
+        let mut pts = [PointFeature::try_new(0.0, 0.0, 1.0)?; 4];
+        let mut px = [[0.0; 2]; 4];
+        let mut ok = true;
+        for (k, c) in box_corners(&m.box_px).iter().enumerate() {
+            let w = back_project(&self.intrinsics, &m.w_m_c, c[0], c[1], m.z)
+                + Vec3::from(displacement);
+            let cp = c_m_w * Point3::from(w);
+            match PointFeature::from_camera_point(&cp.coords) {
+                Ok(f) => {
+                    pts[k] = f;
+                    let pp = self
+                        .intrinsics
+                        .normalized_to_pixel(&Point2::new(f.x(), f.y()));
+                    px[k] = [pp.x, pp.y];
+                }
+                Err(_) => ok = false,
+            }
+        }
+        let bb = if ok {
+            BoundingBox::from_points(pts).ok()
+        } else {
+            None
+        };
+        Ok((px, bb))
+    }
+
+    /// The arm law on `feature` (with the feed-forward `de_dt`), its command written into
+    /// `out`, or the hold it refused with.
+    fn law(
+        &mut self,
+        t: f64,
+        q: &JointVec,
+        track: bool,
+        feature: &Feature,
+        de_dt: Option<&[f64]>,
+        out: &mut ServoStep,
+    ) {
         let (task, ws) = if track {
             (&self.track_task, &mut self.track_ws)
         } else {
@@ -485,16 +532,15 @@ impl BoxServo {
         let cmd = self.controller.command(
             q,
             task,
-            std::slice::from_ref(&feature),
+            std::slice::from_ref(feature),
             &LawInput {
                 t: t - self.servo_start,
                 e1_at_start: self.e1_at_start,
-                de_dt: de_dt.as_deref(),
+                de_dt,
                 c_j: None,
             },
             ws,
         );
-        times.law.add(tl.elapsed());
         match cmd {
             Ok(c) => {
                 if self.e1_at_start.is_none() {
@@ -513,7 +559,6 @@ impl BoxServo {
             }
             Err(e) => out.hold = Some(Hold::Law(e.to_string())),
         }
-        Ok(Some(out))
     }
 }
 
