@@ -8,6 +8,7 @@
 
 use crate::closed_loop::{RunOutput, box_corners};
 use crate::error::{Error, Result};
+use crate::record::Trace;
 use std::path::Path;
 use vservo_plot::{Panel, Series, figure};
 
@@ -45,7 +46,8 @@ pub fn write_run(out: &RunOutput, dir: &Path) -> Result<Vec<std::path::PathBuf>>
     Ok(files)
 }
 
-/// Writes the PNG figures of a run into `dir`.
+/// Writes the PNG figures of a run into `dir`: the corner error, the camera twist, the joints,
+/// the corners' paths in the image and the target's predicted position.
 pub fn write_figures(out: &RunOutput, dir: &Path) -> Result<Vec<std::path::PathBuf>> {
     let tr = &out.trace;
     let r = &out.report;
@@ -53,8 +55,29 @@ pub fn write_figures(out: &RunOutput, dir: &Path) -> Result<Vec<std::path::PathB
         "{} · seed {} · {} · predictor {} · latency {}",
         r.scenario, r.seed, r.detector, r.predictor, r.latency_frames
     );
+    let figures = [
+        ("error.png", vec![error_panel(tr)], 1, (900, 420)),
+        ("twist.png", twist_panels(tr), 2, (600, 400)),
+        ("joints.png", joint_panels(tr), 2, (600, 400)),
+        (
+            "image_paths.png",
+            vec![image_path_panel(tr, &r.desired_box_px)],
+            1,
+            (700, 560),
+        ),
+        ("prediction.png", prediction_panels(tr), 3, (520, 380)),
+    ];
     let mut files = Vec::new();
-    // Error.
+    for (name, panels, columns, size) in figures {
+        let p = dir.join(name);
+        figure(&p, &title, &panels, columns, size)?;
+        files.push(p);
+    }
+    Ok(files)
+}
+
+/// The RMS corner error of the true box and of the features the law used (log scale).
+fn error_panel(tr: &Trace) -> Panel {
     let truth: Vec<(f64, f64)> = tr
         .frames
         .iter()
@@ -70,19 +93,14 @@ pub fn write_figures(out: &RunOutput, dir: &Path) -> Result<Vec<std::path::PathB
                 .map(|e| (c.t, e.max(1e-3)))
         })
         .collect();
-    let p = dir.join("error.png");
-    figure(
-        &p,
-        &title,
-        &[Panel::new("RMS corner error", "t (s)", "px")
-            .with(Series::line("true box", truth))
-            .with(Series::line("features used by the law", measured))
-            .log_y()],
-        1,
-        (900, 420),
-    )?;
-    files.push(p);
-    // Twist.
+    Panel::new("RMS corner error", "t (s)", "px")
+        .with(Series::line("true box", truth))
+        .with(Series::line("features used by the law", measured))
+        .log_y()
+}
+
+/// The commanded camera twist: translation and rotation.
+fn twist_panels(tr: &Trace) -> Vec<Panel> {
     let names = ["vx", "vy", "vz", "ωx", "ωy", "ωz"];
     let mut lin = Panel::new("camera translation", "t (s)", "m/s");
     let mut ang = Panel::new("camera rotation", "t (s)", "rad/s");
@@ -100,10 +118,11 @@ pub fn write_figures(out: &RunOutput, dir: &Path) -> Result<Vec<std::path::PathB
             ang = ang.with(s);
         }
     }
-    let p = dir.join("twist.png");
-    figure(&p, &title, &[lin, ang], 2, (600, 400))?;
-    files.push(p);
-    // Joints.
+    vec![lin, ang]
+}
+
+/// Joint angles and commanded joint velocities.
+fn joint_panels(tr: &Trace) -> Vec<Panel> {
     let mut qp = Panel::new("joint angles", "t (s)", "rad");
     let mut vp = Panel::new("joint velocities (commanded)", "t (s)", "rad/s");
     for j in 0..6 {
@@ -122,10 +141,11 @@ pub fn write_figures(out: &RunOutput, dir: &Path) -> Result<Vec<std::path::PathB
                 .collect(),
         ));
     }
-    let p = dir.join("joints.png");
-    figure(&p, &title, &[qp, vp], 2, (600, 400))?;
-    files.push(p);
-    // Image-plane paths.
+    vec![qp, vp]
+}
+
+/// The four corners' paths in the image and the desired corners.
+fn image_path_panel(tr: &Trace, desired_box_px: &[f64; 4]) -> Panel {
     let mut ip = Panel::new("corners in the image", "u (px)", "v (px)")
         .equal_axes()
         .flip_y();
@@ -142,18 +162,17 @@ pub fn write_figures(out: &RunOutput, dir: &Path) -> Result<Vec<std::path::PathB
                 .collect(),
         ));
     }
-    let d = box_corners(&r.desired_box_px);
-    ip = ip.with(Series::points(
+    let d = box_corners(desired_box_px);
+    ip.with(Series::points(
         "desired",
         d.iter().map(|p| (p[0], p[1])).collect(),
-    ));
-    let p = dir.join("image_paths.png");
-    figure(&p, &title, &[ip], 1, (700, 560))?;
-    files.push(p);
-    // Prediction.
-    let axes = ["x", "y", "z"];
+    ))
+}
+
+/// The target's true, measured and predicted position, per axis.
+fn prediction_panels(tr: &Trace) -> Vec<Panel> {
     let mut panels = Vec::new();
-    for (i, a) in axes.iter().enumerate() {
+    for (i, a) in ["x", "y", "z"].iter().enumerate() {
         let mut pn = Panel::new(format!("target {a}"), "t (s)", "m");
         pn = pn.with(Series::line(
             "true (object frame)",
@@ -181,10 +200,7 @@ pub fn write_figures(out: &RunOutput, dir: &Path) -> Result<Vec<std::path::PathB
         }
         panels.push(pn);
     }
-    let p = dir.join("prediction.png");
-    figure(&p, &title, &panels, 3, (520, 380))?;
-    files.push(p);
-    Ok(files)
+    panels
 }
 
 /// Runs `spec` and writes its folder `dir` (the one call behind `vservo run`); `progress` gets
