@@ -68,11 +68,13 @@ pub enum EventKind {
     Predictor,
     /// The servo phase did not converge within `servo_timeout`.
     Timeout,
+    /// The desired view's box could not be taught as asked (`detection.teach`).
+    Teach,
 }
 
 impl EventKind {
     /// Every kind.
-    pub const ALL: [Self; 11] = [
+    pub const ALL: [Self; 12] = [
         Self::Phase,
         Self::Lost,
         Self::Hold,
@@ -84,6 +86,7 @@ impl EventKind {
         Self::Unreachable,
         Self::Predictor,
         Self::Timeout,
+        Self::Teach,
     ];
 
     /// The kebab-case name (as serialised).
@@ -101,6 +104,7 @@ impl EventKind {
             Self::Unreachable => "unreachable",
             Self::Predictor => "predictor",
             Self::Timeout => "timeout",
+            Self::Teach => "teach",
         }
     }
 }

@@ -247,6 +247,9 @@ pub struct DetectionConfig {
     /// Where a learned detector looks: around the target while servoing, tiles when searching
     /// (`crate::detector::Focused`; the oracle always sees the whole frame).
     pub roi: RoiConfig,
+    /// Whose box the desired view `s*` is: `auto` (default) the detector's own for a learned
+    /// detector, the renderer's ground truth for the oracle; `truth`; `detector`.
+    pub teach: Teach,
 }
 
 impl Default for DetectionConfig {
@@ -256,8 +259,25 @@ impl Default for DetectionConfig {
             oracle: OracleConfig::default(),
             depth_core: 0.5,
             roi: RoiConfig::default(),
+            teach: Teach::Auto,
         }
     }
+}
+
+/// Who teaches the desired box (IBVS in practice teaches `s*` with the sensor that servos, so
+/// that a detector's steady bias, e.g. a box a few pixels short of the object's extent, cancels
+/// between `s` and `s*`; the report's pixel errors stay on the ground truth either way).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Teach {
+    /// The detector's box for a learned detector (the ground truth, with a `teach` event, where
+    /// it does not see the target), the ground truth for the oracle.
+    #[default]
+    Auto,
+    /// The renderer's ground-truth box.
+    Truth,
+    /// The run's detector on the desired view.
+    Detector,
 }
 
 /// What a run writes besides the report.

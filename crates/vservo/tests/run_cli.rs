@@ -198,6 +198,16 @@ fn a_detector_that_does_not_fit_is_a_clear_error() {
         out.to_str().unwrap(),
     ]));
     assert_eq!(r["detector"], "basic_resize", "{r}");
+    // random weights see no bottle in the desired view: s* falls back to the ground truth's box,
+    // and the report says so (`detection.teach = "auto"`)
+    assert!(
+        r["events"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|e| e["kind"] == "teach" && e["t"] == 0.0),
+        "{r}"
+    );
     assert!(
         r["stage_ms"]["detect"]["calls"].as_u64().unwrap() > 0,
         "{r}"

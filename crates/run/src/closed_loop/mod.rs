@@ -71,7 +71,7 @@ use crate::predictor::FittedBaselines;
 use crate::record::{Features, Joints, Phase, StepRecord, TargetState};
 pub use crate::record::{FrameRecord, Trace};
 use crate::report::{Counters, Event, EventKind, Report};
-use crate::scenario::Scenario;
+use crate::scenario::{Scenario, Teach};
 pub use crate::spec::{DetectorChoice, RunSpec};
 use crate::timing::StageTimes;
 use std::time::Instant;
@@ -256,6 +256,8 @@ struct Loop {
     target: Target,
     detector: Box<dyn Detector>,
     track: TargetTrack,
+    /// The true box's corners in the desired view (the report's error reference).
+    truth_corners: [[f64; 2]; 4],
     delay: LatencyQueue<Measurement>,
     servo: BoxServo,
     phases: PhaseState,
@@ -300,6 +302,33 @@ impl Loop {
             &ik,
             &mut cams.hand_frame,
         )?;
+        // The law's s*: the detector's box in the desired view, or the truth (`detection.teach`);
+        // the report's errors are the true box's against the true desired box.
+        let truth_corners = box_corners(&desired.box_px);
+        let learned = matches!(spec.detector, DetectorChoice::Detr(_));
+        let mut fallback = None;
+        let desired = match (spec.scenario.detection.teach, learned) {
+            (Teach::Detector, _) => setup::teach_with_detector(
+                detector.as_mut(),
+                &cams.hand_frame,
+                &spec.scenario,
+                &class,
+                &desired,
+            )?,
+            // `auto` falls back to the ground truth where the detector does not see the target.
+            (Teach::Auto, true) => setup::teach_with_detector(
+                detector.as_mut(),
+                &cams.hand_frame,
+                &spec.scenario,
+                &class,
+                &desired,
+            )
+            .unwrap_or_else(|e| {
+                fallback = Some(format!("{e}; the ground truth's box is s*"));
+                desired
+            }),
+            _ => desired,
+        };
         world.set_joints(&q_start)?;
         // With `latency_auto`, the run (and its report) goes on with the measured latency.
         let mut spec = spec.clone();
@@ -321,6 +350,9 @@ impl Loop {
         );
         let mut log = Log::default();
         log.event(0.0, EventKind::Phase, "retract");
+        if let Some(why) = fallback {
+            log.event(0.0, EventKind::Teach, &why);
+        }
         Ok(Self {
             ticks,
             world,
@@ -333,6 +365,7 @@ impl Loop {
             },
             detector,
             track: TargetTrack::new(desired.z),
+            truth_corners,
             delay: LatencyQueue::new(sc.clocks.latency_frames, sc.clocks.camera_hz),
             servo,
             phases: PhaseState {
@@ -479,7 +512,7 @@ impl Loop {
     /// *Record* a frame: the ground-truth error against the desired box, the detection used,
     /// the estimated and the true target position.
     fn record(&mut self, t: f64, true_box: Option<[f64; 4]>, used: Option<([f64; 4], [f64; 3])>) {
-        let error_px = true_box.map(|b| corner_rms(&box_corners(&b), self.servo.desired_corners()));
+        let error_px = true_box.map(|b| corner_rms(&box_corners(&b), &self.truth_corners));
         if self.phases.servoing() && true_box.is_none() {
             self.log.counters.frames_lost += 1;
         }

@@ -227,6 +227,42 @@ pub(super) fn teach(
     })
 }
 
+/// The desired view as the run's detector sees it ([`crate::scenario::Teach`]): its pick of the
+/// target in `frame` (the taught view, rendered by [`teach`]), nearest the true box, with the
+/// depth inside that box; the joints of `truth`.
+pub(super) fn teach_with_detector(
+    detector: &mut dyn Detector,
+    frame: &RenderFrame,
+    sc: &Scenario,
+    class: &str,
+    truth: &DesiredView,
+) -> Result<DesiredView> {
+    let obs = Observation {
+        width: frame.width,
+        height: frame.height,
+        rgb: &frame.rgb,
+        depth: &frame.depth,
+        truth_ids: Some(&frame.ids),
+        frame_index: u64::MAX - 1,
+        region: crate::detector::Region::Full,
+    };
+    let dets = detector.detect(&obs)?;
+    let d = &sc.detection;
+    let (picked, _) = super::pick(&dets, class, d.threshold, Some(&truth.box_px));
+    let not_seen = || Error::Unreachable {
+        what: "desired view",
+        message: format!(
+            "the detector does not see the {class} in the desired view (detection.teach = \"truth\" teaches the ground truth instead)"
+        ),
+    };
+    let b = picked.ok_or_else(not_seen)?.box_px;
+    Ok(DesiredView {
+        box_px: b,
+        z: median_depth(frame, &b, d.depth_core).unwrap_or(truth.z),
+        q: truth.q,
+    })
+}
+
 /// Random start: `view_q` plus a seeded offset per joint, within the limits.
 fn draw_start(chain: &Chain, sc: &Scenario, rng: &mut ChaCha8Rng) -> Result<JointVec> {
     let v = JointVec::from(sc.phases.view_q);
