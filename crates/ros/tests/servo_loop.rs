@@ -83,10 +83,13 @@ fn servo_centres_the_target_over_dds() {
     assert!(servo.converged_after_s.is_some(), "reached the track phase");
     assert_eq!(servo.dropped, 0);
     assert_eq!(sim.bad_commands, 0);
+    // Reliable loopback loses nothing: every command sent is applied (296 of 296 measured),
+    // but for at most the two in flight when the servo node stops.
     assert!(
-        sim.commands >= servo.commands / 2,
-        "{} applied",
-        sim.commands
+        servo.commands.saturating_sub(sim.commands) <= 2,
+        "{} of {} commands applied",
+        sim.commands,
+        servo.commands
     );
     assert!(servo.latency_ms.count as u64 == servo.commands);
 }
@@ -101,9 +104,16 @@ fn servo_holds_then_stops_without_a_robot() {
     let s = run_servo(&spec, &AtomicBool::new(false)).unwrap();
     let why = s.stopped.expect("stops");
     assert!(why.contains("no joint states"), "{why}");
-    assert!(s.holds >= 5, "{} holds", s.holds);
     assert_eq!(s.commands, 0);
-    assert!(s.wall_seconds < 3.0, "{} s", s.wall_seconds);
+    // One hold a control period from `hold_after` until the stop at `stop_after`: 16 here
+    // (counted, not timed: the count follows from the watchdog's period; ±1 at either end).
+    let period = spec.scenario.clocks.control_period;
+    let want = ((spec.stop_after - spec.hold_after) / period).round() as u64;
+    assert!(
+        s.holds.abs_diff(want) <= 2,
+        "{} holds, {want} expected",
+        s.holds
+    );
 }
 
 #[test]

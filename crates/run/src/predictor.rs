@@ -480,9 +480,20 @@ mod tests {
             .collect();
         let f = p.predict(&hist).unwrap();
         assert_eq!(f.len(), p.horizon());
-        // It continues forwards along x (a 0.5 s horizon: 0.1 m at this speed).
-        let last = f[f.len() - 1];
-        assert!(last[0] > 0.03 && last[0] < 0.2, "{f:?}");
+        // It continues the line: step k ahead is 0.2 (k + 1) dt along x (0.1 m at the 0.5 s
+        // horizon) and nothing across it. Measured: within 0.6 mm along x and 1.6 mm across
+        // (the bounds leave 2-3× that); a model that stops (hold) misses by up to 0.1 m, one
+        // that turns or drifts across shows in y or z.
+        for (k, p) in f.iter().enumerate() {
+            let want = 0.2 * (k + 1) as f64 * dt;
+            assert!(
+                (p[0] - want).abs() < 2e-3,
+                "step {k}: x {} vs {want}: {f:?}",
+                p[0]
+            );
+            assert!(p[1].abs() < 3e-3 && p[2].abs() < 3e-3, "step {k}: {p:?}");
+        }
+        assert!((f[f.len() - 1][0] - 0.1).abs() < 2e-3, "{f:?}");
     }
 
     #[test]
