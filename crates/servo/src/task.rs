@@ -303,14 +303,21 @@ impl Task {
     /// feed-forward term `L̂_v (−ᶜv)` that `J⁺` must turn back into the camera's translation
     /// needs this very matrix.
     pub fn interaction_for(&self, current: &[Feature]) -> Result<DMatrix<f64>> {
-        let mut ws = self.workspace();
-        self.write_current(current, &mut ws)?;
-        self.blend_interaction(&mut ws)?;
-        Ok(ws.l)
+        let dim = self.dim();
+        let (mut s, mut l) = (vec![0.0; dim], DMatrix::zeros(dim, 6));
+        self.write_current(current, &mut s, &mut l)?;
+        self.blend_interaction(&mut l)?;
+        Ok(l)
     }
 
-    /// Stage 1: `s` and `L(s)` of `current` into `ws` (checked to pair with the desired ones).
-    fn write_current(&self, current: &[Feature], ws: &mut Workspace) -> Result<()> {
+    /// Stage 1: `s` and `L(s)` of `current` (checked to pair with the desired ones), into
+    /// buffers of `dim` rows.
+    fn write_current(
+        &self,
+        current: &[Feature],
+        s: &mut [f64],
+        l: &mut DMatrix<f64>,
+    ) -> Result<()> {
         if current.len() != self.desired.len() {
             return Err(Error::DimensionMismatch {
                 what: "current features",
@@ -318,7 +325,6 @@ impl Task {
                 found: current.len(),
             });
         }
-        ws.resize(self.dim());
         let mut row = 0;
         for (i, (c, d)) in current.iter().zip(&self.desired).enumerate() {
             if std::mem::discriminant(c) != std::mem::discriminant(d) {
@@ -328,23 +334,23 @@ impl Task {
                     desired: d.kind(),
                 });
             }
-            c.write(ws.s.as_mut_slice(), &mut ws.l, row);
+            c.write(s, l, row);
             row += c.dim();
         }
         Ok(())
     }
 
-    /// Stage 3: `ws.l` from `L(s)` to the `L̂` of `config.interaction`, checked finite.
-    fn blend_interaction(&self, ws: &mut Workspace) -> Result<()> {
+    /// Stage 3: `l` from `L(s)` to the `L̂` of `config.interaction`, checked finite.
+    fn blend_interaction(&self, l: &mut DMatrix<f64>) -> Result<()> {
         match self.config.interaction {
             InteractionKind::Current => {}
-            InteractionKind::Desired => ws.l.copy_from(&self.l_star),
+            InteractionKind::Desired => l.copy_from(&self.l_star),
             InteractionKind::Mean => {
-                ws.l += &self.l_star;
-                ws.l *= 0.5;
+                *l += &self.l_star;
+                *l *= 0.5;
             }
         }
-        check_finite("interaction entry", ws.l.as_slice())?;
+        check_finite("interaction entry", l.as_slice())?;
         Ok(())
     }
 
@@ -359,13 +365,14 @@ impl Task {
     ) -> Result<LawOutput> {
         let dim = self.dim();
         // Stage 1: current features and their interaction matrix.
-        self.write_current(current, ws)?;
+        ws.resize(dim);
+        self.write_current(current, ws.s.as_mut_slice(), &mut ws.l)?;
         // Stage 2: error.
         ws.e.copy_from(&ws.s);
         ws.e -= &self.s_star;
         check_finite("feature error", ws.e.as_slice())?;
         // Stage 3: the interaction matrix to invert and the task Jacobian J = L̂ c_J.
-        self.blend_interaction(ws)?;
+        self.blend_interaction(&mut ws.l)?;
         match input.c_j {
             None => ws.j.copy_from(&ws.l),
             Some(c_j) => {
