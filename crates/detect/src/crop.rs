@@ -177,10 +177,20 @@ pub fn crop_targets(
 /// The pixels of `win` out of a row-major RGB8 image of width `width`.
 #[must_use]
 pub fn crop_rgb(rgb: &[u8], width: usize, win: &Window) -> Vec<u8> {
-    let mut out = Vec::with_capacity(win.width * win.height * 3);
+    crop_plane(rgb, width, 3, win)
+}
+
+/// The pixels of `win` out of row-major `data` of `channels` values a pixel and `width` pixels a
+/// row (RGB, depth, an id buffer); empty in, empty out (a frame without that plane).
+#[must_use]
+pub fn crop_plane<T: Copy>(data: &[T], width: usize, channels: usize, win: &Window) -> Vec<T> {
+    if data.is_empty() {
+        return Vec::new();
+    }
+    let mut out = Vec::with_capacity(win.width * win.height * channels);
     for y in win.y0..win.y0 + win.height {
-        let a = (y * width + win.x0) * 3;
-        out.extend_from_slice(&rgb[a..a + win.width * 3]);
+        let a = (y * width + win.x0) * channels;
+        out.extend_from_slice(&data[a..a + win.width * channels]);
     }
     out
 }

@@ -53,6 +53,27 @@ pub struct Observation<'a> {
     pub region: Region,
 }
 
+impl<'a> Observation<'a> {
+    /// A rendered frame with its ground-truth ids (the oracle reads them), looked at in
+    /// `region`.
+    #[must_use]
+    pub fn of_frame(
+        frame: &'a vservo_vision::render::Frame,
+        frame_index: u64,
+        region: Region,
+    ) -> Self {
+        Self {
+            width: frame.width,
+            height: frame.height,
+            rgb: &frame.rgb,
+            depth: &frame.depth,
+            truth_ids: Some(&frame.ids),
+            frame_index,
+            region,
+        }
+    }
+}
+
 /// Where in a frame a [`Focused`] detector looks (module doc).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub enum Region {
@@ -134,6 +155,7 @@ impl RoiConfig {
 
 /// A window of the frame in integer pixels.
 pub use vservo_detect::crop::Window;
+use vservo_detect::crop::crop_plane;
 
 /// The window around `b` (module doc): centred on it, `context ×` its size, at least `input`
 /// and of its aspect, at most the largest such window inside the `frame`, shifted inside it.
@@ -184,20 +206,6 @@ pub fn tiles(frame: (usize, usize), input: [usize; 2]) -> Vec<Window> {
                 height: th,
             });
         }
-    }
-    out
-}
-
-/// `data` (row-major, `channels` values a pixel, `width` pixels a row) inside `win`; empty in,
-/// empty out.
-fn crop_plane<T: Copy>(data: &[T], width: usize, channels: usize, win: &Window) -> Vec<T> {
-    if data.is_empty() {
-        return Vec::new();
-    }
-    let mut out = Vec::with_capacity(win.width * win.height * channels);
-    for y in win.y0..win.y0 + win.height {
-        let a = (y * width + win.x0) * channels;
-        out.extend_from_slice(&data[a..a + win.width * channels]);
     }
     out
 }

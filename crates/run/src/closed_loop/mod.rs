@@ -305,29 +305,32 @@ impl Loop {
         // The law's s*: the detector's box in the desired view, or the truth (`detection.teach`);
         // the report's errors are the true box's against the true desired box.
         let truth_corners = box_corners(&desired.box_px);
-        let learned = matches!(spec.detector, DetectorChoice::Detr(_));
+        let teach = spec.scenario.detection.teach;
+        let by_detector = match teach {
+            Teach::Detector => true,
+            Teach::Auto => matches!(spec.detector, DetectorChoice::Detr(_)),
+            Teach::Truth => false,
+        };
         let mut fallback = None;
-        let desired = match (spec.scenario.detection.teach, learned) {
-            (Teach::Detector, _) => setup::teach_with_detector(
+        let desired = if by_detector {
+            let taught = setup::teach_with_detector(
                 detector.as_mut(),
                 &cams.hand_frame,
                 &spec.scenario,
                 &class,
                 &desired,
-            )?,
-            // `auto` falls back to the ground truth where the detector does not see the target.
-            (Teach::Auto, true) => setup::teach_with_detector(
-                detector.as_mut(),
-                &cams.hand_frame,
-                &spec.scenario,
-                &class,
-                &desired,
-            )
-            .unwrap_or_else(|e| {
-                fallback = Some(format!("{e}; the ground truth's box is s*"));
-                desired
-            }),
-            _ => desired,
+            );
+            match taught {
+                Ok(d) => d,
+                // `auto` falls back to the ground truth where the detector does not see the target
+                Err(e) if teach == Teach::Auto => {
+                    fallback = Some(format!("{e}; the ground truth's box is s*"));
+                    desired
+                }
+                Err(e) => return Err(e),
+            }
+        } else {
+            desired
         };
         world.set_joints(&q_start)?;
         // With `latency_auto`, the run (and its report) goes on with the measured latency.
@@ -432,20 +435,15 @@ impl Loop {
     fn detect(&mut self, t: f64, observer: &mut dyn Observer) -> Result<Vec<Detection>> {
         let t0 = Instant::now();
         let f = &self.cams.hand_frame;
-        let obs = Observation {
-            width: f.width,
-            height: f.height,
-            rgb: &f.rgb,
-            depth: &f.depth,
-            truth_ids: Some(&f.ids),
-            frame_index: self.cams.index,
-            region: self
-                .spec
+        let obs = Observation::of_frame(
+            f,
+            self.cams.index,
+            self.spec
                 .scenario
                 .detection
                 .roi
                 .region(self.track.last_box, self.track.frames_since_detection),
-        };
+        );
         let dets = self.detector.detect(&obs)?;
         self.log.times.detect.add(t0.elapsed());
         observer.frame(&crate::observer::FrameView {
@@ -611,15 +609,7 @@ impl Loop {
             .render(CameraId::Side, &mut self.cams.side_frame)?;
         let f = &self.cams.side_frame;
         let det = &self.spec.scenario.detection;
-        let obs = Observation {
-            width: f.width,
-            height: f.height,
-            rgb: &f.rgb,
-            depth: &f.depth,
-            truth_ids: Some(&f.ids),
-            frame_index: (1 << 40) + self.cams.index,
-            region: det.roi.search(),
-        };
+        let obs = Observation::of_frame(f, (1 << 40) + self.cams.index, det.roi.search());
         let dets = self.detector.detect(&obs)?;
         let (picked, _) = pick(&dets, &self.target.class, det.threshold, None);
         Ok(picked.and_then(|d| {

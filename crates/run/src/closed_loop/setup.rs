@@ -237,15 +237,7 @@ pub(super) fn teach_with_detector(
     class: &str,
     truth: &DesiredView,
 ) -> Result<DesiredView> {
-    let obs = Observation {
-        width: frame.width,
-        height: frame.height,
-        rgb: &frame.rgb,
-        depth: &frame.depth,
-        truth_ids: Some(&frame.ids),
-        frame_index: u64::MAX - 1,
-        region: crate::detector::Region::Full,
-    };
+    let obs = Observation::of_frame(frame, u64::MAX - 1, crate::detector::Region::Full);
     let dets = detector.detect(&obs)?;
     let d = &sc.detection;
     let (picked, _) = super::pick(&dets, class, d.threshold, Some(&truth.box_px));
@@ -289,15 +281,7 @@ pub(super) fn detector_latency(
     frame: &RenderFrame,
     camera_hz: u32,
 ) -> Result<u32> {
-    let obs = Observation {
-        width: frame.width,
-        height: frame.height,
-        rgb: &frame.rgb,
-        depth: &frame.depth,
-        truth_ids: Some(&frame.ids),
-        frame_index: u64::MAX,
-        region: crate::detector::Region::Full,
-    };
+    let obs = Observation::of_frame(frame, u64::MAX, crate::detector::Region::Full);
     detector.detect(&obs)?;
     let mut t: Vec<f64> = (0..5)
         .map(|_| {
