@@ -133,7 +133,17 @@ pub struct TrainConfig {
     /// AdamW weight decay.
     pub weight_decay: f64,
     /// Divide both learning rates by 10 from this epoch on (DETR's `lr_drop`); 0 = never.
+    /// Ignored when `cosine` is on.
     pub lr_drop: usize,
+    /// Linear warm-up: both learning rates rise from 0 to their value over the first this
+    /// many optimiser steps (0 = off).
+    pub warmup_steps: usize,
+    /// Cosine schedule instead of the step drop: after the warm-up, the factor on both
+    /// learning rates falls as `f + (1 − f)·½(1 + cos πx)`, `x` the fraction of the run's
+    /// optimiser steps done, `f` = `min_lr_factor`.
+    pub cosine: bool,
+    /// Final factor of the cosine schedule (default 0.01).
+    pub min_lr_factor: f64,
     /// Global gradient-norm bound.
     pub clip_max_norm: f64,
     /// Weight of the no-object class in the cross-entropy.
@@ -213,6 +223,9 @@ impl Default for TrainConfig {
             lr_backbone: 1e-5,
             weight_decay: 1e-4,
             lr_drop: 0,
+            warmup_steps: 0,
+            cosine: false,
+            min_lr_factor: 0.01,
             clip_max_norm: 0.1,
             eos_coef: 0.1,
             loss_ce: 1.0,
@@ -283,6 +296,7 @@ impl TrainConfig {
             ("weight_decay", self.weight_decay),
             ("clip_max_norm", self.clip_max_norm),
             ("dense_aux", self.dense_aux),
+            ("min_lr_factor", self.min_lr_factor),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return bad(n, v.to_string(), "finite and ≥ 0");
@@ -314,6 +328,27 @@ impl TrainConfig {
             );
         }
         self.matcher.validate()
+    }
+
+    /// The factor on both learning rates at optimiser step `step` (from 0) of epoch `epoch`,
+    /// in a run of `total` steps: the warm-up ramp times the step drop or the cosine.
+    #[must_use]
+    pub fn lr_factor(&self, epoch: usize, step: usize, total: usize) -> f64 {
+        let warm = if step < self.warmup_steps {
+            (step + 1) as f64 / self.warmup_steps as f64
+        } else {
+            1.0
+        };
+        let decay = if self.cosine {
+            let x = step as f64 / total.max(1) as f64;
+            let f = self.min_lr_factor;
+            f + (1.0 - f) * 0.5 * (1.0 + (std::f64::consts::PI * x.min(1.0)).cos())
+        } else if self.lr_drop > 0 && epoch >= self.lr_drop {
+            0.1
+        } else {
+            1.0
+        };
+        warm * decay
     }
 
     /// The inference pre-processing these settings imply.
@@ -1230,22 +1265,20 @@ pub fn train(
     let mut bb_ids = ParamIds(Vec::new());
     model.backbone.visit(&mut bb_ids);
     let n = samples.len();
+    let steps_per_epoch = n.div_ceil(cfg.batch_size);
+    let total_steps = steps_per_epoch * cfg.epochs;
     let pools = replica_pools(cfg.replicas)?;
     while state.epoch < cfg.epochs {
         let epoch = state.epoch;
         let t0 = Instant::now();
-        let drop = if cfg.lr_drop > 0 && epoch >= cfg.lr_drop {
-            0.1
-        } else {
-            1.0
-        };
         let mut rng =
             ChaCha8Rng::seed_from_u64(cfg.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ epoch as u64);
         let mut perm: Vec<usize> = (0..n).collect();
         perm.shuffle(&mut rng);
         let (mut sum, mut ce, mut l1, mut gi, mut batches) = (0.0, 0.0, 0.0, 0.0, 0usize);
         let mut done = 0;
-        for chunk in perm.chunks(cfg.batch_size) {
+        for (b, chunk) in perm.chunks(cfg.batch_size).enumerate() {
+            let drop = cfg.lr_factor(epoch, epoch * steps_per_epoch + b, total_steps);
             let refs: Vec<&Sample> = chunk.iter().map(|&i| &samples[i]).collect();
             let step = step_grads(
                 &model, &extras, &bb_ids.0, &refs, cfg, &mut rng, &pools, &ad,
@@ -1562,5 +1595,31 @@ mod tests {
         let mut bad = fp.clone();
         bad["config"]["unknown_option"] = serde_json::json!(1);
         assert!(!same_run(&bad, &fp));
+    }
+
+    #[test]
+    fn the_learning_rate_factor_warms_up_then_drops_or_follows_the_cosine() {
+        let step = TrainConfig {
+            lr_drop: 3,
+            warmup_steps: 4,
+            ..TrainConfig::default()
+        };
+        // the ramp reaches 1 at step 3 (the fourth), the drop is by epoch
+        let ramp: Vec<f64> = (0..5).map(|s| step.lr_factor(0, s, 100)).collect();
+        assert_eq!(ramp, [0.25, 0.5, 0.75, 1.0, 1.0]);
+        assert_eq!(step.lr_factor(2, 50, 100), 1.0);
+        assert_eq!(step.lr_factor(3, 60, 100), 0.1);
+        let cos = TrainConfig {
+            cosine: true,
+            lr_drop: 3,
+            min_lr_factor: 0.1,
+            ..TrainConfig::default()
+        };
+        assert_eq!(cos.lr_factor(0, 0, 100), 1.0);
+        assert!((cos.lr_factor(5, 50, 100) - 0.55).abs() < 1e-15);
+        assert!((cos.lr_factor(9, 100, 100) - 0.1).abs() < 1e-15);
+        // monotone, and lr_drop has no say
+        let f: Vec<f64> = (0..=100).map(|s| cos.lr_factor(s / 10, s, 100)).collect();
+        assert!(f.windows(2).all(|w| w[1] <= w[0]));
     }
 }

@@ -25,6 +25,7 @@
 pub mod box_servo;
 pub mod closed_loop;
 pub mod detector;
+pub mod env;
 pub mod error;
 pub mod experiments;
 pub mod figures;

@@ -56,7 +56,7 @@
 //! detector's cost shows as its measured wall time per frame (`stage_ms.detect`), which the
 //! `latency_frames` setting turns into delay.
 
-mod setup;
+pub(crate) mod setup;
 pub mod stages;
 
 pub use setup::latency_frames_for;
@@ -71,7 +71,7 @@ use crate::predictor::FittedBaselines;
 use crate::record::{Features, Joints, Phase, StepRecord, TargetState};
 pub use crate::record::{FrameRecord, Trace};
 use crate::report::{Counters, Event, EventKind, Report};
-use crate::scenario::{Scenario, Teach};
+use crate::scenario::Scenario;
 pub use crate::spec::{DetectorChoice, RunSpec};
 use crate::timing::StageTimes;
 use std::time::Instant;
@@ -305,33 +305,8 @@ impl Loop {
         // The law's s*: the detector's box in the desired view, or the truth (`detection.teach`);
         // the report's errors are the true box's against the true desired box.
         let truth_corners = box_corners(&desired.box_px);
-        let teach = spec.scenario.detection.teach;
-        let by_detector = match teach {
-            Teach::Detector => true,
-            Teach::Auto => matches!(spec.detector, DetectorChoice::Detr(_)),
-            Teach::Truth => false,
-        };
-        let mut fallback = None;
-        let desired = if by_detector {
-            let taught = setup::teach_with_detector(
-                detector.as_mut(),
-                &cams.hand_frame,
-                &spec.scenario,
-                &class,
-                &desired,
-            );
-            match taught {
-                Ok(d) => d,
-                // `auto` falls back to the ground truth where the detector does not see the target
-                Err(e) if teach == Teach::Auto => {
-                    fallback = Some(format!("{e}; the ground truth's box is s*"));
-                    desired
-                }
-                Err(e) => return Err(e),
-            }
-        } else {
-            desired
-        };
+        let (desired, fallback) =
+            setup::law_desired(spec, detector.as_mut(), &cams.hand_frame, &class, desired)?;
         world.set_joints(&q_start)?;
         // With `latency_auto`, the run (and its report) goes on with the measured latency.
         let mut spec = spec.clone();

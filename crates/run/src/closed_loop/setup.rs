@@ -12,7 +12,7 @@ use super::{DetectorChoice, RunSpec, median_depth};
 use crate::box_servo::{DesiredView, back_project};
 use crate::detector::{Detector, Observation, boxes_of_ids};
 use crate::error::{Error, Result};
-use crate::scenario::Scenario;
+use crate::scenario::{Scenario, Teach};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::path::Path;
@@ -25,7 +25,7 @@ use vservo_sim::{CameraId, World};
 use vservo_vision::render::Frame as RenderFrame;
 
 /// The world of a run and what the loop needs to know of its target.
-pub(super) struct Setup {
+pub(crate) struct Setup {
     pub world: World,
     /// Index of the target among the scene's objects.
     pub target: usize,
@@ -39,7 +39,7 @@ pub(super) struct Setup {
 
 /// The scene with the target's seeded start offset and motion, the world, the start joints
 /// (drawn from the same seeded stream, after the offset).
-pub(super) fn world(spec: &RunSpec) -> Result<Setup> {
+pub(crate) fn world(spec: &RunSpec) -> Result<Setup> {
     let sc = &spec.scenario;
     let mut rng = ChaCha8Rng::seed_from_u64(spec.seed);
     let mut scene = sc.scene()?;
@@ -85,7 +85,7 @@ pub(super) fn world(spec: &RunSpec) -> Result<Setup> {
 
 /// The run's detector: the oracle over every object the side camera sees, or a DETR folder
 /// looking for `class`, focused on the target's region (`detection.roi`).
-pub(super) fn detector(
+pub(crate) fn detector(
     spec: &RunSpec,
     world: &mut World,
     class: &str,
@@ -115,7 +115,7 @@ pub(super) fn detector(
 }
 
 /// The horizontal unit direction from `p` towards the robot base, turned by `azimuth` about z.
-pub(super) fn view_direction(
+pub(crate) fn view_direction(
     chain: &Chain,
     p: &Vec3,
     azimuth: f64,
@@ -135,7 +135,7 @@ pub(super) fn view_direction(
 
 /// Joints placing the camera `distance` from `aim` along `dir`, looking at `aim` (IK nearest
 /// `near`, within the limits).
-pub(super) fn look_at_q(
+pub(crate) fn look_at_q(
     chain: &Chain,
     ik: &AnalyticIk,
     aim: &Vec3,
@@ -164,12 +164,12 @@ pub(super) fn look_at_q(
     Ok(sol.q)
 }
 
-pub(super) fn target_box(frame: &RenderFrame, id: u16) -> Option<[f64; 4]> {
+pub(crate) fn target_box(frame: &RenderFrame, id: u16) -> Option<[f64; 4]> {
     boxes_of_ids(&frame.ids, frame.width, &[id])[0].map(|(b, _)| b)
 }
 
 /// Teaches the desired view (module doc).
-pub(super) fn teach(
+pub(crate) fn teach(
     world: &mut World,
     target: usize,
     sc: &Scenario,
@@ -230,7 +230,7 @@ pub(super) fn teach(
 /// The desired view as the run's detector sees it ([`crate::scenario::Teach`]): its pick of the
 /// target in `frame` (the taught view, rendered by [`teach`]), nearest the true box, with the
 /// depth inside that box; the joints of `truth`.
-pub(super) fn teach_with_detector(
+pub(crate) fn teach_with_detector(
     detector: &mut dyn Detector,
     frame: &RenderFrame,
     sc: &Scenario,
@@ -255,6 +255,34 @@ pub(super) fn teach_with_detector(
     })
 }
 
+/// The law's `s*` ([`crate::scenario::Teach`]): `truth` (taught by [`teach`], rendered in
+/// `frame`) or the detector's box there; with `auto`, a detector that does not see the target
+/// leaves the truth and the reason (for the run's `teach` event).
+pub(crate) fn law_desired(
+    spec: &RunSpec,
+    detector: &mut dyn Detector,
+    frame: &RenderFrame,
+    class: &str,
+    truth: DesiredView,
+) -> Result<(DesiredView, Option<String>)> {
+    let teach = spec.scenario.detection.teach;
+    let by_detector = match teach {
+        Teach::Detector => true,
+        Teach::Auto => matches!(spec.detector, DetectorChoice::Detr(_)),
+        Teach::Truth => false,
+    };
+    if !by_detector {
+        return Ok((truth, None));
+    }
+    match teach_with_detector(detector, frame, &spec.scenario, class, &truth) {
+        Ok(d) => Ok((d, None)),
+        Err(e) if teach == Teach::Auto => {
+            Ok((truth, Some(format!("{e}; the ground truth's box is s*"))))
+        }
+        Err(e) => Err(e),
+    }
+}
+
 /// Random start: `view_q` plus a seeded offset per joint, within the limits.
 fn draw_start(chain: &Chain, sc: &Scenario, rng: &mut ChaCha8Rng) -> Result<JointVec> {
     let v = JointVec::from(sc.phases.view_q);
@@ -276,7 +304,7 @@ fn draw_start(chain: &Chain, sc: &Scenario, rng: &mut ChaCha8Rng) -> Result<Join
 
 /// [`crate::scenario::Clocks::latency_auto`]: `⌈t · camera_hz⌉` frames (at most 60) for the
 /// median time `t` of 5 detections of `frame` after one warm-up.
-pub(super) fn detector_latency(
+pub(crate) fn detector_latency(
     detector: &mut dyn Detector,
     frame: &RenderFrame,
     camera_hz: u32,
