@@ -1,7 +1,7 @@
 //! Between Python and the crates: arrays checked for shape and finiteness, errors as Python
 //! exceptions, JSON values as Python objects.
 
-use numpy::{PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2};
+use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::exceptions::{PyOSError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
@@ -101,15 +101,15 @@ fn nalgebra_rotation(r: &nalgebra::Matrix3<f64>) -> nalgebra::UnitQuaternion<f64
     nalgebra::UnitQuaternion::from_rotation_matrix(&nalgebra::Rotation3::from_matrix_unchecked(*r))
 }
 
-/// A pose as a 4×4 array.
+/// A pose as a 4×4 array (the CLI's rows, bit for bit).
 pub fn pose_array<'py>(py: Python<'py>, p: &Pose) -> Bound<'py, PyArray2<f64>> {
-    // the CLI's rows, bit for bit
-    let rows: Vec<Vec<f64>> = vservo_robot::math::pose_rows(p)
-        .iter()
-        .map(|r| r.to_vec())
-        .collect();
-    // from_vec2 fails only on ragged rows; these are 4 × 4
-    PyArray2::from_vec2(py, &rows).unwrap_or_else(|_| PyArray2::zeros(py, [4, 4], false))
+    let rows = vservo_robot::math::pose_rows(p);
+    numpy::ndarray::Array2::from_shape_fn((4, 4), |(i, j)| rows[i][j]).into_pyarray(py)
+}
+
+/// A 6×6 matrix as an array.
+pub fn matrix6<'py>(py: Python<'py>, m: &vservo_robot::math::Jacobian) -> Bound<'py, PyArray2<f64>> {
+    numpy::ndarray::Array2::from_shape_fn((6, 6), |(i, j)| m[(i, j)]).into_pyarray(py)
 }
 
 /// A vector as a 1-D array.

@@ -2,7 +2,7 @@
 //! kinematics, Jacobians and inverse kinematics, as `vservo robot fk | jacobian | ik` compute
 //! them (the same library calls, so the same bits).
 
-use crate::convert::{OrPy, array1, bad, joints, pose, pose_array, to_py};
+use crate::convert::{OrPy, array1, bad, joints, matrix6, pose, pose_array, to_py};
 use numpy::{PyArray2, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;

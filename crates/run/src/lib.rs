@@ -17,7 +17,30 @@
 //! - [`timing`]: wall time per stage;
 //! - [`report`]: `report.json`; [`figures`]: the PNG plots and the animation;
 //! - [`suite`]: the benchmark matrix, sharded and merged;
-//! - [`experiments`]: the geometric experiments (ViSP's four-point replay, the arm campaign).
+//! - [`experiments`]: the geometric experiments (ViSP's four-point replay, the arm campaign);
+//! - [`env`]: the servo task one step at a time, for learning (Python's `vservo.gym`).
+//!
+//! One run (the README's example; a doc test):
+//!
+//! ```
+//! # fn main() -> Result<(), vservo_run::Error> {
+//! use vservo_run::{DetectorChoice, PredictorChoice, RunSpec, Scenario};
+//!
+//! let mut scenario = Scenario::load("moving")?; // a preset or a TOML file
+//! scenario.clocks.latency_frames = 2;
+//! # scenario.seconds = 2.0;
+//! let spec = RunSpec {
+//!     scenario,
+//!     seed: 0,
+//!     detector: DetectorChoice::Oracle, // or DetectorChoice::parse("small-detr", None)?
+//!     predictor: PredictorChoice::parse("kalman", None)?,
+//!     animate: false,
+//! };
+//! let out = vservo_run::run(&spec, None, &mut |_t, _seconds| {})?;
+//! println!("{}", out.report.summary());
+//! # Ok(())
+//! # }
+//! ```
 //!
 //! Conventions: SI units, world frame = robot base frame, poses `a_m_b`, pixels in continuous
 //! coordinates (pixel `(i, j)` spans `[i, i+1) × [j, j+1)`).
