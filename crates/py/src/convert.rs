@@ -108,7 +108,10 @@ pub fn pose_array<'py>(py: Python<'py>, p: &Pose) -> Bound<'py, PyArray2<f64>> {
 }
 
 /// A 6×6 matrix as an array.
-pub fn matrix6<'py>(py: Python<'py>, m: &vservo_robot::math::Jacobian) -> Bound<'py, PyArray2<f64>> {
+pub fn matrix6<'py>(
+    py: Python<'py>,
+    m: &vservo_robot::math::Jacobian,
+) -> Bound<'py, PyArray2<f64>> {
     numpy::ndarray::Array2::from_shape_fn((6, 6), |(i, j)| m[(i, j)]).into_pyarray(py)
 }
 

@@ -18,6 +18,7 @@
 mod convert;
 mod detect;
 mod env;
+mod plan;
 mod robot;
 mod run;
 mod sim;
@@ -32,6 +33,8 @@ fn _vservo(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<sim::World>()?;
     m.add_class::<detect::Detector>()?;
     m.add_class::<env::ServoEnv>()?;
+    m.add_class::<plan::Predictor>()?;
+    m.add_function(wrap_pyfunction!(plan::plan_dataset, m)?)?;
     m.add_function(wrap_pyfunction!(detect::evaluate, m)?)?;
     m.add_function(wrap_pyfunction!(run::run, m)?)?;
     m.add_function(wrap_pyfunction!(run::scenario_toml, m)?)?;

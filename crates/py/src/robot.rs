@@ -115,10 +115,7 @@ impl Robot {
                 ));
             }
         };
-        let rows: Vec<Vec<f64>> = (0..6)
-            .map(|i| (0..6).map(|k| j[(i, k)]).collect())
-            .collect();
-        PyArray2::from_vec2(py, &rows).map_err(|e| bad("jacobian", e))
+        Ok(matrix6(py, &j))
     }
 
     /// Inverse kinematics of the flange pose `pose` (4×4): every solution (`all=True`, the

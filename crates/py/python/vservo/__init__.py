@@ -15,6 +15,8 @@ True
 Parts:
     Robot      forward and inverse kinematics, Jacobians (``vservo robot``)
     World      the embedded simulator: joints, motion clock, renders (``vservo sim``)
+    dataset    the paper's 3-5-3 trajectory dataset as columns (``vservo plan dataset``)
+    Predictor  a motion predictor (bilstm-kan, a model folder, a baseline) on a history
     Detector   a DETR folder or committed model on RGB images (``vservo detect infer``)
     evaluate   VOC07 evaluation of a DETR (``vservo detect eval``)
     run        one closed-loop run: report and trace arrays (``vservo run``)
@@ -32,13 +34,15 @@ from typing import Any, Callable, Dict, Optional, Tuple, Union
 import numpy as np
 
 from . import _vservo
-from ._vservo import Detector, Robot, World, __version__, evaluate, scenario_toml
+from ._vservo import Detector, Predictor, Robot, World, __version__, evaluate, scenario_toml
 
 __all__ = [
     "Robot",
     "World",
     "Detector",
+    "Predictor",
     "evaluate",
+    "dataset",
     "run",
     "scenario_toml",
     "columns",
@@ -117,3 +121,23 @@ def run(
         progress,
     )
     return report, {name: columns(recs) for name, recs in trace.items()}
+
+
+def dataset(
+    trajectories: int = 1000,
+    seed: int = 0,
+    speed_scale: Optional[float] = None,
+    joints: bool = False,
+    solver: str = "pso",
+    arrow: bool = False,
+):
+    """The paper's dataset, as ``vservo plan dataset`` writes it: random 3-5-3 trajectories
+    timed by PSO, sampled every 0.05 s. Returns ``(columns, meta)``: a dict of numpy arrays
+    (traj_id, step, t, x, y, z; with ``joints`` also q1..q6, qd1..qd6, qdd1..qdd6) and the
+    metadata; with ``arrow=True`` the columns as a ``pyarrow.Table`` (needs pyarrow)."""
+    cols, meta = _vservo.plan_dataset(trajectories, seed, speed_scale, joints, solver)
+    if arrow:
+        import pyarrow as pa
+
+        return pa.table(cols), meta
+    return cols, meta

@@ -69,6 +69,29 @@ class Detector:
     def detect(self, rgb: npt.NDArray[np.uint8], threshold: Optional[float] = None) -> Dict[str, Any]:
         """{"boxes": N x 4 px, "scores": N, "labels": N, "classes": N names}, best first."""
 
+class Predictor:
+    """A motion predictor: a committed model, a model folder or a baseline."""
+
+    def __init__(self, name: str = "bilstm-kan", models: Optional[Union[str, PathLike]] = None) -> None: ...
+    @property
+    def window(self) -> int: ...
+    @property
+    def horizon(self) -> int: ...
+    @property
+    def period(self) -> float: ...
+    @property
+    def name(self) -> str: ...
+    def predict(self, history: ArrayLike) -> F64:
+        """The horizon x 3 next positions (m) after window x 3 past ones (oldest first)."""
+
+def plan_dataset(
+    trajectories: int = 1000,
+    seed: int = 0,
+    speed_scale: Optional[float] = None,
+    joints: bool = False,
+    solver: str = "pso",
+) -> Tuple[Dict[str, npt.NDArray[Any]], Dict[str, Any]]: ...
+
 class ServoEnv:
     """The servo task one step at a time (the core of ``vservo.gym.ServoEnv``)."""
 
