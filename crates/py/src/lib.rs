@@ -21,6 +21,7 @@ mod env;
 mod plan;
 mod robot;
 mod run;
+mod servo;
 mod sim;
 
 use pyo3::prelude::*;
@@ -34,6 +35,7 @@ fn _vservo(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<detect::Detector>()?;
     m.add_class::<env::ServoEnv>()?;
     m.add_class::<plan::Predictor>()?;
+    m.add_class::<servo::Task>()?;
     m.add_function(wrap_pyfunction!(plan::plan_dataset, m)?)?;
     m.add_function(wrap_pyfunction!(detect::evaluate, m)?)?;
     m.add_function(wrap_pyfunction!(run::run, m)?)?;

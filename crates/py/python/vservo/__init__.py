@@ -17,6 +17,7 @@ Parts:
     World      the embedded simulator: joints, motion clock, renders (``vservo sim``)
     dataset    the paper's 3-5-3 trajectory dataset as columns (``vservo plan dataset``)
     Predictor  a motion predictor (bilstm-kan, a model folder, a baseline) on a history
+    Task       the IBVS task on points: compute_control_law, as ViSP's vpServo
     Detector   a DETR folder or committed model on RGB images (``vservo detect infer``)
     evaluate   VOC07 evaluation of a DETR (``vservo detect eval``)
     run        one closed-loop run: report and trace arrays (``vservo run``)
@@ -34,13 +35,23 @@ from typing import Any, Callable, Dict, Optional, Tuple, Union
 import numpy as np
 
 from . import _vservo
-from ._vservo import Detector, Predictor, Robot, World, __version__, evaluate, scenario_toml
+from ._vservo import (
+    Detector,
+    Predictor,
+    Robot,
+    Task,
+    World,
+    __version__,
+    evaluate,
+    scenario_toml,
+)
 
 __all__ = [
     "Robot",
     "World",
     "Detector",
     "Predictor",
+    "Task",
     "evaluate",
     "dataset",
     "run",

@@ -69,6 +69,15 @@ class Detector:
     def detect(self, rgb: npt.NDArray[np.uint8], threshold: Optional[float] = None) -> Dict[str, Any]:
         """{"boxes": N x 4 px, "scores": N, "labels": N, "classes": N names}, best first."""
 
+class Task:
+    """An IBVS task on N points: desired N x 3 (x, y, Z), interaction "desired" | "current" | "mean"."""
+
+    def __init__(self, desired: ArrayLike, interaction: str = "desired", gain: float = 0.5) -> None: ...
+    @property
+    def dim(self) -> int: ...
+    def compute_control_law(self, current: ArrayLike, c_j: Optional[ArrayLike] = None) -> Dict[str, Any]:
+        """{"v": twist (or joint velocities with c_j), "e", "norm_e", "rank", "singular_values", "lambda"}."""
+
 class Predictor:
     """A motion predictor: a committed model, a model folder or a baseline."""
 
