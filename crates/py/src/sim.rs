@@ -175,3 +175,38 @@ impl World {
         )
     }
 }
+
+/// Writes a PASCAL VOC data set of random scenes (`vservo sim dataset`): `images` renders under
+/// `out` (JPEGImages, Annotations, ImageSets/Main train/val/test, summary.json), a fraction
+/// `close_views` seen from close up as the hand camera sees its target. Returns the summary.
+/// Releases the GIL.
+#[pyfunction]
+#[pyo3(signature = (out, images = 500, seed = 0, close_views = 0.0, png = false))]
+pub fn voc_dataset(
+    py: Python<'_>,
+    out: PathBuf,
+    images: usize,
+    seed: u64,
+    close_views: f64,
+    png: bool,
+) -> PyResult<Bound<'_, PyAny>> {
+    if !(close_views.is_finite() && (0.0..=1.0).contains(&close_views)) {
+        return Err(bad(
+            "close_views",
+            format!("{close_views} is not in [0, 1]"),
+        ));
+    }
+    use vservo_sim::voc;
+    let cfg = voc::DatasetConfig {
+        images,
+        seed,
+        format: if png {
+            voc::ImageFormat::Png
+        } else {
+            voc::ImageFormat::Jpeg
+        },
+        close_views,
+    };
+    let summary = py.detach(|| voc::write_dataset(&out, &cfg, &|_| {})).py()?;
+    to_py(py, &summary)
+}

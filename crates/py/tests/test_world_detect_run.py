@@ -71,3 +71,19 @@ def test_a_progress_callback_that_raises_stops_the_calls_and_is_raised():
     with pytest.raises(KeyboardInterrupt):
         vservo.run(seconds=1.0, progress=progress)
     assert len(calls) == 1
+
+
+def test_a_voc_set_written_and_evaluated_as_the_cli_does(cli, tmp_path):
+    summary = vservo.voc_dataset(tmp_path / "voc", images=6, seed=3, close_views=0.5)
+    assert summary["images"] == 6
+    assert (tmp_path / "voc" / "ImageSets" / "Main" / "train.txt").is_file()
+    got = vservo.evaluate("small-detr", tmp_path / "voc", split="train")
+    want = cli(
+        "detect", "eval", "--weights", "small-detr", "--data", str(tmp_path / "voc"),
+        "--split", "train", "--json",
+    )
+    assert got == want
+    with pytest.raises(ValueError):
+        vservo.voc_dataset(tmp_path / "bad", images=0)
+    with pytest.raises(ValueError):
+        vservo.voc_dataset(tmp_path / "bad", images=1, close_views=2.0)

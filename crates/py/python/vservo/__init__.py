@@ -19,6 +19,7 @@ Parts:
     Predictor  a motion predictor (bilstm-kan, a model folder, a baseline) on a history
     Task       the IBVS task on points: compute_control_law, as ViSP's vpServo
     Detector   a DETR folder or committed model on RGB images (``vservo detect infer``)
+    voc_dataset  a PASCAL VOC data set of random scenes (``vservo sim dataset``)
     evaluate   VOC07 evaluation of a DETR (``vservo detect eval``)
     run        one closed-loop run: report and trace arrays (``vservo run``)
     vservo.gym     the servo task as a Gymnasium environment (``vservo/Servo-v0``)
@@ -44,6 +45,7 @@ from ._vservo import (
     __version__,
     evaluate,
     scenario_toml,
+    voc_dataset,
 )
 
 __all__ = [
@@ -53,6 +55,7 @@ __all__ = [
     "Predictor",
     "Task",
     "evaluate",
+    "voc_dataset",
     "dataset",
     "run",
     "scenario_toml",
