@@ -431,6 +431,26 @@ pub fn draw_feasible<R: Rng + ?Sized>(
     })
 }
 
+/// `vservo plan trajectory`: a random trajectory of `seed` with the default waypoints, planned
+/// against the robot's limits scaled by `speed_scale` in (0, 1] (velocities × s, accelerations
+/// × s², [`crate::cost::scale_limits`]).
+pub fn plan_random_scaled(
+    chain: &Chain,
+    speed_scale: Real,
+    cfg: &PlanConfig,
+    seed: u64,
+) -> Result<(PlannedTrajectory, Rejections)> {
+    if !(speed_scale > 0.0 && speed_scale <= 1.0) {
+        return Err(Error::InvalidParameter {
+            name: "speed_scale",
+            value: speed_scale,
+            expected: "in (0, 1]: the robot's limits are the ceiling",
+        });
+    }
+    let limits = crate::cost::scale_limits(&chain.limits(), speed_scale);
+    plan_random(chain, &limits, &WaypointConfig::default(), cfg, seed)
+}
+
 /// Draws a random trajectory with `seed` (ChaCha8, stream 0) and plans it.
 pub fn plan_random(
     chain: &Chain,

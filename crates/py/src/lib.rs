@@ -37,6 +37,7 @@ fn _vservo(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<plan::Predictor>()?;
     m.add_class::<servo::Task>()?;
     m.add_function(wrap_pyfunction!(plan::plan_dataset, m)?)?;
+    m.add_function(wrap_pyfunction!(plan::plan_trajectory, m)?)?;
     m.add_function(wrap_pyfunction!(detect::evaluate, m)?)?;
     m.add_function(wrap_pyfunction!(sim::voc_dataset, m)?)?;
     m.add_function(wrap_pyfunction!(run::run, m)?)?;

@@ -90,6 +90,78 @@ pub fn plan_dataset<'py>(
     Ok((cols, to_py(py, &data.meta)?))
 }
 
+/// Rows of `v` as an N×6 array.
+fn rows6<'py>(py: Python<'py>, v: &[vservo_robot::math::JointVec]) -> Bound<'py, PyArray2<f64>> {
+    Array2::from_shape_fn((v.len(), 6), |(i, j)| v[i][j]).into_pyarray(py)
+}
+
+/// One random 3-5-3 trajectory of `seed` (`vservo plan trajectory`): a dict of "waypoints" (4×6
+/// joints, rad), "waypoint_positions" (4×3 flange positions, m), "before" (the equal split's
+/// segment times, s), "after" (optimised by `solver`), "exact_total" (the exact optimum's total,
+/// s), "gap_to_exact", "reference_total" (the time-optimal rest-to-rest reference, s), "samples"
+/// (t, and q, qd, qdd as N×6) and "route" (N×3 flange positions). Releases the GIL.
+#[pyfunction]
+#[pyo3(signature = (seed = 0, speed_scale = 1.0, solver = "pso", table7_as_printed = false,
+    d6 = 0.104))]
+pub fn plan_trajectory<'py>(
+    py: Python<'py>,
+    seed: u64,
+    speed_scale: f64,
+    solver: &str,
+    table7_as_printed: bool,
+    d6: f64,
+) -> PyResult<Bound<'py, PyDict>> {
+    use vservo_plan::plan::{PlanConfig, plan_random_scaled};
+    use vservo_plan::pso::PsoConfig;
+    let cfg = PlanConfig {
+        solver: match solver {
+            "pso" => Solver::Pso,
+            "ratio" => Solver::RatioSearch,
+            _ => {
+                return Err(bad(
+                    "solver",
+                    format!("{solver:?} is not \"pso\" or \"ratio\""),
+                ));
+            }
+        },
+        pso: if table7_as_printed {
+            PsoConfig::table7_as_printed()
+        } else {
+            PsoConfig::table7()
+        },
+        ..PlanConfig::default()
+    };
+    let chain = Chain::er20_1780(d6).py()?;
+    let (plan, _) = py
+        .detach(|| plan_random_scaled(&chain, speed_scale, &cfg, seed))
+        .py()?;
+    let d = PyDict::new(py);
+    d.set_item("waypoints", rows6(py, &plan.waypoints))?;
+    let wp = &plan.waypoint_positions;
+    d.set_item(
+        "waypoint_positions",
+        Array2::from_shape_fn((4, 3), |(i, k)| wp[i][k]).into_pyarray(py),
+    )?;
+    d.set_item("before", plan.before.to_vec())?;
+    d.set_item("after", plan.after.to_vec())?;
+    d.set_item("exact_total", plan.exact.as_ref().map(|e| e.total))?;
+    d.set_item("gap_to_exact", plan.gap_to_exact)?;
+    d.set_item("reference_total", plan.reference.as_ref().map(|r| r.total))?;
+    let s = &plan.after_samples;
+    let samples = PyDict::new(py);
+    samples.set_item("t", PyArray1::from_slice(py, &s.t))?;
+    samples.set_item("q", rows6(py, &s.q))?;
+    samples.set_item("qd", rows6(py, &s.qd))?;
+    samples.set_item("qdd", rows6(py, &s.qdd))?;
+    d.set_item("samples", samples)?;
+    let r = &plan.route;
+    d.set_item(
+        "route",
+        Array2::from_shape_fn((r.len(), 3), |(i, k)| r[i][k]).into_pyarray(py),
+    )?;
+    Ok(d)
+}
+
 /// A motion predictor: `predict(history)` gives the `horizon` next target positions (m) after
 /// `window` past ones, `period` s apart.
 ///

@@ -112,6 +112,48 @@ impl Task {
         Ok(d)
     }
 
+    /// The arm's eye-in-hand command for the current points seen at joints `q` (the law in joint
+    /// space with the arm's safety stages: singularity damping, joint-limit avoidance in the
+    /// null space, velocity and position limits over the period `dt`): a dict of "q_dot",
+    /// "camera_twist", "condition" (κ of c_J), "singularity_scale", "velocity_scale",
+    /// "position_scale" and "null_space_dim".
+    #[pyo3(signature = (robot, q, current, dt = 0.04))]
+    fn arm_command<'py>(
+        &self,
+        py: Python<'py>,
+        robot: PyRef<'py, crate::robot::Robot>,
+        q: numpy::PyReadonlyArray1<'py, f64>,
+        current: PyReadonlyArray2<'py, f64>,
+        dt: f64,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        let q = crate::convert::joints(&q, "q")?;
+        let cur = points(&current, "current")?;
+        let arm = vservo_servo::arm::ArmController::new(
+            robot.chain.clone(),
+            vservo_servo::arm::ArmConfig {
+                dt,
+                ..Default::default()
+            },
+        )
+        .py()?;
+        let mut ws = self
+            .ws
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        let c = arm
+            .command(&q, &self.law, &cur, &LawInput::default(), &mut ws)
+            .py()?;
+        let d = PyDict::new(py);
+        d.set_item("q_dot", array1(py, c.q_dot.as_slice()))?;
+        d.set_item("camera_twist", array1(py, c.camera_twist.as_slice()))?;
+        d.set_item("condition", c.condition)?;
+        d.set_item("singularity_scale", c.singularity_scale)?;
+        d.set_item("velocity_scale", c.velocity_scale)?;
+        d.set_item("position_scale", c.position_scale)?;
+        d.set_item("null_space_dim", c.null_space_dim)?;
+        Ok(d)
+    }
+
     /// Rows of the task (2 per point).
     #[getter]
     fn dim(&self) -> usize {

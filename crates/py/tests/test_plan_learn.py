@@ -50,3 +50,19 @@ def test_bilstm_kan_continues_a_straight_line():
         vservo.Predictor("none")
     with pytest.raises(ValueError):
         vservo.dataset(trajectories=0)
+
+
+def test_a_trajectory_equals_the_clis(cli, tmp_path):
+    tr = vservo.trajectory(seed=7)
+    want = cli("plan", "trajectory", "--seed", "7", "--json", "--out", str(tmp_path))
+    assert tr["before"] == want["before"] and tr["after"] == want["after"]
+    assert tr["gap_to_exact"] == want["gap_to_exact"]
+    assert tr["reference_total"] == want["reference_total"]
+    s = tr["samples"]
+    assert s["q"].shape == (len(s["t"]), 6) and np.all(np.diff(s["t"]) > 0)
+    # the samples start and end at rest on the first and last waypoint
+    assert np.allclose(s["q"][0], tr["waypoints"][0]) and np.allclose(s["q"][-1], tr["waypoints"][3])
+    assert np.allclose(s["qd"][[0, -1]], 0.0, atol=1e-9)
+    assert abs(s["t"][-1] - sum(tr["after"])) < 0.05
+    with pytest.raises(ValueError):
+        vservo.trajectory(speed_scale=1.5)

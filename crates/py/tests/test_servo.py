@@ -45,3 +45,20 @@ def test_the_task_refuses_bad_points():
         task.compute_control_law(np.ones((3, 3)), c_j=np.eye(5))
     with pytest.raises(ValueError):
         vservo.Task(np.ones((1, 3)), interaction="sideways")
+
+
+def test_the_arm_command_moves_the_camera_as_the_law_asks():
+    robot = vservo.Robot()
+    q = np.array([0.0, -0.3, 0.4, 0.0, 1.0, 0.0])
+    desired = np.column_stack([CORNERS / 0.75, np.full(4, 0.75)])
+    current = np.column_stack([CORNERS / 0.8 + 0.02, np.full(4, 0.8)])
+    task = vservo.Task(desired, interaction="desired")
+    cmd = task.arm_command(robot, q, current)
+    law = task.compute_control_law(current, c_j=robot.jacobian(q, frame="camera", expressed="local"))
+    # far from singularities and limits every stage passes the law's joint velocities through
+    assert cmd["singularity_scale"] == 1.0 and cmd["velocity_scale"] == 1.0
+    assert np.allclose(cmd["q_dot"], law["v"], atol=1e-3 * np.abs(law["v"]).max())
+    c_j = robot.jacobian(q, frame="camera", expressed="local")
+    assert np.allclose(cmd["camera_twist"], c_j @ cmd["q_dot"], atol=1e-12)
+    with pytest.raises(ValueError):
+        task.arm_command(robot, np.full(6, 10.0), current)

@@ -15,6 +15,7 @@ True
 Parts:
     Robot      forward and inverse kinematics, Jacobians (``vservo robot``)
     World      the embedded simulator: joints, motion clock, renders (``vservo sim``)
+    trajectory one 3-5-3 trajectory timed by PSO: waypoints, times, samples (``vservo plan trajectory``)
     dataset    the paper's 3-5-3 trajectory dataset as columns (``vservo plan dataset``)
     Predictor  a motion predictor (bilstm-kan, a model folder, a baseline) on a history
     Task       the IBVS task on points: compute_control_law, as ViSP's vpServo
@@ -47,6 +48,7 @@ from ._vservo import (
     scenario_toml,
     voc_dataset,
 )
+from ._vservo import plan_trajectory as trajectory
 
 __all__ = [
     "Robot",
@@ -57,6 +59,7 @@ __all__ = [
     "evaluate",
     "voc_dataset",
     "dataset",
+    "trajectory",
     "run",
     "scenario_toml",
     "columns",

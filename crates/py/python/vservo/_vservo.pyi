@@ -77,6 +77,8 @@ class Task:
     def dim(self) -> int: ...
     def compute_control_law(self, current: ArrayLike, c_j: Optional[ArrayLike] = None) -> Dict[str, Any]:
         """{"v": twist (or joint velocities with c_j), "e", "norm_e", "rank", "singular_values", "lambda"}."""
+    def arm_command(self, robot: Robot, q: ArrayLike, current: ArrayLike, dt: float = 0.04) -> Dict[str, Any]:
+        """The arm's command (the law in joint space with its safety stages): q_dot, camera_twist, scales."""
 
 class Predictor:
     """A motion predictor: a committed model, a model folder or a baseline."""
@@ -93,6 +95,13 @@ class Predictor:
     def predict(self, history: ArrayLike) -> F64:
         """The horizon x 3 next positions (m) after window x 3 past ones (oldest first)."""
 
+def plan_trajectory(
+    seed: int = 0,
+    speed_scale: float = 1.0,
+    solver: str = "pso",
+    table7_as_printed: bool = False,
+    d6: float = 0.104,
+) -> Dict[str, Any]: ...
 def plan_dataset(
     trajectories: int = 1000,
     seed: int = 0,

@@ -8,9 +8,8 @@ use indicatif::{ProgressBar, ProgressStyle};
 use std::path::PathBuf;
 use vservo_plan::dataset::{self, DatasetConfig};
 use vservo_plan::figures::{TRAJECTORY_FILES, write_trajectory_folder};
-use vservo_plan::plan::{PlanConfig, Solver, plan_random};
+use vservo_plan::plan::{PlanConfig, Solver};
 use vservo_plan::pso::PsoConfig;
-use vservo_plan::waypoints::WaypointConfig;
 use vservo_robot::Chain;
 
 /// Who sets the segment durations.
@@ -100,11 +99,7 @@ pub fn run(cmd: PlanCommand) -> anyhow::Result<()> {
             d6,
             json,
         } => {
-            if speed_scale > 1.0 {
-                bail!("--speed-scale {speed_scale} exceeds 1: the robot's limits are the ceiling");
-            }
             let chain = Chain::er20_1780(d6)?;
-            let limits = vservo_plan::cost::scale_limits(&chain.limits(), speed_scale);
             let cfg = PlanConfig {
                 solver: solver.into(),
                 pso: if table7_as_printed {
@@ -115,7 +110,7 @@ pub fn run(cmd: PlanCommand) -> anyhow::Result<()> {
                 ..PlanConfig::default()
             };
             let (plan, rejections) =
-                plan_random(&chain, &limits, &WaypointConfig::default(), &cfg, seed)?;
+                vservo_plan::plan::plan_random_scaled(&chain, speed_scale, &cfg, seed)?;
             write_trajectory_folder(&dir, &plan)?;
             if json {
                 #[derive(serde::Serialize)]
