@@ -68,3 +68,9 @@ def test_the_learned_detector_drives_the_environment():
     assert env.observation_space.contains(obs)
     obs, reward, terminated, truncated, info = env.step(env.law_action())
     assert env.observation_space.contains(obs)
+
+
+def test_gymnasium_imports_the_module_named_in_the_id():
+    env = gymnasium.make("vservo.gym:vservo/Servo-v0", seconds=0.2)
+    obs, _ = env.reset(seed=0)
+    assert env.observation_space.contains(obs)

@@ -1,4 +1,6 @@
-"""The servo task as a Gymnasium environment: ``gymnasium.make("vservo/Servo-v0")``.
+"""The servo task as a Gymnasium environment: ``gymnasium.make("vservo/Servo-v0")`` after
+``import vservo.gym``, or ``gymnasium.make("vservo.gym:vservo/Servo-v0")`` (Gymnasium 1 imports the
+module named before the colon; it has no plugin entry points any more).
 
 The closed loop's world, arm, detector and desired view (``vservo_run::env`` in Rust): an episode
 starts with the hand camera on the target from a seeded pose ``approach_distance`` away and
@@ -106,7 +108,7 @@ class ServoEnv(gymnasium.Env):
 
 
 def register() -> None:
-    """Registers ``vservo/Servo-v0`` with Gymnasium (once; also Gymnasium's plugin hook)."""
+    """Registers ``vservo/Servo-v0`` with Gymnasium (once; done on import)."""
     if ENV_ID not in gymnasium.registry:
         gymnasium.register(id=ENV_ID, entry_point="vservo.gym:ServoEnv")
 
