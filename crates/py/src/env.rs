@@ -129,6 +129,13 @@ impl ServoEnv {
         (array1(py, &l.map(|x| x.min)), array1(py, &l.map(|x| x.max)))
     }
 
+    /// Joint velocity limits (rad/s), a 6-vector.
+    #[getter]
+    fn max_joint_velocity<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        let l = self.lock().chain().limits();
+        array1(py, &l.map(|x| x.max_velocity))
+    }
+
     /// (height, width) of the hand camera's image.
     #[getter]
     fn image_shape(&self) -> (usize, usize) {

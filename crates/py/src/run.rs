@@ -31,11 +31,9 @@ pub(crate) fn scenario(
         }
     }
     if let Some(s) = seconds {
-        if !(s.is_finite() && s > 0.0) {
-            return Err(bad("seconds", format!("{s} is not a positive duration")));
-        }
         sc.seconds = s;
     }
+    // the scenario's own checks, seconds among them (as the CLI)
     sc.validate().py()?;
     Ok(sc)
 }

@@ -190,12 +190,7 @@ pub fn voc_dataset(
     close_views: f64,
     png: bool,
 ) -> PyResult<Bound<'_, PyAny>> {
-    if !(close_views.is_finite() && (0.0..=1.0).contains(&close_views)) {
-        return Err(bad(
-            "close_views",
-            format!("{close_views} is not in [0, 1]"),
-        ));
-    }
+    // close_views and images are checked by write_dataset
     use vservo_sim::voc;
     let cfg = voc::DatasetConfig {
         images,

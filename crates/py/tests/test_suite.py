@@ -30,7 +30,7 @@ def stable(result):
             return {
                 k: strip(v)
                 for k, v in x.items()
-                if k not in {"wall_s", "real_time_factor", "stage_ms", "rtf"}
+                if k not in {"wall_s", "real_time_factor", "stage_ms"}
             }
         if isinstance(x, list):
             return [strip(v) for v in x]

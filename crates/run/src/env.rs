@@ -194,8 +194,8 @@ pub struct ServoEnv {
     frame: RenderFrame,
     /// Physics ticks per step and the tick (s).
     ticks: (u64, f64),
-    /// A learned detector, loaded once (the oracle is rebuilt per episode over its scene).
-    detr: Option<Box<dyn Detector>>,
+    /// The episode's detector: a learned one is loaded once and kept across resets; the
+    /// oracle is rebuilt per episode over its scene.
     detector: Option<Box<dyn Detector>>,
     episode: Option<Episode>,
 }
@@ -231,7 +231,7 @@ impl ServoEnv {
         let chain = world.chain().clone();
         let ik = chain.analytic_ik()?;
         let hand = world.intrinsics(CameraId::Hand)?;
-        let detr = match &cfg.spec.detector {
+        let detector = match &cfg.spec.detector {
             DetectorChoice::Oracle => None,
             DetectorChoice::Detr(_) => Some(setup::detector(&cfg.spec, &mut world, &class)?),
         };
@@ -241,8 +241,7 @@ impl ServoEnv {
             ik,
             hand,
             ticks: (frame_ticks, dt),
-            detr,
-            detector: None,
+            detector,
             episode: None,
             cfg,
         })
@@ -311,9 +310,10 @@ impl ServoEnv {
             ..
         } = setup::world(&spec)?;
         let sc = &spec.scenario;
-        let mut detector = match self.detr.take() {
-            Some(d) => d,
-            None => setup::detector(&spec, &mut world, &class)?,
+        let learned = matches!(spec.detector, DetectorChoice::Detr(_));
+        let mut detector = match self.detector.take() {
+            Some(d) if learned => d,
+            _ => setup::detector(&spec, &mut world, &class)?,
         };
         let truth = setup::teach(&mut world, target, sc, &self.ik, &mut self.frame)?;
         let truth_corners = box_corners(&truth.box_px);
@@ -351,12 +351,7 @@ impl ServoEnv {
             observation: blank_observation(&q),
             done: false,
         };
-        if self.detr.is_none() && matches!(spec.detector, DetectorChoice::Detr(_)) {
-            self.detr = Some(detector);
-            self.detector = None;
-        } else {
-            self.detector = Some(detector);
-        }
+        self.detector = Some(detector);
         self.sense(&mut ep)?;
         let obs = ep.observation;
         self.episode = Some(ep);
@@ -435,15 +430,11 @@ impl ServoEnv {
             .roi
             .region(ep.track.last_box, ep.track.frames_since_detection);
         let obs = Observation::of_frame(&self.frame, ep.frames, region);
-        let detector = match (self.detector.as_mut(), self.detr.as_mut()) {
-            (Some(d), _) | (None, Some(d)) => d,
-            (None, None) => {
-                return Err(Error::Invalid {
-                    name: "environment".into(),
-                    message: "no detector".into(),
-                });
-            }
-        };
+        // set by every reset before its first observation
+        let detector = self.detector.as_mut().ok_or_else(|| Error::Invalid {
+            name: "environment".into(),
+            message: "reset() must come before step()".into(),
+        })?;
         let dets = detector.detect(&obs)?;
         ep.frames += 1;
         let (picked, _) = pick(&dets, &ep.class, det.threshold, ep.track.last_box.as_ref());

@@ -59,7 +59,7 @@ class ServoEnv(gymnasium.Env):
         bound = np.asarray(self._env.action_bounds, dtype=np.float64)
         self.action_space = spaces.Box(-bound, bound, dtype=np.float64)
         lo, hi = self._env.joint_limits
-        vmax = np.asarray(_vservo.Robot().limits()["max_velocity"]) * 1.0001
+        vmax = np.asarray(self._env.max_joint_velocity) * 1.0001
         h, w = self._env.image_shape
         inf = np.inf
         obs = {
