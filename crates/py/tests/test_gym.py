@@ -74,3 +74,23 @@ def test_gymnasium_imports_the_module_named_in_the_id():
     env = gymnasium.make("vservo.gym:vservo/Servo-v0", seconds=0.2)
     obs, _ = env.reset(seed=0)
     assert env.observation_space.contains(obs)
+
+
+def test_normalized_actions():
+    import warnings
+
+    env = vservo.gym.ServoEnv(seconds=20.0, normalize=True)
+    assert np.all(env.action_space.low == -1.0) and np.all(env.action_space.high == 1.0)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_env(env, skip_render_check=True)
+    assert not any("normalized" in str(w.message) for w in caught), [str(w.message) for w in caught]
+    plain = vservo.gym.ServoEnv(seconds=20.0)
+    plain.reset(seed=0)
+    env.reset(seed=0)
+    a, b = plain.law_action(), env.law_action()
+    assert np.allclose(b * plain.action_space.high, a) and np.all(np.abs(b) <= 1.0)
+    # the law through the scaling is the same episode as the plain one
+    t1, i1 = run_episode(env, lambda env, obs: env.law_action(), 0)
+    t0, i0 = run_episode(plain, lambda env, obs: env.law_action(), 0)
+    assert i1["converged"] and abs(t1 - t0) < 1e-6 * max(1.0, abs(t0)), (t0, t1)

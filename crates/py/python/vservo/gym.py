@@ -11,7 +11,9 @@ after ``scenario.seconds`` (truncated). Each step costs ``-error_px / 100``.
 Observation (a ``Dict``): ``box`` (x0, y0, x1, y1 px of the detected box), ``error`` (the four
 corners' s - s*, px), ``depth`` (m), ``detected`` (0/1), ``q`` (rad), ``q_dot`` (rad/s) and,
 with ``image=True``, ``image`` (the hand camera, uint8 H x W x 3). Action: joint velocities
-(rad/s) within the arm's limits, or with ``action="twist"`` a camera twist (m/s, rad/s).
+(rad/s) within the arm's limits, or with ``action="twist"`` a camera twist (m/s, rad/s); with
+``normalize=True`` the action space is [-1, 1]^6 instead (as learning libraries prefer), each
+component scaled by its bound before the step.
 
 ``env.unwrapped.law_action()`` is the IBVS law's action: the classical policy to imitate or
 to beat.
@@ -47,6 +49,7 @@ class ServoEnv(gymnasium.Env):
         models: Optional[str] = None,
         reward: Optional[Dict[str, float]] = None,
         start_azimuth: float = 0.35,
+        normalize: bool = False,
         render_mode: Optional[str] = None,
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -57,7 +60,11 @@ class ServoEnv(gymnasium.Env):
         )
         self._image = bool(image)
         bound = np.asarray(self._env.action_bounds, dtype=np.float64)
-        self.action_space = spaces.Box(-bound, bound, dtype=np.float64)
+        self._scale = bound if normalize else None
+        if normalize:
+            self.action_space = spaces.Box(-1.0, 1.0, (6,), dtype=np.float64)
+        else:
+            self.action_space = spaces.Box(-bound, bound, dtype=np.float64)
         lo, hi = self._env.joint_limits
         vmax = np.asarray(self._env.max_joint_velocity) * 1.0001
         h, w = self._env.image_shape
@@ -94,12 +101,18 @@ class ServoEnv(gymnasium.Env):
         a = np.asarray(action, dtype=np.float64).reshape(-1)
         if a.shape != (6,):
             raise ValueError(f"action: expected 6 numbers, got shape {np.shape(action)}")
+        if self._scale is not None:
+            a = a * self._scale
         o, reward, terminated, truncated, info = self._env.step(a)
         return self._obs(o), float(reward), bool(terminated), bool(truncated), info
 
     def law_action(self) -> np.ndarray:
-        """The IBVS law's action on the current observation (zeros while it holds)."""
-        return self._env.law_action()
+        """The IBVS law's action on the current observation (zeros while it holds), in the
+        action space's units (divided by the bounds with ``normalize=True``)."""
+        a = self._env.law_action()
+        if self._scale is not None:
+            a = np.clip(a / self._scale, -1.0, 1.0)
+        return a
 
     def render(self):
         if self.render_mode == "rgb_array":
