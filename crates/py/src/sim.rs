@@ -178,10 +178,10 @@ impl World {
 
 /// Writes a PASCAL VOC data set of random scenes (`vservo sim dataset`): `images` renders under
 /// `out` (JPEGImages, Annotations, ImageSets/Main train/val/test, summary.json), a fraction
-/// `close_views` seen from close up as the hand camera sees its target. Returns the summary.
-/// Releases the GIL.
+/// `close_views` seen from close up as the hand camera sees its target, with `randomize` domain
+/// randomisation (`vservo sim dataset --randomize`). Returns the summary. Releases the GIL.
 #[pyfunction]
-#[pyo3(signature = (out, images = 500, seed = 0, close_views = 0.0, png = false))]
+#[pyo3(signature = (out, images = 500, seed = 0, close_views = 0.0, png = false, randomize = false))]
 pub fn voc_dataset(
     py: Python<'_>,
     out: PathBuf,
@@ -189,6 +189,7 @@ pub fn voc_dataset(
     seed: u64,
     close_views: f64,
     png: bool,
+    randomize: bool,
 ) -> PyResult<Bound<'_, PyAny>> {
     // close_views and images are checked by write_dataset
     use vservo_sim::voc;
@@ -200,7 +201,10 @@ pub fn voc_dataset(
         } else {
             voc::ImageFormat::Jpeg
         },
-        close_views,
+        variation: voc::Variation {
+            close_views,
+            domain_randomization: randomize,
+        },
     };
     let summary = py.detach(|| voc::write_dataset(&out, &cfg, &|_| {})).py()?;
     to_py(py, &summary)

@@ -132,7 +132,7 @@ def cases(tmp):
         (
             "voc_dataset",
             vservo.voc_dataset,
-            dict(out=str(tmp / "voc"), images=2, seed=0, close_views=0.5, png=False),
+            dict(out=str(tmp / "voc"), images=2, seed=0, close_views=0.5, png=False, randomize=True),
         ),
         (
             "evaluate",

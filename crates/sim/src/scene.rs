@@ -279,6 +279,10 @@ pub struct ObjectConfig {
     pub mesh: Option<String>,
     /// How it moves.
     pub motion: MotionConfig,
+    /// Clutter: drawn (it occludes and shades like any object) but never a label: the VOC
+    /// writer and the detector's training stream leave it out of the annotations, and its
+    /// truth says so. Default false.
+    pub distractor: bool,
 }
 
 impl Default for ObjectConfig {
@@ -294,6 +298,7 @@ impl Default for ObjectConfig {
             size: None,
             mesh: None,
             motion: MotionConfig::Static,
+            distractor: false,
         }
     }
 }

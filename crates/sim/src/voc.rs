@@ -14,7 +14,12 @@
 //! images (0 by default), a close-up of one table object 0.4–1.1 m away, as the hand camera sees
 //! its target while servoing (drawn from a stream of its own: the rest of the scene is the same
 //! whatever the fraction). So the data set is identical for a given
-//! seed whatever the thread count. An object is annotated when at least [`MIN_PIXELS`] of it
+//! seed whatever the thread count. With [`Variation::domain_randomization`] each image also
+//! draws, from a third stream of its own, what a sim-to-real detector should not rely on
+//! ([`randomize_domain`]): floor and table colours and checker sizes, the background, ambient
+//! and one or two lights, object sizes within their class (±30 %) and textures, 0–3 distractors
+//! (flat sheets, rods and discs that are no class: drawn, never annotated) and pixel noise.
+//! An object is annotated when at least [`MIN_PIXELS`] of it
 //! are visible; `difficult = 1` when its visible fraction is below one half (mostly occluded or
 //! truncated), `truncated = 1` when its box touches the image border. The split is 70/15/15 by
 //! image index order of a seeded shuffle.
@@ -58,10 +63,38 @@ pub struct Annotation {
     pub difficult: bool,
 }
 
-/// The random scene of image `index`; a fraction `close_views` of the images is seen from close
-/// up (module doc).
+/// How the random scenes vary beyond the base draw (module doc).
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Variation {
+    /// Fraction of the images seen from close up, as the hand camera sees its target while
+    /// servoing, in [0, 1]; 0 by default (the data sets of earlier versions).
+    pub close_views: f64,
+    /// Domain randomisation ([`randomize_domain`]); off by default.
+    pub domain_randomization: bool,
+}
+
+impl Variation {
+    /// Checks `close_views` ∈ [0, 1].
+    ///
+    /// # Errors
+    /// [`Error::Invalid`] naming the value.
+    pub fn validate(&self) -> Result<()> {
+        if (0.0..=1.0).contains(&self.close_views) {
+            Ok(())
+        } else {
+            Err(Error::Invalid(format!(
+                "close_views {} must lie in [0, 1]",
+                self.close_views
+            )))
+        }
+    }
+}
+
+/// The random scene of image `index` (module doc): the base draw, then a close-up view for a
+/// fraction `close_views` of the images, then, with `domain_randomization`, the domain's draw.
 #[must_use]
-pub fn random_scene(seed: u64, index: u64, close_views: f64) -> SceneConfig {
+pub fn random_scene(seed: u64, index: u64, variation: &Variation) -> SceneConfig {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     rng.set_stream(index);
     let mut scene = SceneConfig::default();
@@ -138,10 +171,99 @@ pub fn random_scene(seed: u64, index: u64, close_views: f64) -> SceneConfig {
     }];
     // The arm stays out of the way (folded back) so it rarely hides the table.
     scene.robot.q = [3.0, -0.6, 1.2, 0.0, 0.5, 0.0];
-    if close_views > 0.0 {
-        close_view(&mut scene, seed, index, close_views);
+    if variation.close_views > 0.0 {
+        close_view(&mut scene, seed, index, variation.close_views);
+    }
+    if variation.domain_randomization {
+        randomize_domain(&mut scene, seed, index);
     }
     scene
+}
+
+/// Domain randomisation of image `index`, from a stream of its own (so the base scene, its
+/// objects' places and the camera, is the one drawn without it):
+/// - floor: two random colours, 2–32 checker squares a side; table: a random colour;
+///   background: a random colour;
+/// - lighting: ambient 0.1–0.6, one or two lights of random direction, intensity 0.3–1.0;
+/// - objects: scale 0.7–1.3 of the class's size, colour as drawn, a checker texture with
+///   probability 0.3;
+/// - 0–3 distractors on the table (never annotated): a flat sheet or book (box 10–30 × 8–25 ×
+///   0.5–4 cm), a rod (box 20–35 cm × 1.5–3 cm × 1.5–3 cm) or a disc (cylinder r 3–8 cm,
+///   0.5–2 cm high), shapes no class has;
+/// - sensor: Gaussian pixel noise σ 0–3 levels.
+pub fn randomize_domain(scene: &mut SceneConfig, seed: u64, index: u64) {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xD0_3A1A_5EED);
+    rng.set_stream(index);
+    let colour = |rng: &mut ChaCha8Rng| -> [f32; 3] {
+        [
+            rng.random_range(0.02..0.98),
+            rng.random_range(0.02..0.98),
+            rng.random_range(0.02..0.98),
+        ]
+    };
+    scene.floor.colours = [colour(&mut rng), colour(&mut rng)];
+    scene.floor.squares = rng.random_range(2..=32);
+    scene.table.colour = colour(&mut rng);
+    scene.lighting.background = colour(&mut rng).map(|c| (c * 255.0) as u8);
+    scene.lighting.ambient = rng.random_range(0.1..0.6);
+    let lights = rng.random_range(1..=2);
+    scene.lighting.lights = (0..lights)
+        .map(|_| DirectionalLight {
+            direction: [
+                rng.random_range(-1.0..1.0),
+                rng.random_range(-1.0..1.0),
+                -rng.random_range(0.3..1.0),
+            ],
+            intensity: rng.random_range(0.3..1.0) / f64::from(lights).sqrt(),
+        })
+        .collect();
+    for o in &mut scene.objects {
+        o.scale = rng.random_range(0.7..1.3);
+        if rng.random_range(0.0..1.0) < 0.3 {
+            o.texture = Some("checker".into());
+        }
+    }
+    let t = scene.table.clone();
+    for k in 0..rng.random_range(0..=3) {
+        let (class, size) = match rng.random_range(0..3) {
+            0 => (
+                ObjectClass::Box,
+                [
+                    rng.random_range(0.10..0.30),
+                    rng.random_range(0.08..0.25),
+                    rng.random_range(0.005..0.04),
+                ],
+            ),
+            1 => (
+                ObjectClass::Box,
+                [
+                    rng.random_range(0.20..0.35),
+                    rng.random_range(0.015..0.03),
+                    rng.random_range(0.015..0.03),
+                ],
+            ),
+            _ => {
+                let r = rng.random_range(0.03..0.08);
+                (ObjectClass::Cylinder, [r, r, rng.random_range(0.005..0.02)])
+            }
+        };
+        scene.objects.push(ObjectConfig {
+            name: format!("distractor{k}"),
+            class,
+            position: [
+                t.centre[0] + rng.random_range(-0.45..0.45) * t.size[0],
+                t.centre[1] + rng.random_range(-0.45..0.45) * t.size[1],
+                t.height,
+            ],
+            yaw: rng.random_range(-std::f64::consts::PI..std::f64::consts::PI),
+            colour: Some(colour(&mut rng)),
+            size: Some(size),
+            distractor: true,
+            ..ObjectConfig::default()
+        });
+    }
+    scene.sensor.pixel_noise = rng.random_range(0.0..3.0);
+    scene.sensor.seed = index;
 }
 
 /// With probability `p`, moves the camera to a close-up of one table object, as the hand camera
@@ -255,9 +377,16 @@ pub fn annotation_xml(
     Ok(s)
 }
 
-/// Renders image `index` of the data set and its annotations.
-pub fn render_sample(seed: u64, index: u64, close_views: f64) -> Result<(Frame, Vec<Annotation>)> {
-    let scene = random_scene(seed, index, close_views);
+/// Renders image `index` of the data set and its annotations (distractors left out).
+///
+/// # Errors
+/// Scene and render errors (none for the scenes [`random_scene`] draws).
+pub fn render_sample(
+    seed: u64,
+    index: u64,
+    variation: &Variation,
+) -> Result<(Frame, Vec<Annotation>)> {
+    let scene = random_scene(seed, index, variation);
     let mut world = World::new(scene, Path::new("random-scene.toml"), None)?;
     let intr = world.intrinsics(CameraId::Side)?;
     let mut frame = Frame::new(&intr);
@@ -266,7 +395,7 @@ pub fn render_sample(seed: u64, index: u64, close_views: f64) -> Result<(Frame, 
     let (w, h) = (frame.width, frame.height);
     let ann = truth
         .iter()
-        .filter(|t| t.pixels >= MIN_PIXELS)
+        .filter(|t| t.pixels >= MIN_PIXELS && !t.distractor)
         .filter_map(|t| {
             let b = t.bbox?;
             Some(Annotation {
@@ -302,9 +431,9 @@ pub struct DatasetConfig {
     pub seed: u64,
     /// Image file format; JPEG by default.
     pub format: ImageFormat,
-    /// Fraction of the images seen from close up, as the hand camera sees its target while
-    /// servoing ([`random_scene`]); 0 by default (the data sets of earlier versions).
-    pub close_views: f64,
+    /// Close-up views and domain randomisation ([`random_scene`]); neither by default (the data
+    /// sets of earlier versions).
+    pub variation: Variation,
 }
 
 impl Default for DatasetConfig {
@@ -313,7 +442,7 @@ impl Default for DatasetConfig {
             images: 500,
             seed: 0,
             format: ImageFormat::Jpeg,
-            close_views: 0.0,
+            variation: Variation::default(),
         }
     }
 }
@@ -332,23 +461,19 @@ pub fn write_dataset(
         images,
         seed,
         format,
-        close_views,
+        variation,
     } = *cfg;
     if images == 0 {
         return Err(Error::Invalid(
             "the data set needs at least one image".into(),
         ));
     }
-    if !(0.0..=1.0).contains(&close_views) {
-        return Err(Error::Invalid(format!(
-            "close_views {close_views} must lie in [0, 1]"
-        )));
-    }
+    variation.validate()?;
     let done = std::sync::atomic::AtomicUsize::new(0);
     let results: Vec<Result<Vec<Annotation>>> = (0..images)
         .into_par_iter()
         .map(|i| {
-            let (frame, ann) = render_sample(seed, i as u64, close_views)?;
+            let (frame, ann) = render_sample(seed, i as u64, &variation)?;
             let id = format!("{i:06}");
             let filename = format!("{id}.{}", format.extension());
             let image = dir.join("JPEGImages").join(&filename);

@@ -51,11 +51,14 @@ pub struct ObjectTruth {
     pub c_t_o: [f64; 3],
     /// θu of `c_m_o` (rad).
     pub c_tu_o: [f64; 3],
+    /// Clutter, never a label ([`ObjectConfig::distractor`](crate::scene::ObjectConfig::distractor)).
+    pub distractor: bool,
 }
 
 struct SimObject {
     name: String,
     class: ObjectClass,
+    distractor: bool,
     parts: Vec<Part>,
     start: Vec3,
     yaw: f64,
@@ -269,6 +272,7 @@ impl World {
             objects.push(SimObject {
                 name: c.name.clone(),
                 class: c.class,
+                distractor: c.distractor,
                 parts: objects::build(c, scene_path)?,
                 start,
                 yaw: c.yaw,
@@ -656,6 +660,7 @@ impl World {
                 visible_fraction: fraction,
                 c_t_o: [t.x, t.y, t.z],
                 c_tu_o: [tu.x, tu.y, tu.z],
+                distractor: self.objects[k].distractor,
             });
         }
         self.renderer = r;

@@ -158,8 +158,8 @@ fn moving_target_and_truth() {
 
 #[test]
 fn voc_sample_is_deterministic_and_consistent() {
-    let (f1, a1) = voc::render_sample(3, 5, 0.0).unwrap();
-    let (f2, a2) = voc::render_sample(3, 5, 0.0).unwrap();
+    let (f1, a1) = voc::render_sample(3, 5, &voc::Variation::default()).unwrap();
+    let (f2, a2) = voc::render_sample(3, 5, &voc::Variation::default()).unwrap();
     assert_eq!(f1, f2);
     assert_eq!(a1, a2);
     assert!(!a1.is_empty());
@@ -277,7 +277,8 @@ fn check_dataset_reads_back(dir: &Path, images: usize, seed: u64, ext: &str) {
             (img.width() as usize, img.height() as usize),
             (ann.width, ann.height)
         );
-        let (frame, truth) = voc::render_sample(seed, i as u64, 0.0).unwrap();
+        let (frame, truth) =
+            voc::render_sample(seed, i as u64, &voc::Variation::default()).unwrap();
         assert_eq!(
             ann.objects, truth,
             "{id}: the XML holds the rendered ground truth"
@@ -306,7 +307,7 @@ fn dataset_folder_reads_back_as_voc() {
         images: 6,
         seed: 1,
         format: voc::ImageFormat::Jpeg,
-        close_views: 0.0,
+        variation: voc::Variation::default(),
     };
     let s = voc::write_dataset(&dir, &cfg, &|_| {}).unwrap();
     assert_eq!(s.images, 6);
@@ -317,7 +318,7 @@ fn dataset_folder_reads_back_as_voc() {
         images: 3,
         seed: 1,
         format: voc::ImageFormat::Png,
-        close_views: 0.0,
+        variation: voc::Variation::default(),
     };
     voc::write_dataset(&pngs, &cfg, &|_| {}).unwrap();
     check_dataset_reads_back(&pngs, 3, 1, "png");
@@ -337,4 +338,46 @@ fn bad_scenes_fail_with_file_and_line() {
         .to_string();
     assert!(e.contains("none.toml"), "{e}");
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn domain_randomisation_varies_the_look_not_the_layout_and_never_labels_a_distractor() {
+    let plain = voc::Variation::default();
+    let dr = voc::Variation {
+        domain_randomization: true,
+        ..plain
+    };
+    let (mut distractors, mut seen_distractor) = (0, false);
+    for i in 0..12 {
+        let a = voc::random_scene(4, i, &plain);
+        let b = voc::random_scene(4, i, &dr);
+        assert_eq!(b, voc::random_scene(4, i, &dr), "a seed fixes the draw");
+        // the layout is the base draw's: same objects in the same places, same camera
+        let labelled: Vec<_> = b.objects.iter().filter(|o| !o.distractor).collect();
+        assert_eq!(labelled.len(), a.objects.len());
+        for (x, y) in a.objects.iter().zip(&labelled) {
+            assert_eq!((x.class, x.position, x.yaw), (y.class, y.position, y.yaw));
+            assert!((0.7..1.3).contains(&y.scale));
+        }
+        assert_eq!(a.side_camera, b.side_camera);
+        assert_ne!(a.floor.colours, b.floor.colours);
+        assert!(b.sensor.pixel_noise < 3.0);
+        let n = b.objects.len() - labelled.len();
+        assert!(n <= 3);
+        distractors += n;
+        // a distractor is drawn (it has pixels) but not in the annotations
+        let (frame, ann) = voc::render_sample(4, i, &dr).unwrap();
+        let mut world = World::new(b.clone(), Path::new("x.toml"), None).unwrap();
+        let truth = world.truth(CameraId::Side, &frame).unwrap();
+        for t in truth.iter().filter(|t| t.distractor) {
+            seen_distractor |= t.pixels >= voc::MIN_PIXELS;
+        }
+        let want = truth
+            .iter()
+            .filter(|t| !t.distractor && t.pixels >= voc::MIN_PIXELS && t.bbox.is_some())
+            .count();
+        assert_eq!(ann.len(), want, "image {i}");
+    }
+    assert!(distractors >= 6, "{distractors} distractors in 12 scenes");
+    assert!(seen_distractor, "some distractor is in view");
 }

@@ -142,7 +142,12 @@ class ServoEnv:
     def image(self) -> npt.NDArray[np.uint8]: ...
 
 def voc_dataset(
-    out: Union[str, PathLike], images: int = 500, seed: int = 0, close_views: float = 0.0, png: bool = False
+    out: Union[str, PathLike],
+    images: int = 500,
+    seed: int = 0,
+    close_views: float = 0.0,
+    png: bool = False,
+    randomize: bool = False,
 ) -> Dict[str, Any]: ...
 def evaluate(
     weights: str, data: Union[str, PathLike], split: str = "test", models: Optional[str] = None

@@ -89,6 +89,10 @@ pub enum SimCommand {
         /// hand camera sees its target while servoing; 0 keeps the data sets of earlier versions.
         #[arg(long, default_value_t = 0.0)]
         close_views: f64,
+        /// Domain randomisation: floor, table and background colours, lights, object sizes
+        /// (±30 %) and textures, 0-3 unannotated distractors, pixel noise (vservo_sim::voc).
+        #[arg(long)]
+        randomize: bool,
     },
     /// Writes the built-in scene as TOML, a starting point for your own.
     Scene {
@@ -195,6 +199,7 @@ pub fn run(cmd: SimCommand) -> anyhow::Result<()> {
             out: dir,
             png,
             close_views,
+            randomize,
         } => {
             if images == 0 {
                 bail!("--images must be at least 1");
@@ -210,7 +215,10 @@ pub fn run(cmd: SimCommand) -> anyhow::Result<()> {
                 } else {
                     voc::ImageFormat::Jpeg
                 },
-                close_views,
+                variation: voc::Variation {
+                    close_views,
+                    domain_randomization: randomize,
+                },
             };
             let summary = voc::write_dataset(&dir, &cfg, &|_| bar.inc(1))?;
             bar.finish_and_clear();
