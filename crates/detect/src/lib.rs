@@ -46,6 +46,7 @@ pub mod matcher;
 pub mod model;
 pub mod postprocess;
 pub mod preprocess;
+pub mod source;
 pub mod speed;
 pub mod train;
 pub mod voc;

@@ -48,6 +48,7 @@
 
 use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 use std::time::Instant;
 
 use burn::module::{Module, ModuleVisitor, Param, ParamId};
@@ -69,6 +70,7 @@ use crate::model::{
     BackboneConfig, BackboneLayout, BlockKind, DetrConfig, DetrModel, PixelMask, Predictions,
 };
 use crate::preprocess::{Processed, ProcessorConfig, SizeRule, pad_batch, preprocess};
+use crate::source::{ImageSource, LabelledImage, Prefetch};
 use crate::voc::VocSplit;
 
 /// The model to train from scratch (ignored with `--from`).
@@ -505,38 +507,13 @@ fn load_samples(split: &VocSplit, classes: &[String], max: usize) -> Result<Vec<
         }
         let path = split.image_path(ann)?;
         let (rgb, w, h) = read_rgb(&path)?;
-        let (fw, fh) = (w as f32, h as f32);
-        let mut labels = Vec::new();
-        let mut boxes = Vec::new();
-        for o in &ann.objects {
-            let Some(c) = classes.iter().position(|n| n == &o.name) else {
-                return Err(Error::Invalid {
-                    what: format!("class of an object in {}", ann.id),
-                    value: o.name.clone(),
-                    expected: format!("one of the model's classes {classes:?}"),
-                });
-            };
-            let [x0, y0, x1, y1] = o.bbox.map(|v| v as f32);
-            let (x0, x1) = (x0.clamp(0.0, fw), x1.clamp(0.0, fw));
-            let (y0, y1) = (y0.clamp(0.0, fh), y1.clamp(0.0, fh));
-            if x1 <= x0 || y1 <= y0 {
-                continue;
-            }
-            labels.push(c);
-            boxes.push([
-                (x0 + x1) / 2.0 / fw,
-                (y0 + y1) / 2.0 / fh,
-                (x1 - x0) / fw,
-                (y1 - y0) / fh,
-            ]);
-        }
-        out.push(Sample {
+        out.push(sample_from(
             rgb,
-            width: w,
-            height: h,
-            labels,
-            boxes,
-        });
+            (w, h),
+            &mut ann.objects.iter().map(|o| (o.name.as_str(), o.bbox)),
+            classes,
+            &|| ann.id.clone(),
+        )?);
     }
     Ok(out)
 }
@@ -545,7 +522,7 @@ fn load_samples(split: &VocSplit, classes: &[String], max: usize) -> Result<Vec<
 /// statistics with momentum `1/(i + 1)`, so they end as the average over the batches.
 fn precise_batch_norm(
     mut model: DetrModel,
-    samples: &[Sample],
+    samples: &[&Sample],
     cfg: &TrainConfig,
     device: &Device,
 ) -> Result<DetrModel> {
@@ -1098,7 +1075,7 @@ fn validate(
 
 /// What a checkpoint must share with the run that resumes it: everything but the number of
 /// epochs, so a finished run can be extended by asking for more.
-fn fingerprint(cfg: &TrainConfig, data: &Path, from: Option<&Path>) -> serde_json::Value {
+fn fingerprint(cfg: &TrainConfig, data: &TrainData, from: Option<&Path>) -> serde_json::Value {
     // neither changes the epochs already trained: a finished run is extended, or its last
     // step redone, by rerunning it with a larger `epochs` or another `precise_bn`
     // nor does the validation set, which only measures
@@ -1108,7 +1085,7 @@ fn fingerprint(cfg: &TrainConfig, data: &Path, from: Option<&Path>) -> serde_jso
         val: None,
         ..cfg.clone()
     };
-    serde_json::json!({"config": cfg, "data": data, "from": from})
+    serde_json::json!({"config": cfg, "data": data.fingerprint(), "from": from})
 }
 
 /// Whether a stored fingerprint names the run `fp` describes. The stored configuration is read
@@ -1135,9 +1112,569 @@ fn same_run(stored: &serde_json::Value, fp: &serde_json::Value) -> bool {
     }
 }
 
+/// Where the training images come from.
+#[derive(Clone)]
+pub enum TrainData {
+    /// A VOC folder: the images of `TrainConfig::split`, loaded once, shuffled every epoch.
+    Voc(PathBuf),
+    /// A seeded stream ([`crate::source`]): epoch `e` trains on its images `e·n … e·n + n − 1`,
+    /// in order, rendered up to `prefetch` images ahead on a background thread.
+    Stream {
+        /// The images.
+        source: Arc<dyn ImageSource>,
+        /// `n`, images per epoch (≥ 1).
+        images_per_epoch: usize,
+        /// Images rendered ahead of the step (≥ 1).
+        prefetch: usize,
+    },
+}
+
+impl std::fmt::Debug for TrainData {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Voc(p) => f.debug_tuple("Voc").field(p).finish(),
+            Self::Stream {
+                source,
+                images_per_epoch,
+                prefetch,
+            } => f
+                .debug_struct("Stream")
+                .field("source", &source.describe())
+                .field("images_per_epoch", images_per_epoch)
+                .field("prefetch", prefetch)
+                .finish(),
+        }
+    }
+}
+
+impl TrainData {
+    /// What a checkpoint records of the data: the folder, or the stream's settings (the
+    /// look-ahead, which changes nothing, left out).
+    fn fingerprint(&self) -> serde_json::Value {
+        match self {
+            Self::Voc(p) => serde_json::json!(p),
+            Self::Stream {
+                source,
+                images_per_epoch,
+                ..
+            } => {
+                serde_json::json!({"stream": source.describe(), "images_per_epoch": images_per_epoch})
+            }
+        }
+    }
+
+    /// The label set and, for a folder, its split (loaded once).
+    fn open(&self, cfg: &TrainConfig) -> Result<(Vec<String>, Option<VocSplit>)> {
+        match self {
+            Self::Voc(dir) => {
+                let split = VocSplit::load(dir, &cfg.split)?;
+                Ok((split.classes(), Some(split)))
+            }
+            Self::Stream {
+                source,
+                images_per_epoch,
+                prefetch,
+            } => {
+                if *images_per_epoch == 0 || *prefetch == 0 {
+                    return Err(Error::Invalid {
+                        what: "the training stream".into(),
+                        value: format!("{images_per_epoch} images per epoch, {prefetch} ahead"),
+                        expected: "at least one of each".into(),
+                    });
+                }
+                Ok((source.classes(), None))
+            }
+        }
+    }
+}
+
+/// A sample from a labelled image: boxes clipped to the image, empty ones dropped, classes
+/// numbered by `classes`.
+fn sample_from(
+    rgb: Vec<u8>,
+    (w, h): (usize, usize),
+    objects: &mut dyn Iterator<Item = (&str, [f64; 4])>,
+    classes: &[String],
+    what: &dyn Fn() -> String,
+) -> Result<Sample> {
+    let (fw, fh) = (w as f32, h as f32);
+    let mut labels = Vec::new();
+    let mut boxes = Vec::new();
+    for (name, bbox) in objects {
+        let Some(c) = classes.iter().position(|n| n == name) else {
+            return Err(Error::Invalid {
+                what: format!("class of an object in {}", what()),
+                value: name.to_owned(),
+                expected: format!("one of the model's classes {classes:?}"),
+            });
+        };
+        let [x0, y0, x1, y1] = bbox.map(|v| v as f32);
+        let (x0, x1) = (x0.clamp(0.0, fw), x1.clamp(0.0, fw));
+        let (y0, y1) = (y0.clamp(0.0, fh), y1.clamp(0.0, fh));
+        if x1 <= x0 || y1 <= y0 {
+            continue;
+        }
+        labels.push(c);
+        boxes.push([
+            (x0 + x1) / 2.0 / fw,
+            (y0 + y1) / 2.0 / fh,
+            (x1 - x0) / fw,
+            (y1 - y0) / fh,
+        ]);
+    }
+    Ok(Sample {
+        rgb,
+        width: w,
+        height: h,
+        labels,
+        boxes,
+    })
+}
+
+/// A stream image as a sample.
+fn stream_sample(image: LabelledImage, index: u64, classes: &[String]) -> Result<Sample> {
+    let LabelledImage {
+        rgb,
+        width,
+        height,
+        objects,
+    } = image;
+    if rgb.len() != width * height * 3 {
+        return Err(Error::Invalid {
+            what: format!("stream image {index}"),
+            value: format!("{} bytes for {width} × {height}", rgb.len()),
+            expected: "width × height × 3 RGB bytes".into(),
+        });
+    }
+    sample_from(
+        rgb,
+        (width, height),
+        &mut objects.iter().map(|o| (o.class.as_str(), o.bbox)),
+        classes,
+        &|| format!("stream image {index}"),
+    )
+}
+
+/// The images an epoch trains on.
+enum Images {
+    /// A folder's samples, shuffled per epoch.
+    Fixed(Vec<Sample>),
+    /// A stream, `per_epoch` images an epoch.
+    Stream {
+        source: Arc<dyn ImageSource>,
+        per_epoch: usize,
+        prefetch: usize,
+        classes: Vec<String>,
+    },
+}
+
+/// One epoch's batches.
+enum Feed<'a> {
+    Fixed {
+        samples: &'a [Sample],
+        order: Vec<usize>,
+        at: usize,
+    },
+    Stream {
+        images: Prefetch,
+        next: u64,
+        classes: &'a [String],
+    },
+}
+
+/// A batch: borrowed from a folder's samples, or owned from a stream.
+enum Batch<'a> {
+    Borrowed(Vec<&'a Sample>),
+    Owned(Vec<Sample>),
+}
+
+impl Batch<'_> {
+    fn refs(&self) -> Vec<&Sample> {
+        match self {
+            Self::Borrowed(v) => v.clone(),
+            Self::Owned(v) => v.iter().collect(),
+        }
+    }
+}
+
+impl Images {
+    fn load(
+        data: &TrainData,
+        split: Option<&VocSplit>,
+        classes: &[String],
+        cfg: &TrainConfig,
+    ) -> Result<Self> {
+        let images = match (data, split) {
+            (
+                TrainData::Stream {
+                    source,
+                    images_per_epoch,
+                    prefetch,
+                },
+                _,
+            ) => Self::Stream {
+                source: source.clone(),
+                per_epoch: *images_per_epoch,
+                prefetch: *prefetch,
+                classes: classes.to_vec(),
+            },
+            (TrainData::Voc(_), Some(split)) => {
+                Self::Fixed(load_samples(split, classes, cfg.max_images)?)
+            }
+            (TrainData::Voc(dir), None) => Self::Fixed(load_samples(
+                &VocSplit::load(dir, &cfg.split)?,
+                classes,
+                cfg.max_images,
+            )?),
+        };
+        if images.per_epoch() == 0 {
+            return Err(Error::Invalid {
+                what: format!("split {}", cfg.split),
+                value: "0 images".into(),
+                expected: "at least one training image".into(),
+            });
+        }
+        Ok(images)
+    }
+
+    fn per_epoch(&self) -> usize {
+        match self {
+            Self::Fixed(s) => s.len(),
+            Self::Stream { per_epoch, .. } => *per_epoch,
+        }
+    }
+
+    /// Epoch `epoch`'s feed: a folder shuffled by `rng`, or the stream's images of the epoch.
+    fn epoch(&self, epoch: usize, rng: &mut ChaCha8Rng) -> Result<Feed<'_>> {
+        Ok(match self {
+            Self::Fixed(samples) => {
+                let mut order: Vec<usize> = (0..samples.len()).collect();
+                order.shuffle(rng);
+                Feed::Fixed {
+                    samples,
+                    order,
+                    at: 0,
+                }
+            }
+            Self::Stream {
+                source,
+                per_epoch,
+                prefetch,
+                classes,
+            } => {
+                let first = (epoch * per_epoch) as u64;
+                Feed::Stream {
+                    images: Prefetch::start(
+                        source.clone(),
+                        first..first + *per_epoch as u64,
+                        *prefetch,
+                    )?,
+                    next: first,
+                    classes,
+                }
+            }
+        })
+    }
+
+    /// Up to `n` images for the precise batch-norm pass: a folder's first ones, or the stream's
+    /// next `n` after the last epoch's.
+    fn for_statistics(&self, n: usize, epochs: usize) -> Result<Batch<'_>> {
+        Ok(match self {
+            Self::Fixed(s) => Batch::Borrowed(s.iter().take(n).collect()),
+            Self::Stream {
+                source,
+                per_epoch,
+                prefetch,
+                classes,
+            } => {
+                let first = (epochs * per_epoch) as u64;
+                let images = Prefetch::start(source.clone(), first..first + n as u64, *prefetch)?;
+                let mut feed = Feed::Stream {
+                    images,
+                    next: first,
+                    classes,
+                };
+                feed.batch(n)?.unwrap_or(Batch::Owned(Vec::new()))
+            }
+        })
+    }
+}
+
+impl<'a> Feed<'a> {
+    /// The next batch of up to `n` images; `None` at the end of the epoch.
+    fn batch(&mut self, n: usize) -> Result<Option<Batch<'a>>> {
+        match self {
+            Self::Fixed { samples, order, at } => {
+                if *at >= order.len() {
+                    return Ok(None);
+                }
+                let end = (*at + n).min(order.len());
+                let b = order[*at..end].iter().map(|&i| &samples[i]).collect();
+                *at = end;
+                Ok(Some(Batch::Borrowed(b)))
+            }
+            Self::Stream {
+                images,
+                next,
+                classes,
+            } => {
+                let mut b = Vec::with_capacity(n);
+                while b.len() < n {
+                    let Some(image) = images.next() else { break };
+                    b.push(stream_sample(image?, *next, classes)?);
+                    *next += 1;
+                }
+                Ok((!b.is_empty()).then_some(Batch::Owned(b)))
+            }
+        }
+    }
+}
+
+/// The model a run starts from: `from`'s (a fresh class head when the data has classes it
+/// lacks), or a fresh one for `classes`; the backbone's batch-norm mode set.
+fn initial_model(
+    from: Option<&Path>,
+    classes: &[String],
+    cfg: &TrainConfig,
+    ad: &Device,
+) -> Result<(DetrConfig, DetrModel, bool)> {
+    let (mut dcfg, mut model) = match from {
+        Some(dir) => {
+            let l = crate::hf::load_folder(dir, ad)?;
+            (l.config, l.model)
+        }
+        None => {
+            let d = cfg.detr_config_for(classes);
+            let m = d.init(ad)?;
+            (d, m)
+        }
+    };
+    if dcfg.id2label != classes {
+        // fine-tuning on other classes: a fresh class head
+        let missing = classes.iter().any(|c| !dcfg.id2label.contains(c));
+        if from.is_none() || missing {
+            dcfg.id2label = classes.to_vec();
+            dcfg.num_labels = classes.len();
+            model.class_labels_classifier =
+                LinearConfig::new(dcfg.d_model, classes.len() + 1).init(ad);
+        }
+    }
+    let batch_statistics = cfg.batch_statistics.unwrap_or(from.is_none());
+    model.backbone = model.backbone.with_batch_statistics(batch_statistics);
+    Ok((dcfg, model, batch_statistics))
+}
+
+/// A run's mutable parts: the detector, the training-only modules, the optimizer and the
+/// checkpointed state.
+struct Run {
+    dcfg: DetrConfig,
+    model: DetrModel,
+    extras: Extras,
+    optim: ModuleOptimizer,
+    state: State,
+    ck: PathBuf,
+}
+
+impl Run {
+    fn has_extras(&self) -> bool {
+        self.extras.dense.is_some() || self.extras.groups.is_some()
+    }
+
+    /// A fresh run (anchor queries placed), then, when `ck/state.json` exists, the checkpoint
+    /// loaded over it: refused if written for another configuration.
+    fn start(
+        dcfg: DetrConfig,
+        mut model: DetrModel,
+        fingerprint: serde_json::Value,
+        from: Option<&Path>,
+        ck: PathBuf,
+        cfg: &TrainConfig,
+        ad: &Device,
+    ) -> Result<(Self, bool)> {
+        let classes = dcfg.id2label.clone();
+        let mut extras = Extras::new(cfg, dcfg.d_model, dcfg.num_queries, classes.len(), ad);
+        if cfg.anchor_queries && from.is_none() {
+            model = crate::anchor::init_anchors(model, dcfg.decoder_attention_heads, ad);
+            if let Some(g) = extras.groups.as_mut() {
+                let [n, d] = g.dims();
+                let q = dcfg.num_queries;
+                *g = Param::from_tensor(crate::anchor::anchor_groups(n / q, q, d, ad));
+            }
+        }
+        let state = State {
+            epoch: 0,
+            history: Vec::new(),
+            seconds: 0.0,
+            fingerprint,
+            classes,
+            param_ids: param_ids(&model, &extras),
+        };
+        let mut run = Self {
+            dcfg,
+            model,
+            extras,
+            optim: AdamWConfig::new()
+                .with_weight_decay(cfg.weight_decay as f32)
+                .init(),
+            state,
+            ck,
+        };
+        let resumed = run.ck.join("state.json").exists();
+        if resumed {
+            run.resume(ad)?;
+        }
+        Ok((run, resumed))
+    }
+
+    fn resume(&mut self, ad: &Device) -> Result<()> {
+        let spath = self.ck.join("state.json");
+        let text = std::fs::read_to_string(&spath).map_err(Error::io(&spath))?;
+        let st: State = serde_json::from_str(&text).map_err(|e| Error::Checkpoint {
+            path: spath.clone(),
+            msg: e.to_string(),
+        })?;
+        if !same_run(&st.fingerprint, &self.state.fingerprint) {
+            return Err(Error::Checkpoint {
+                path: spath,
+                msg: "written for another configuration, data or --from (delete the checkpoint folder to start over)".into(),
+            });
+        }
+        // The optimizer state is keyed by these ids: without them a resume would silently
+        // restart Adam, so a state that does not name one per parameter is refused.
+        if st.param_ids.len() != self.state.param_ids.len() {
+            return Err(Error::Checkpoint {
+                path: spath,
+                msg: format!(
+                    "holds {} parameter ids for {} parameters (delete the checkpoint folder to start over)",
+                    st.param_ids.len(),
+                    self.state.param_ids.len()
+                ),
+            });
+        }
+        let mut ids = SetIds(st.param_ids.iter());
+        self.model = self.model.clone().map(&mut ids);
+        self.extras = self.extras.clone().map(&mut ids);
+        let layout = self.dcfg.backbone.layout;
+        crate::hf::load_weights(
+            &mut self.model,
+            layout,
+            &self.ck.join("model.safetensors"),
+            ad,
+        )?;
+        if self.has_extras() {
+            crate::hf::load_extras(&mut self.extras, &self.ck.join("extras.safetensors"), ad)?;
+        }
+        let opath = self.ck.join("optimizer.bin");
+        let bytes = std::fs::read(&opath).map_err(Error::io(&opath))?;
+        self.optim = std::mem::replace(&mut self.optim, AdamWConfig::new().init())
+            .from_bytes(Bytes::from_bytes_vec(bytes))
+            .map_err(|e| Error::Checkpoint {
+                path: opath,
+                msg: format!("optimizer state unreadable: {e}"),
+            })?;
+        self.state = st;
+        Ok(())
+    }
+
+    /// One optimiser step on `batch`; returns the run and the loss and its parts (the run by
+    /// value, so that the optimiser updates parameters no one else holds, in place).
+    #[allow(clippy::too_many_arguments)]
+    fn step(
+        self,
+        batch: &[&Sample],
+        lr_factor: f64,
+        bb_ids: &[ParamId],
+        cfg: &TrainConfig,
+        rng: &mut ChaCha8Rng,
+        pools: &[rayon::ThreadPool],
+        ad: &Device,
+    ) -> Result<(Self, f64, [f64; 3])> {
+        let StepGrads {
+            loss,
+            parts,
+            mut g_bb,
+            mut g_extra,
+            mut g_rest,
+        } = step_grads(
+            &self.model,
+            &self.extras,
+            bb_ids,
+            batch,
+            cfg,
+            rng,
+            pools,
+            ad,
+        )?;
+        if !loss.is_finite() {
+            return Ok((self, loss, parts));
+        }
+        // clip by one global norm over the detector and the training-only modules
+        let norm =
+            grad_norm(&self.model, &[&g_bb, &g_rest]).hypot(grad_norm(&self.extras, &[&g_extra]));
+        if cfg.clip_max_norm > 0.0 && norm > cfg.clip_max_norm {
+            let factor = (cfg.clip_max_norm / (norm + 1e-6)) as f32;
+            for g in [&mut g_bb, &mut g_rest] {
+                self.model.visit(&mut Scale { grads: g, factor });
+            }
+            self.extras.visit(&mut Scale {
+                grads: &mut g_extra,
+                factor,
+            });
+        }
+        let has_extras = self.has_extras();
+        let Self {
+            dcfg,
+            mut model,
+            mut extras,
+            mut optim,
+            state,
+            ck,
+        } = self;
+        model = optim.step(cfg.lr * lr_factor, model, g_rest);
+        if has_extras {
+            extras = optim.step(cfg.lr * lr_factor, extras, g_extra);
+        }
+        if cfg.lr_backbone > 0.0 {
+            model = optim.step(cfg.lr_backbone * lr_factor, model, g_bb);
+        }
+        let run = Self {
+            dcfg,
+            model,
+            extras,
+            optim,
+            state,
+            ck,
+        };
+        Ok((run, loss, parts))
+    }
+
+    /// Writes the checkpoint: the weights as a whole DETR folder (so any checkpoint also loads
+    /// as a detector), the training-only modules, the optimizer, then the state, which names
+    /// the epoch, last.
+    fn checkpoint(&self, cfg: &TrainConfig) -> Result<()> {
+        let ck = &self.ck;
+        std::fs::create_dir_all(ck).map_err(Error::io(ck))?;
+        crate::hf::save_folder(ck, &self.dcfg, &self.model.valid(), &cfg.processor())?;
+        if self.has_extras() {
+            crate::hf::save_extras(&self.extras, &ck.join("extras.safetensors"))?;
+        }
+        let opath = ck.join("optimizer.bin");
+        let ob = self.optim.into_bytes().map_err(|e| Error::Checkpoint {
+            path: opath.clone(),
+            msg: e.to_string(),
+        })?;
+        crate::hf::write_atomic(&opath, &ob)?;
+        let text = serde_json::to_string(&self.state).unwrap_or_default();
+        crate::hf::write_atomic(&ck.join("state.json"), text.as_bytes())
+    }
+}
+
 /// Train (or fine-tune, with `from`) a DETR on the VOC folder `data`; the final model goes to
 /// `out` as a Hugging Face folder. The hook sees every batch and epoch; `Break` stops after
 /// the current batch (a checkpoint of the last full epoch stays).
+///
+/// # Errors
+/// As [`train_on`].
 pub fn train(
     data: &Path,
     out: &Path,
@@ -1146,244 +1683,143 @@ pub fn train(
     device: &Device,
     hook: &mut dyn FnMut(&Progress) -> ControlFlow<()>,
 ) -> Result<TrainReport> {
+    train_on(
+        &TrainData::Voc(data.to_path_buf()),
+        out,
+        from,
+        cfg,
+        device,
+        hook,
+    )
+}
+
+/// Train (or fine-tune, with `from`) a DETR on `data`, a VOC folder or a stream; the final
+/// model goes to `out` as a Hugging Face folder (module doc: checkpoints and resume). The hook
+/// sees every batch and epoch; `Break` stops after the current batch (a checkpoint of the last
+/// full epoch stays).
+///
+/// # Errors
+/// A bad configuration or stream, unreadable data, a checkpoint of another run, a diverged
+/// (non-finite) loss, write errors.
+pub fn train_on(
+    data: &TrainData,
+    out: &Path,
+    from: Option<&Path>,
+    cfg: &TrainConfig,
+    device: &Device,
+    hook: &mut dyn FnMut(&Progress) -> ControlFlow<()>,
+) -> Result<TrainReport> {
     cfg.validate()?;
-    let split = VocSplit::load(data, &cfg.split)?;
+    let (classes, split) = data.open(cfg)?;
     let ad = device.clone().autodiff();
     ad.seed(cfg.seed);
-    // Model and classes.
-    let (mut dcfg, mut model) = match from {
-        Some(dir) => {
-            let l = crate::hf::load_folder(dir, &ad)?;
-            (l.config, l.model)
-        }
-        None => {
-            let classes = split.classes();
-            let d = cfg.detr_config_for(&classes);
-            let m = d.init(&ad)?;
-            (d, m)
-        }
-    };
-    let classes = split.classes();
-    if dcfg.id2label != classes {
-        // fine-tuning on other classes: a fresh class head
-        let missing: Vec<&String> = classes
-            .iter()
-            .filter(|c| !dcfg.id2label.contains(c))
-            .collect();
-        if from.is_some() && !missing.is_empty() || from.is_none() {
-            dcfg.id2label = classes.clone();
-            dcfg.num_labels = classes.len();
-            model.class_labels_classifier =
-                LinearConfig::new(dcfg.d_model, classes.len() + 1).init(&ad);
-        }
-    }
-    let batch_statistics = cfg.batch_statistics.unwrap_or(from.is_none());
-    model.backbone = model.backbone.with_batch_statistics(batch_statistics);
-    let classes = dcfg.id2label.clone();
-    let samples = load_samples(&split, &classes, cfg.max_images)?;
-    if samples.is_empty() {
-        return Err(Error::Invalid {
-            what: format!("split {}", cfg.split),
-            value: "0 images".into(),
-            expected: "at least one training image".into(),
-        });
-    }
-    let mut optim: ModuleOptimizer = AdamWConfig::new()
-        .with_weight_decay(cfg.weight_decay as f32)
-        .init();
-    let ck = out.join("checkpoint");
+    let (dcfg, model, batch_statistics) = initial_model(from, &classes, cfg, &ad)?;
+    let images = Images::load(data, split.as_ref(), &dcfg.id2label, cfg)?;
     let fp = fingerprint(cfg, data, from);
-    let mut extras = Extras::new(cfg, dcfg.d_model, dcfg.num_queries, classes.len(), &ad);
-    let xpath = ck.join("extras.safetensors");
-    if cfg.anchor_queries && from.is_none() {
-        model = crate::anchor::init_anchors(model, dcfg.decoder_attention_heads, &ad);
-        if let Some(g) = extras.groups.as_mut() {
-            let [n, d] = g.dims();
-            let q = dcfg.num_queries;
-            *g = Param::from_tensor(crate::anchor::anchor_groups(n / q, q, d, &ad));
-        }
-    }
-    let has_extras = extras.dense.is_some() || extras.groups.is_some();
-    let mut state = State {
-        epoch: 0,
-        history: Vec::new(),
-        seconds: 0.0,
-        fingerprint: fp.clone(),
-        classes: classes.clone(),
-        param_ids: param_ids(&model, &extras),
-    };
-    let spath = ck.join("state.json");
-    if spath.exists() {
-        let text = std::fs::read_to_string(&spath).map_err(Error::io(&spath))?;
-        let st: State = serde_json::from_str(&text).map_err(|e| Error::Checkpoint {
-            path: spath.clone(),
-            msg: e.to_string(),
-        })?;
-        if !same_run(&st.fingerprint, &fp) {
-            return Err(Error::Checkpoint {
-                path: spath,
-                msg: "written for another configuration, data or --from (delete the checkpoint folder to start over)".into(),
-            });
-        }
-        // The optimizer state is keyed by these ids: without them a resume would silently
-        // restart Adam, so a state that does not name one per parameter is refused.
-        if st.param_ids.len() != state.param_ids.len() {
-            return Err(Error::Checkpoint {
-                path: spath,
-                msg: format!(
-                    "holds {} parameter ids for {} parameters (delete the checkpoint folder to start over)",
-                    st.param_ids.len(),
-                    state.param_ids.len()
-                ),
-            });
-        }
-        let mut ids = SetIds(st.param_ids.iter());
-        model = model.map(&mut ids);
-        extras = extras.map(&mut ids);
-        crate::hf::load_weights(
-            &mut model,
-            dcfg.backbone.layout,
-            &ck.join("model.safetensors"),
-            &ad,
-        )?;
-        if has_extras {
-            crate::hf::load_extras(&mut extras, &xpath, &ad)?;
-        }
-        let opath = ck.join("optimizer.bin");
-        let bytes = std::fs::read(&opath).map_err(Error::io(&opath))?;
-        optim = optim
-            .from_bytes(Bytes::from_bytes_vec(bytes))
-            .map_err(|e| Error::Checkpoint {
-                path: opath,
-                msg: format!("optimizer state unreadable: {e}"),
-            })?;
-        state = st;
+    let (mut run, resumed) = Run::start(dcfg, model, fp, from, out.join("checkpoint"), cfg, &ad)?;
+    if resumed {
         let _ = hook(&Progress::Resumed {
-            epochs_done: state.epoch,
+            epochs_done: run.state.epoch,
         });
     }
     let mut bb_ids = ParamIds(Vec::new());
-    model.backbone.visit(&mut bb_ids);
-    let n = samples.len();
-    let steps_per_epoch = n.div_ceil(cfg.batch_size);
-    let total_steps = steps_per_epoch * cfg.epochs;
+    run.model.backbone.visit(&mut bb_ids);
     let pools = replica_pools(cfg.replicas)?;
-    while state.epoch < cfg.epochs {
-        let epoch = state.epoch;
-        let t0 = Instant::now();
-        let mut rng =
-            ChaCha8Rng::seed_from_u64(cfg.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ epoch as u64);
-        let mut perm: Vec<usize> = (0..n).collect();
-        perm.shuffle(&mut rng);
-        let (mut sum, mut ce, mut l1, mut gi, mut batches) = (0.0, 0.0, 0.0, 0.0, 0usize);
-        let mut done = 0;
-        for (b, chunk) in perm.chunks(cfg.batch_size).enumerate() {
-            let drop = cfg.lr_factor(epoch, epoch * steps_per_epoch + b, total_steps);
-            let refs: Vec<&Sample> = chunk.iter().map(|&i| &samples[i]).collect();
-            let step = step_grads(
-                &model, &extras, &bb_ids.0, &refs, cfg, &mut rng, &pools, &ad,
-            )?;
-            let StepGrads {
-                loss,
-                parts,
-                mut g_bb,
-                mut g_extra,
-                mut g_rest,
-            } = step;
-            if !loss.is_finite() {
-                return Err(Error::Invalid {
-                    what: format!("loss at epoch {epoch}, image {done}"),
-                    value: loss.to_string(),
-                    expected: "finite (training diverged)".into(),
-                });
-            }
-            // clip by one global norm over the detector and the training-only modules
-            let norm = grad_norm(&model, &[&g_bb, &g_rest]).hypot(grad_norm(&extras, &[&g_extra]));
-            if cfg.clip_max_norm > 0.0 && norm > cfg.clip_max_norm {
-                let factor = (cfg.clip_max_norm / (norm + 1e-6)) as f32;
-                for g in [&mut g_bb, &mut g_rest] {
-                    model.visit(&mut Scale { grads: g, factor });
-                }
-                extras.visit(&mut Scale {
-                    grads: &mut g_extra,
-                    factor,
-                });
-            }
-            model = optim.step(cfg.lr * drop, model, g_rest);
-            if has_extras {
-                extras = optim.step(cfg.lr * drop, extras, g_extra);
-            }
-            if cfg.lr_backbone > 0.0 {
-                model = optim.step(cfg.lr_backbone * drop, model, g_bb);
-            }
-            sum += loss;
-            ce += parts[0];
-            l1 += parts[1];
-            gi += parts[2];
-            batches += 1;
-            done += chunk.len();
-            if hook(&Progress::Batch {
-                epoch,
-                images: done,
-                total: n,
-                loss,
-            })
-            .is_break()
-            {
-                return Ok(TrainReport {
-                    history: state.history,
-                    out: out.to_path_buf(),
-                    seconds: state.seconds,
-                });
-            }
-        }
-        let b = batches.max(1) as f64;
-        let seconds = t0.elapsed().as_secs_f64();
-        let val_map = match &cfg.val {
-            Some(v) => validate(v, &dcfg, &model, cfg, device)?,
-            None => None,
+    while run.state.epoch < cfg.epochs {
+        let (r, stats) = train_epoch(run, &images, &bb_ids.0, cfg, &pools, &ad, device, hook)?;
+        run = r;
+        let Some(stats) = stats else {
+            return Ok(TrainReport {
+                history: run.state.history,
+                out: out.to_path_buf(),
+                seconds: run.state.seconds,
+            });
         };
-        let stats = EpochStats {
-            epoch,
-            loss: sum / b,
-            loss_ce: ce / b,
-            loss_bbox: l1 / b,
-            loss_giou: gi / b,
-            seconds,
-            val_map,
-        };
-        state.seconds += stats.seconds;
-        state.history.push(stats.clone());
-        state.epoch += 1;
-        // checkpoint: weights, optimizer, then state (names the epoch)
-        std::fs::create_dir_all(&ck).map_err(Error::io(&ck))?;
-        // The weights as a whole DETR folder, so any checkpoint also loads as a detector.
-        crate::hf::save_folder(&ck, &dcfg, &model.valid(), &cfg.processor())?;
-        if has_extras {
-            crate::hf::save_extras(&extras, &xpath)?;
-        }
-        let opath = ck.join("optimizer.bin");
-        let ob = optim.into_bytes().map_err(|e| Error::Checkpoint {
-            path: opath.clone(),
-            msg: e.to_string(),
-        })?;
-        crate::hf::write_atomic(&opath, &ob)?;
-        let text = serde_json::to_string(&state).unwrap_or_default();
-        crate::hf::write_atomic(&spath, text.as_bytes())?;
+        run.state.seconds += stats.seconds;
+        run.state.history.push(stats.clone());
+        run.state.epoch += 1;
+        run.checkpoint(cfg)?;
         let _ = hook(&Progress::Epoch(stats));
     }
     if cfg.precise_bn > 0 && batch_statistics {
-        model = precise_batch_norm(model, &samples, cfg, &ad)?;
+        let batch = images.for_statistics(cfg.precise_bn, cfg.epochs)?;
+        run.model = precise_batch_norm(run.model, &batch.refs(), cfg, &ad)?;
     }
-    let infer_model = model.valid();
-    crate::hf::save_folder(out, &dcfg, &infer_model, &cfg.processor())?;
-    let hist = serde_json::to_string_pretty(&state.history).unwrap_or_default();
+    crate::hf::save_folder(out, &run.dcfg, &run.model.valid(), &cfg.processor())?;
+    let hist = serde_json::to_string_pretty(&run.state.history).unwrap_or_default();
     crate::hf::write_atomic(&out.join("history.json"), hist.as_bytes())?;
     Ok(TrainReport {
-        history: state.history,
+        history: run.state.history,
         out: out.to_path_buf(),
-        seconds: state.seconds,
+        seconds: run.state.seconds,
     })
+}
+
+/// One epoch of `run` (the epoch its state names), then the validation mAP; `None` when the
+/// hook asked to stop.
+#[allow(clippy::too_many_arguments)]
+fn train_epoch(
+    mut run: Run,
+    images: &Images,
+    bb_ids: &[ParamId],
+    cfg: &TrainConfig,
+    pools: &[rayon::ThreadPool],
+    ad: &Device,
+    device: &Device,
+    hook: &mut dyn FnMut(&Progress) -> ControlFlow<()>,
+) -> Result<(Run, Option<EpochStats>)> {
+    let epoch = run.state.epoch;
+    let n = images.per_epoch();
+    let steps_per_epoch = n.div_ceil(cfg.batch_size);
+    let total_steps = steps_per_epoch * cfg.epochs;
+    let t0 = Instant::now();
+    let mut rng =
+        ChaCha8Rng::seed_from_u64(cfg.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ epoch as u64);
+    let mut feed = images.epoch(epoch, &mut rng)?;
+    let (mut sums, mut batches, mut done) = ([0.0; 4], 0usize, 0);
+    while let Some(batch) = feed.batch(cfg.batch_size)? {
+        let batch = batch.refs();
+        let factor = cfg.lr_factor(epoch, epoch * steps_per_epoch + batches, total_steps);
+        let (r, loss, parts) = run.step(&batch, factor, bb_ids, cfg, &mut rng, pools, ad)?;
+        run = r;
+        if !loss.is_finite() {
+            return Err(Error::Invalid {
+                what: format!("loss at epoch {epoch}, image {done}"),
+                value: loss.to_string(),
+                expected: "finite (training diverged)".into(),
+            });
+        }
+        for (s, v) in sums.iter_mut().zip([loss, parts[0], parts[1], parts[2]]) {
+            *s += v;
+        }
+        batches += 1;
+        done += batch.len();
+        let progress = Progress::Batch {
+            epoch,
+            images: done,
+            total: n,
+            loss,
+        };
+        if hook(&progress).is_break() {
+            return Ok((run, None));
+        }
+    }
+    let b = batches.max(1) as f64;
+    let seconds = t0.elapsed().as_secs_f64();
+    let val_map = match &cfg.val {
+        Some(v) => validate(v, &run.dcfg, &run.model, cfg, device)?,
+        None => None,
+    };
+    let stats = EpochStats {
+        epoch,
+        loss: sums[0] / b,
+        loss_ce: sums[1] / b,
+        loss_bbox: sums[2] / b,
+        loss_giou: sums[3] / b,
+        seconds,
+        val_map,
+    };
+    Ok((run, Some(stats)))
 }
 
 #[cfg(test)]
@@ -1554,7 +1990,8 @@ mod tests {
                 *a += b / 2.0;
             }
         }
-        let model = precise_batch_norm(model, &samples, &cfg, &ad).unwrap();
+        let model =
+            precise_batch_norm(model, &samples.iter().collect::<Vec<_>>(), &cfg, &ad).unwrap();
         let got: Vec<f32> = model
             .backbone
             .stem
@@ -1576,7 +2013,7 @@ mod tests {
     #[test]
     fn a_checkpoint_without_a_later_option_at_its_default_still_resumes() {
         let cfg = TrainConfig::default();
-        let fp = fingerprint(&cfg, Path::new("data/voc"), None);
+        let fp = fingerprint(&cfg, &TrainData::Voc("data/voc".into()), None);
         let mut old = fp.clone();
         old["config"]
             .as_object_mut()

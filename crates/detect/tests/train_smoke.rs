@@ -322,3 +322,109 @@ fn training_only_modules_checkpoint_and_resume_like_an_uninterrupted_run() {
         std::fs::remove_dir_all(d).unwrap();
     }
 }
+
+/// A stream of 64 × 48 images, each one red box placed by `(seed, index)`; it records which
+/// indices it was asked for.
+struct Boxes {
+    seed: u64,
+    asked: std::sync::Mutex<Vec<u64>>,
+}
+
+impl vservo_detect::source::ImageSource for Boxes {
+    fn classes(&self) -> Vec<String> {
+        vec!["box".into()]
+    }
+    fn image(&self, index: u64) -> vservo_detect::Result<vservo_detect::source::LabelledImage> {
+        self.asked.lock().unwrap().push(index);
+        let (w, h) = (64usize, 48usize);
+        let k = (index.wrapping_mul(2_654_435_761) ^ self.seed) as usize;
+        let (x0, y0) = (2 + k % 36, 3 + (k / 36) % 26);
+        let (x1, y1) = (x0 + 20, y0 + 16);
+        let mut rgb = vec![40u8; w * h * 3];
+        for y in y0..y1 {
+            for x in x0..x1 {
+                rgb[(y * w + x) * 3] = 220;
+            }
+        }
+        Ok(vservo_detect::source::LabelledImage {
+            rgb,
+            width: w,
+            height: h,
+            objects: vec![vservo_detect::source::LabelledBox {
+                class: "box".into(),
+                bbox: [x0 as f64, y0 as f64, x1 as f64, y1 as f64],
+            }],
+        })
+    }
+    fn describe(&self) -> serde_json::Value {
+        serde_json::json!({"boxes": self.seed})
+    }
+}
+
+fn stream(seed: u64) -> (std::sync::Arc<Boxes>, vservo_detect::train::TrainData) {
+    let src = std::sync::Arc::new(Boxes {
+        seed,
+        asked: std::sync::Mutex::new(Vec::new()),
+    });
+    let data = vservo_detect::train::TrainData::Stream {
+        source: src.clone(),
+        images_per_epoch: 4,
+        prefetch: 2,
+    };
+    (src, data)
+}
+
+#[test]
+fn a_stream_trains_on_new_images_every_epoch_and_resumes_like_an_uninterrupted_run() {
+    use vservo_detect::train::train_on;
+    let _serial = SERIAL
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner);
+    let dev = vservo_detect::default_device();
+    let mut cfg = tiny();
+    cfg.model.dropout = 0.0;
+    cfg.precise_bn = 2;
+    let go = |_: &Progress| ControlFlow::Continue(());
+    // uninterrupted: epoch e trains on images 4e … 4e + 3, in order, then the statistics pass
+    // reads the 2 after the last epoch
+    let (src, data) = stream(3);
+    let a = tmp("stream-a");
+    let ra = train_on(&data, &a, None, &cfg, &dev, &mut { go }).unwrap();
+    assert_eq!(ra.history.len(), 6);
+    assert_loss_falls(&ra.history, "stream");
+    let asked = src.asked.lock().unwrap().clone();
+    assert_eq!(asked, (0..26).collect::<Vec<u64>>());
+    // interrupted in the third epoch, then resumed: the stream restarts at epoch 2's images
+    let (src, data) = stream(3);
+    let b = tmp("stream-b");
+    let mut hook = |p: &Progress| match p {
+        Progress::Batch { epoch: 2, .. } => ControlFlow::Break(()),
+        _ => ControlFlow::Continue(()),
+    };
+    train_on(&data, &b, None, &cfg, &dev, &mut hook).unwrap();
+    src.asked.lock().unwrap().clear();
+    let rb = train_on(&data, &b, None, &cfg, &dev, &mut { go }).unwrap();
+    assert_eq!(src.asked.lock().unwrap()[0], 8);
+    let losses =
+        |h: &[vservo_detect::train::EpochStats]| -> Vec<f64> { h.iter().map(|s| s.loss).collect() };
+    assert_eq!(losses(&ra.history), losses(&rb.history));
+    assert_eq!(
+        std::fs::read(a.join("model.safetensors")).unwrap(),
+        std::fs::read(b.join("model.safetensors")).unwrap()
+    );
+    // another stream (seed) is another run: its checkpoint is refused
+    let (_, other) = stream(4);
+    let err = train_on(&other, &b, None, &cfg, &dev, &mut { go }).unwrap_err();
+    assert!(err.to_string().contains("another configuration"), "{err}");
+    // an empty stream is refused before any work
+    let bad = vservo_detect::train::TrainData::Stream {
+        source: src,
+        images_per_epoch: 0,
+        prefetch: 2,
+    };
+    let err = train_on(&bad, &tmp("stream-c"), None, &cfg, &dev, &mut { go }).unwrap_err();
+    assert!(err.to_string().contains("images per epoch"), "{err}");
+    for d in [a, b] {
+        std::fs::remove_dir_all(d).unwrap();
+    }
+}
