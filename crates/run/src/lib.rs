@@ -18,7 +18,8 @@
 //! - [`report`]: `report.json`; [`figures`]: the PNG plots and the animation;
 //! - [`suite`]: the benchmark matrix, sharded and merged;
 //! - [`experiments`]: the geometric experiments (ViSP's four-point replay, the arm campaign);
-//! - [`env`]: the servo task one step at a time, for learning (Python's `vservo.gym`).
+//! - [`env`]: the servo task one step at a time, for learning (Python's `vservo.gym`);
+//! - [`detector_data`]: the simulator as the detector's endless training stream.
 //!
 //! One run (the README's example; a doc test):
 //!
@@ -48,6 +49,7 @@
 pub mod box_servo;
 pub mod closed_loop;
 pub mod detector;
+pub mod detector_data;
 pub mod env;
 pub mod error;
 pub mod experiments;

@@ -39,18 +39,25 @@ pub enum DetectCommand {
     /// AdamW (backbone at its own rate), global-norm clipping, flip and scale augmentation.
     /// A checkpoint is written every epoch; rerun the same command to resume.
     ///
+    /// The data is a VOC folder (`--data`), or the simulator itself when the config has a
+    /// `[stream]` table (seed, images_per_epoch, close_views, domain_randomization): every
+    /// epoch then trains on new scenes, rendered on a background thread while the step runs
+    /// (vservo_run::detector_data).
+    ///
     /// Example: vservo detect train --data data/voc --out models/my-detr --config detr.toml
     Train {
-        /// VOC folder (Annotations/, ImageSets/Main/<split>.txt, JPEGImages/).
+        /// VOC folder (Annotations/, ImageSets/Main/<split>.txt, JPEGImages/); omit it when
+        /// the config has a `[stream]` table.
         #[arg(long)]
-        data: PathBuf,
+        data: Option<PathBuf>,
         /// Output folder: the final model (HF layout), history.json, checkpoint/.
         #[arg(long)]
         out: PathBuf,
         /// Start from this DETR folder (fine-tuning) instead of random weights.
         #[arg(long)]
         from: Option<String>,
-        /// TOML training settings (every field optional; see `vservo_detect::train::TrainConfig`).
+        /// TOML training settings (every field optional; see `vservo_detect::train::TrainConfig`),
+        /// with an optional `[stream]` table (`vservo_run::detector_data::StreamConfig`).
         #[arg(long)]
         config: Option<PathBuf>,
         /// Override the number of epochs.
@@ -166,12 +173,12 @@ pub fn run(cmd: DetectCommand) -> anyhow::Result<()> {
             config,
             epochs,
         } => {
-            let mut cfg = match &config {
-                Some(p) => vservo_detect::train::TrainConfig::from_toml_file(p)?,
-                None => vservo_detect::train::TrainConfig::default(),
+            let mut recipe = match &config {
+                Some(p) => vservo_run::detector_data::Recipe::from_toml_file(p)?,
+                None => vservo_run::detector_data::Recipe::default(),
             };
             if let Some(e) = epochs {
-                cfg.epochs = e;
+                recipe.train.epochs = e;
             }
             let from = from
                 .map(|f| vservo_detect::resolve_weights(&f, None))
@@ -215,12 +222,11 @@ pub fn run(cmd: DetectCommand) -> anyhow::Result<()> {
                 }
                 std::ops::ControlFlow::Continue(())
             };
-            let rep = vservo_detect::train::train(
-                &data,
+            let rep = vservo_run::detector_data::train_detector(
+                data.as_deref(),
+                &recipe,
                 &dir,
                 from.as_deref(),
-                &cfg,
-                &vservo_detect::default_device(),
                 &mut hook,
             )?;
             bar.finish_and_clear();
