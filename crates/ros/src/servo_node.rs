@@ -444,6 +444,429 @@ fn validate(spec: &ServoSpec) -> Result<()> {
     Ok(())
 }
 
+/// The node's subscriptions: the frame topic (detections, or images for a local detector),
+/// then the joint states, camera info and depth.
+struct Subs {
+    detections: Option<Subscriber<Detection2DArray>>,
+    images: Option<Subscriber<Image>>,
+    joints: Subscriber<JointState>,
+    infos: Subscriber<CameraInfo>,
+    depths: Subscriber<Image>,
+}
+
+/// Opens the node: subscribes to its inputs and advertises its outputs.
+fn open_node(spec: &ServoSpec, local_detector: bool) -> Result<(DdsNode, Subs)> {
+    let cfg = &spec.config;
+    let t = &cfg.topics;
+    let mut node = DdsNode::new("vservo_servo", cfg)?;
+    let subs = Subs {
+        joints: node.subscribe::<JointState>(&t.joint_states, TopicClass::State)?,
+        infos: node.subscribe::<CameraInfo>(&t.hand_camera.camera_info, TopicClass::State)?,
+        depths: node.subscribe::<Image>(&t.hand_camera.depth, TopicClass::Image)?,
+        images: if local_detector {
+            Some(node.subscribe::<Image>(&t.hand_camera.image, TopicClass::Image)?)
+        } else {
+            None
+        },
+        detections: if local_detector {
+            None
+        } else {
+            Some(node.subscribe::<Detection2DArray>(&t.detections, TopicClass::State)?)
+        },
+    };
+    let (command_topic, command_def) = match spec.command {
+        CommandKind::Velocity => (
+            &t.velocity_command,
+            &<Float64MultiArray as crate::msg::Message>::DEF,
+        ),
+        CommandKind::Trajectory => (
+            &t.trajectory_command,
+            &<JointTrajectory as crate::msg::Message>::DEF,
+        ),
+        CommandKind::Twist => (
+            &t.twist_command,
+            &<TwistStamped as crate::msg::Message>::DEF,
+        ),
+    };
+    node.advertise(command_topic, command_def, TopicClass::Command)?;
+    node.advertise(
+        &t.feature_error,
+        <Float64MultiArray as crate::msg::Message>::DEF,
+        TopicClass::State,
+    )?;
+    node.advertise(
+        &t.camera_twist,
+        <TwistStamped as crate::msg::Message>::DEF,
+        TopicClass::State,
+    )?;
+    Ok((node, subs))
+}
+
+/// The robot's clock: the newest stamp received and when it arrived; "now" is that stamp plus
+/// the wall time since (module doc).
+#[derive(Default)]
+struct RobotClock(Option<(f64, Instant)>);
+
+impl RobotClock {
+    fn note(&mut self, t: Time) {
+        let ts = t.seconds();
+        if self.0.is_none_or(|(l, _)| ts > l) {
+            self.0 = Some((ts, Instant::now()));
+        }
+    }
+
+    fn now(&self) -> f64 {
+        self.0.map_or(0.0, |(t, at)| t + at.elapsed().as_secs_f64())
+    }
+}
+
+/// What the node knows of the robot and its camera, from the input topics.
+#[derive(Default)]
+struct Inputs {
+    /// The newest joint positions and when they arrived.
+    q: Option<(JointVec, Instant)>,
+    intr: Option<Intrinsics>,
+    /// The newest depth images (at most 4).
+    depths: VecDeque<DepthIn>,
+    clock: RobotClock,
+}
+
+impl Inputs {
+    /// Sense: reads the joint states, camera info and depth images that arrived.
+    fn read(&mut self, subs: &Subs, chain: &Chain, bad_messages: &mut u64) {
+        for js in drain(&subs.joints, bad_messages) {
+            match joints_of(chain, &js) {
+                Ok(v) => {
+                    self.clock.note(js.header.stamp);
+                    self.q = Some((v, Instant::now()));
+                }
+                Err(e) => bad(bad_messages, subs.joints.topic(), &e),
+            }
+        }
+        if let Some(info) = drain(&subs.infos, bad_messages).pop() {
+            match camera_from_info(&info) {
+                Ok(c) => self.intr = Some(c.intrinsics),
+                Err(e) => bad(bad_messages, subs.infos.topic(), &e),
+            }
+        }
+        for img in drain(&subs.depths, bad_messages) {
+            match image_to_depth(&img) {
+                Ok((width, height, depth)) => {
+                    self.depths.push_back(DepthIn {
+                        stamp: img.header.stamp,
+                        width,
+                        height,
+                        depth,
+                    });
+                    if self.depths.len() > 4 {
+                        self.depths.pop_front();
+                    }
+                }
+                Err(e) => bad(bad_messages, subs.depths.topic(), &e),
+            }
+        }
+    }
+}
+
+/// The frames that arrived since the last poll, not yet detected in.
+enum Pending {
+    Arrays(Vec<Detection2DArray>),
+    Images(Vec<Image>, String),
+}
+
+impl Pending {
+    /// Takes the frame topic's messages.
+    fn take(subs: &Subs, bad_messages: &mut u64) -> Self {
+        match (&subs.detections, &subs.images) {
+            (Some(sub), _) => Self::Arrays(drain(sub, bad_messages)),
+            (None, Some(sub)) => Self::Images(drain(sub, bad_messages), sub.topic().to_owned()),
+            (None, None) => Self::Arrays(Vec::new()),
+        }
+    }
+
+    /// Detect: the newest frame's detections (older ones are skipped and counted), from the
+    /// array or by the local detector on the image.
+    fn newest(
+        self,
+        detector: Option<&mut Box<dyn Detector>>,
+        inputs: &Inputs,
+        frame_index: &mut u64,
+        taken: Instant,
+        s: &mut ServoSummary,
+    ) -> Option<FrameIn> {
+        let count = |s: &mut ServoSummary, n: usize| {
+            s.frames += n as u64;
+            s.frames_skipped += n.saturating_sub(1) as u64;
+        };
+        match self {
+            Self::Arrays(arrays) => {
+                count(s, arrays.len());
+                let a = arrays.into_iter().last()?;
+                let detections = a
+                    .detections
+                    .iter()
+                    .filter_map(detection_box)
+                    .map(|(class, score, box_px)| Detection {
+                        class,
+                        score,
+                        box_px,
+                    })
+                    .collect();
+                Some(FrameIn {
+                    stamp: a.header.stamp,
+                    taken,
+                    detections,
+                })
+            }
+            Self::Images(imgs, topic) => {
+                count(s, imgs.len());
+                let img = imgs.into_iter().last()?;
+                let det = detector?;
+                let (w, h, rgb) = crate::convert::image_to_rgb(&img)
+                    .map_err(|e| bad(&mut s.bad_messages, &topic, &e))
+                    .ok()?;
+                let empty = Vec::new();
+                let depth = inputs
+                    .depths
+                    .iter()
+                    .rev()
+                    .find(|d| d.width == w && d.height == h)
+                    .map_or(&empty, |d| &d.depth);
+                let obs = Observation {
+                    width: w,
+                    height: h,
+                    rgb: &rgb,
+                    depth,
+                    truth_ids: None,
+                    frame_index: *frame_index,
+                    region: vservo_run::detector::Region::Full,
+                };
+                *frame_index += 1;
+                let detections = det
+                    .detect(&obs)
+                    .map_err(|e| bad(&mut s.bad_messages, "detector", &e))
+                    .ok()?;
+                Some(FrameIn {
+                    stamp: img.header.stamp,
+                    taken,
+                    detections,
+                })
+            }
+        }
+    }
+}
+
+/// The servo half of the node: the target's track, the law (made at the first detection), the
+/// phase gate and the node's latencies.
+struct Control {
+    /// The target's class.
+    class: String,
+    servo: Option<BoxServo>,
+    predictor: Option<Box<dyn vservo_run::Predictor>>,
+    prev_box: Option<[f64; 4]>,
+    last_z: Option<f64>,
+    last_target: Option<Instant>,
+    track: bool,
+    gate: ConvergenceGate,
+    times: StageTimes,
+    latencies: Vec<f64>,
+}
+
+impl Control {
+    /// Measure: the target among the frame's detections and its depth (the depth image of the
+    /// frame's stamp, else the newest; else the last depth).
+    fn measure(
+        &mut self,
+        f: &FrameIn,
+        inputs: &Inputs,
+        sc: &Scenario,
+        s: &mut ServoSummary,
+    ) -> Option<([f64; 4], f64)> {
+        let (target, invalid) = pick(
+            &f.detections,
+            &self.class,
+            sc.detection.threshold,
+            self.prev_box.as_ref(),
+        );
+        s.bad_messages += invalid as u64;
+        let depth = inputs
+            .depths
+            .iter()
+            .rev()
+            .find(|d| d.stamp == f.stamp)
+            .or_else(|| inputs.depths.back());
+        let z = target.and_then(|d| {
+            depth.and_then(|dd| {
+                median_depth_of(
+                    &dd.depth,
+                    dd.width,
+                    dd.height,
+                    &d.box_px,
+                    sc.detection.depth_core,
+                )
+            })
+        });
+        let (d, z) = (target?, z.or(self.last_z)?);
+        s.detections += 1;
+        self.last_z = Some(z);
+        self.prev_box = Some(d.box_px);
+        self.last_target = Some(Instant::now());
+        Some((d.box_px, z))
+    }
+
+    /// The law, made on the first detection: the desired view from it, the predictor's
+    /// compensation, the servo phase started at `ts`.
+    fn law(
+        &mut self,
+        spec: &ServoSpec,
+        chain: &Chain,
+        intr: Intrinsics,
+        (box_px, z): ([f64; 4], f64),
+        ts: f64,
+        s: &mut ServoSummary,
+    ) -> Result<&mut BoxServo> {
+        let bs = match self.servo.take() {
+            Some(bs) => bs,
+            None => {
+                let sc = &spec.scenario;
+                let desired = desired_view(spec.desired, &intr, &box_px, z);
+                let period = sc.clocks.control_period;
+                let mut bs = BoxServo::new(chain.clone(), intr, desired, &sc.control, period)?;
+                if spec.predictor.compensates() {
+                    bs = bs.with_prediction(self.predictor.take(), sc.units());
+                }
+                bs.start_servo(ts);
+                s.desired = Some(desired);
+                bs
+            }
+        };
+        Ok(self.servo.insert(bs))
+    }
+}
+
+/// Control and publish: the frame's measurement through the law, its command and feature
+/// error published at once, the phase gate updated. `started` is the node's start.
+#[allow(clippy::too_many_arguments)]
+fn serve_frame(
+    ctl: &mut Control,
+    f: &FrameIn,
+    inputs: &mut Inputs,
+    spec: &ServoSpec,
+    chain: &Chain,
+    out: &mut Outputs<'_>,
+    watch: &mut Watchdog,
+    s: &mut ServoSummary,
+) -> Result<()> {
+    let (Some(intr), Some((qv, _))) = (inputs.intr, inputs.q) else {
+        return Ok(());
+    };
+    inputs.clock.note(f.stamp);
+    let Some(target) = ctl.measure(f, inputs, &spec.scenario, s) else {
+        return Ok(());
+    };
+    let ts = f.stamp.seconds();
+    let track = ctl.track;
+    let mut times = std::mem::take(&mut ctl.times);
+    let bs = ctl.law(spec, chain, intr, target, ts, s)?;
+    let w_m_c = chain.fk_frame(&qv, Frame::Camera);
+    bs.push(Measurement::new(&intr, ts, target.0, target.1, w_m_c));
+    let now = inputs.clock.now();
+    let step = bs.step(now, &qv, track, &mut times)?;
+    ctl.times = times;
+    let Some(step) = step else {
+        return Ok(());
+    };
+    let q_dot = if step.hold.is_none() {
+        step.q_dot
+    } else {
+        JointVec::zeros()
+    };
+    if let Some(h) = &step.hold {
+        throttled(&mut s.law_holds, || format!("servo: {h:?}; holding"));
+    }
+    out.command(
+        Time::from_seconds(now),
+        f.stamp,
+        &qv,
+        &q_dot,
+        &step.camera_twist,
+    );
+    let fe = Float64MultiArray {
+        data: step.feature_error.clone(),
+        ..Default::default()
+    };
+    let topic = spec.config.topics.feature_error.clone();
+    out.send(&topic, TopicClass::State, &fe);
+    ctl.latencies.push(f.taken.elapsed().as_secs_f64() * 1e3);
+    watch.commanded();
+    s.commands += 1;
+    s.first_error_px.get_or_insert(step.error_px);
+    s.final_error_px = Some(step.error_px);
+    if let Some(e) = &step.predictor_error {
+        throttled(&mut s.predictor_errors, || {
+            format!("predictor: {e}; no feed-forward")
+        });
+    }
+    if !ctl.track && ctl.gate.update(step.error_px) {
+        ctl.track = true;
+        if let Some(bs) = ctl.servo.as_mut() {
+            bs.start_track();
+        }
+        s.converged_after_s = Some(watch.start.elapsed().as_secs_f64());
+    }
+    Ok(())
+}
+
+/// The faults' clock (module doc): holds the arm on stale input, stops the node on input stale
+/// for longer.
+struct Watchdog {
+    start: Instant,
+    last_command: Instant,
+    held: bool,
+}
+
+impl Watchdog {
+    fn commanded(&mut self) {
+        self.last_command = Instant::now();
+        self.held = false;
+    }
+
+    /// On the first stale input (joint states first): a zero command once per control period,
+    /// and after `stop_after` the reason to stop.
+    fn check(
+        &mut self,
+        spec: &ServoSpec,
+        inputs: &Inputs,
+        last_target: Option<Instant>,
+        out: &mut Outputs<'_>,
+        s: &mut ServoSummary,
+    ) -> Option<String> {
+        let stale = [
+            ("joint states", inputs.q.map(|(_, at)| at)),
+            ("detections of the target", last_target),
+        ]
+        .into_iter()
+        .map(|(what, at)| {
+            let age = at.map_or(self.start.elapsed(), |a| a.elapsed());
+            (what, age.as_secs_f64())
+        })
+        .find(|(_, age)| *age > spec.hold_after);
+        let (what, age) = stale?;
+        if self.last_command.elapsed().as_secs_f64() >= spec.scenario.clocks.control_period {
+            if !self.held {
+                log::warn!("no {what} for {age:.2} s: holding the arm");
+            }
+            let qh = inputs.q.map_or_else(JointVec::zeros, |(v, _)| v);
+            let now = Time::from_seconds(inputs.clock.now());
+            out.command(now, now, &qh, &JointVec::zeros(), &[0.0; 6]);
+            self.commanded();
+            self.held = true;
+            s.holds += 1;
+        }
+        (age > spec.stop_after).then(|| format!("no {what} for {age:.1} s"))
+    }
+}
+
 /// Runs the servo node (module doc) until `spec.seconds` pass, `stop` is set, or a fault stops
 /// it. Errors only for what makes starting impossible (settings, DDS, the detector's or the
 /// predictor's files).
@@ -460,308 +883,67 @@ pub fn run_servo(spec: &ServoSpec, stop: &AtomicBool) -> Result<ServoSummary> {
             Some(Box::new(d))
         }
     };
-    let mut predictor = spec.predictor.build(None)?;
-    let cfg = &spec.config;
-    let t = &cfg.topics;
-    let mut node = DdsNode::new("vservo_servo", cfg)?;
-    let joints = node.subscribe::<JointState>(&t.joint_states, TopicClass::State)?;
-    let infos = node.subscribe::<CameraInfo>(&t.hand_camera.camera_info, TopicClass::State)?;
-    let depths = node.subscribe::<Image>(&t.hand_camera.depth, TopicClass::Image)?;
-    let images = match detector {
-        Some(_) => Some(node.subscribe::<Image>(&t.hand_camera.image, TopicClass::Image)?),
-        None => None,
-    };
-    let det_sub = match detector {
-        None => Some(node.subscribe::<Detection2DArray>(&t.detections, TopicClass::State)?),
-        Some(_) => None,
-    };
-    let command_topic = match spec.command {
-        CommandKind::Velocity => &t.velocity_command,
-        CommandKind::Trajectory => &t.trajectory_command,
-        CommandKind::Twist => &t.twist_command,
-    };
-    let command_def = match spec.command {
-        CommandKind::Velocity => &<Float64MultiArray as crate::msg::Message>::DEF,
-        CommandKind::Trajectory => &<JointTrajectory as crate::msg::Message>::DEF,
-        CommandKind::Twist => &<TwistStamped as crate::msg::Message>::DEF,
-    };
-    node.advertise(command_topic, command_def, TopicClass::Command)?;
-    node.advertise(
-        &t.feature_error,
-        <Float64MultiArray as crate::msg::Message>::DEF,
-        TopicClass::State,
-    )?;
-    node.advertise(
-        &t.camera_twist,
-        <TwistStamped as crate::msg::Message>::DEF,
-        TopicClass::State,
-    )?;
-    let period = sc.clocks.control_period;
+    let (mut node, subs) = open_node(spec, detector.is_some())?;
     let mut out = Outputs {
         node: &mut node,
-        config: cfg,
+        config: &spec.config,
         kind: spec.command,
         joint_names: chain.joints().iter().map(|j| j.name.clone()).collect(),
-        period,
+        period: sc.clocks.control_period,
         dropped: 0,
     };
-
+    let mut ctl = Control {
+        class,
+        servo: None,
+        predictor: spec.predictor.build(None)?,
+        prev_box: None,
+        last_z: None,
+        last_target: None,
+        track: false,
+        gate: ConvergenceGate::new(sc.phases.converged_px, sc.phases.converged_frames),
+        times: StageTimes::default(),
+        latencies: Vec::new(),
+    };
     let mut s = ServoSummary::default();
     let start = Instant::now();
-    let mut q: Option<(JointVec, Instant)> = None;
-    let mut intr: Option<Intrinsics> = None;
-    let mut depth_ring: VecDeque<DepthIn> = VecDeque::new();
-    let mut servo: Option<BoxServo> = None;
-    let mut last_stamp: Option<(f64, Instant)> = None;
-    let mut last_target: Option<Instant> = None;
-    let mut last_command = start;
-    let mut prev_box: Option<[f64; 4]> = None;
-    let mut last_z: Option<f64> = None;
-    let mut track = false;
-    let mut gate = ConvergenceGate::new(sc.phases.converged_px, sc.phases.converged_frames);
-    let mut latencies = Vec::new();
-    let mut times = StageTimes::default();
+    let mut watch = Watchdog {
+        start,
+        last_command: start,
+        held: false,
+    };
+    let mut inputs = Inputs::default();
     let mut frame_index = 0u64;
-    let mut held = false;
-
-    let now_stamp = |last: &Option<(f64, Instant)>| {
-        last.map_or(0.0, |(t, at): (f64, Instant)| {
-            t + at.elapsed().as_secs_f64()
-        })
-    };
-    let note_stamp = |last: &mut Option<(f64, Instant)>, t: Time| {
-        let ts = t.seconds();
-        if last.is_none_or(|(l, _)| ts > l) {
-            *last = Some((ts, Instant::now()));
-        }
-    };
-
     loop {
         let wall = start.elapsed().as_secs_f64();
         if spec.seconds.is_some_and(|end| wall >= end) || stop.load(Ordering::Relaxed) {
             break;
         }
         // The frame topic first, so that the latency counts the other inputs' decoding too.
-        let arrays = det_sub
-            .as_ref()
-            .map(|sub| drain(sub, &mut s.bad_messages))
-            .unwrap_or_default();
-        let imgs = images
-            .as_ref()
-            .map(|sub| drain(sub, &mut s.bad_messages))
-            .unwrap_or_default();
+        let pending = Pending::take(&subs, &mut s.bad_messages);
         let taken = Instant::now();
-        // Inputs.
-        for js in drain(&joints, &mut s.bad_messages) {
-            match joints_of(&chain, &js) {
-                Ok(v) => {
-                    note_stamp(&mut last_stamp, js.header.stamp);
-                    q = Some((v, Instant::now()));
-                }
-                Err(e) => bad(&mut s.bad_messages, joints.topic(), &e),
-            }
+        inputs.read(&subs, &chain, &mut s.bad_messages);
+        let frame = pending.newest(detector.as_mut(), &inputs, &mut frame_index, taken, &mut s);
+        if let Some(f) = frame {
+            serve_frame(
+                &mut ctl,
+                &f,
+                &mut inputs,
+                spec,
+                &chain,
+                &mut out,
+                &mut watch,
+                &mut s,
+            )?;
         }
-        if let Some(info) = drain(&infos, &mut s.bad_messages).pop() {
-            match camera_from_info(&info) {
-                Ok(c) => intr = Some(c.intrinsics),
-                Err(e) => bad(&mut s.bad_messages, infos.topic(), &e),
-            }
-        }
-        for img in drain(&depths, &mut s.bad_messages) {
-            match image_to_depth(&img) {
-                Ok((width, height, depth)) => {
-                    depth_ring.push_back(DepthIn {
-                        stamp: img.header.stamp,
-                        width,
-                        height,
-                        depth,
-                    });
-                    if depth_ring.len() > 4 {
-                        depth_ring.pop_front();
-                    }
-                }
-                Err(e) => bad(&mut s.bad_messages, depths.topic(), &e),
-            }
-        }
-        // The newest frame.
-        let mut frame: Option<FrameIn> = None;
-        if det_sub.is_some() {
-            s.frames += arrays.len() as u64;
-            s.frames_skipped += arrays.len().saturating_sub(1) as u64;
-            if let Some(a) = arrays.into_iter().last() {
-                let detections = a
-                    .detections
-                    .iter()
-                    .filter_map(detection_box)
-                    .map(|(class, score, box_px)| Detection {
-                        class,
-                        score,
-                        box_px,
-                    })
-                    .collect();
-                frame = Some(FrameIn {
-                    stamp: a.header.stamp,
-                    taken,
-                    detections,
-                });
-            }
-        }
-        if let (Some(sub), Some(det)) = (&images, detector.as_mut()) {
-            s.frames += imgs.len() as u64;
-            s.frames_skipped += imgs.len().saturating_sub(1) as u64;
-            if let Some(img) = imgs.into_iter().last() {
-                match crate::convert::image_to_rgb(&img) {
-                    Ok((w, h, rgb)) => {
-                        let empty = Vec::new();
-                        let depth = depth_ring
-                            .iter()
-                            .rev()
-                            .find(|d| d.width == w && d.height == h)
-                            .map_or(&empty, |d| &d.depth);
-                        let obs = Observation {
-                            width: w,
-                            height: h,
-                            rgb: &rgb,
-                            depth,
-                            truth_ids: None,
-                            frame_index,
-                            region: vservo_run::detector::Region::Full,
-                        };
-                        frame_index += 1;
-                        match det.detect(&obs) {
-                            Ok(detections) => {
-                                frame = Some(FrameIn {
-                                    stamp: img.header.stamp,
-                                    taken,
-                                    detections,
-                                });
-                            }
-                            Err(e) => bad(&mut s.bad_messages, "detector", &e),
-                        }
-                    }
-                    Err(e) => bad(&mut s.bad_messages, sub.topic(), &e),
-                }
-            }
-        }
-        // A frame → a measurement → a command.
-        if let (Some(f), Some(intr), Some((qv, _))) = (frame, intr, q) {
-            note_stamp(&mut last_stamp, f.stamp);
-            let (target, invalid) = pick(
-                &f.detections,
-                &class,
-                sc.detection.threshold,
-                prev_box.as_ref(),
-            );
-            s.bad_messages += invalid as u64;
-            let depth = depth_ring
-                .iter()
-                .rev()
-                .find(|d| d.stamp == f.stamp)
-                .or_else(|| depth_ring.back());
-            let z = target.and_then(|d| {
-                depth.and_then(|dd| {
-                    median_depth_of(
-                        &dd.depth,
-                        dd.width,
-                        dd.height,
-                        &d.box_px,
-                        sc.detection.depth_core,
-                    )
-                })
-            });
-            let z = z.or(last_z);
-            if let (Some(d), Some(z)) = (target, z) {
-                s.detections += 1;
-                last_z = Some(z);
-                prev_box = Some(d.box_px);
-                last_target = Some(Instant::now());
-                let ts = f.stamp.seconds();
-                if servo.is_none() {
-                    let desired = desired_view(spec.desired, &intr, &d.box_px, z);
-                    let mut bs = BoxServo::new(chain.clone(), intr, desired, &sc.control, period)?;
-                    if spec.predictor.compensates() {
-                        bs = bs.with_prediction(predictor.take(), sc.units());
-                    }
-                    bs.start_servo(ts);
-                    s.desired = Some(desired);
-                    servo = Some(bs);
-                }
-                if let Some(bs) = servo.as_mut() {
-                    let w_m_c = chain.fk_frame(&qv, Frame::Camera);
-                    bs.push(Measurement::new(&intr, ts, d.box_px, z, w_m_c));
-                    let now = now_stamp(&last_stamp);
-                    if let Some(step) = bs.step(now, &qv, track, &mut times)? {
-                        let stamp = Time::from_seconds(now);
-                        let q_dot = if step.hold.is_none() {
-                            step.q_dot
-                        } else {
-                            JointVec::zeros()
-                        };
-                        if let Some(h) = &step.hold {
-                            throttled(&mut s.law_holds, || format!("servo: {h:?}; holding"));
-                        }
-                        out.command(stamp, f.stamp, &qv, &q_dot, &step.camera_twist);
-                        let fe = Float64MultiArray {
-                            data: step.feature_error.clone(),
-                            ..Default::default()
-                        };
-                        let topic = cfg.topics.feature_error.clone();
-                        out.send(&topic, TopicClass::State, &fe);
-                        latencies.push(f.taken.elapsed().as_secs_f64() * 1e3);
-                        last_command = Instant::now();
-                        s.commands += 1;
-                        held = false;
-                        s.first_error_px.get_or_insert(step.error_px);
-                        s.final_error_px = Some(step.error_px);
-                        if let Some(e) = &step.predictor_error {
-                            throttled(&mut s.predictor_errors, || {
-                                format!("predictor: {e}; no feed-forward")
-                            });
-                        }
-                        if !track && gate.update(step.error_px) {
-                            track = true;
-                            bs.start_track();
-                            s.converged_after_s = Some(start.elapsed().as_secs_f64());
-                        }
-                    }
-                }
-            }
-        }
-        // Watchdog: hold, then stop (on the first stale input, joint states first).
-        let stale = [
-            ("joint states", q.map(|(_, at)| at)),
-            ("detections of the target", last_target),
-        ]
-        .into_iter()
-        .map(|(what, at)| {
-            (
-                what,
-                at.map_or(start.elapsed(), |a| a.elapsed()).as_secs_f64(),
-            )
-        })
-        .find(|(_, age)| *age > spec.hold_after);
-        if let Some((what, age)) = stale {
-            if last_command.elapsed().as_secs_f64() >= period {
-                if !held {
-                    log::warn!("no {what} for {age:.2} s: holding the arm");
-                }
-                held = true;
-                let qh = q.map_or_else(JointVec::zeros, |(v, _)| v);
-                let now = Time::from_seconds(now_stamp(&last_stamp));
-                out.command(now, now, &qh, &JointVec::zeros(), &[0.0; 6]);
-                last_command = Instant::now();
-                s.holds += 1;
-            }
-            if age > spec.stop_after {
-                s.stopped = Some(format!("no {what} for {age:.1} s"));
-                break;
-            }
+        if let Some(why) = watch.check(spec, &inputs, ctl.last_target, &mut out, &mut s) {
+            s.stopped = Some(why);
+            break;
         }
         std::thread::sleep(Duration::from_millis(1));
     }
     s.dropped = out.dropped;
     s.wall_seconds = start.elapsed().as_secs_f64();
-    s.latency_ms = Latency::of(&latencies);
+    s.latency_ms = Latency::of(&ctl.latencies);
     Ok(s)
 }
 
