@@ -16,9 +16,10 @@
 //! decoding, detection, the law. What it does not:
 //! rendering (done before the publish instant).
 
+use crate::config::RosConfig;
 use crate::error::{Error, Result};
 use crate::msg::geometry_msgs::TwistStamped;
-use crate::node::DdsNode;
+use crate::node::{DdsNode, Subscriber};
 use crate::servo_node::{Latency, NodeDetector, ServoSpec, ServoSummary, run_servo};
 use crate::sim::{Outgoing, SimBridge, Sink, TopicClass};
 use serde::Serialize;
@@ -52,6 +53,124 @@ impl Sink for Collect {
     }
 }
 
+/// The bench's frames, rendered beforehand (only what the node reads), so that rendering does
+/// not compete with the node for the CPU: `frames + 1` steps, the first for discovery, each
+/// with the trigger topic last (the node has the frame's depth and joints when it comes).
+fn prerender(
+    world: World,
+    config: &RosConfig,
+    frames: u64,
+    trigger: &str,
+) -> Result<Vec<Vec<Outgoing>>> {
+    let mut bridge = SimBridge::new(world, config.clone())?;
+    let wanted = [
+        config.topics.joint_states.as_str(),
+        config.topics.hand_camera.camera_info.as_str(),
+        config.topics.hand_camera.depth.as_str(),
+        trigger,
+    ];
+    let mut steps = Vec::with_capacity(frames as usize + 1);
+    for _ in 0..=frames {
+        let mut step = Collect(Vec::new());
+        bridge.step(&mut step)?;
+        step.0.retain(|m| wanted.contains(&m.topic.as_str()));
+        step.0.sort_by_key(|m| m.topic == trigger);
+        steps.push(step.0);
+    }
+    Ok(steps)
+}
+
+/// The stamp of a step's trigger message.
+fn stamp_of(step: &[Outgoing], trigger: &str) -> Option<(i32, u32)> {
+    step.iter()
+        .find(|m| m.topic == trigger)
+        .map(|m| (m.stamp.sec, m.stamp.nanosec))
+}
+
+fn send(node: &mut DdsNode, step: &[Outgoing]) {
+    for m in step {
+        if let Err(e) = node.send(m) {
+            log::warn!("{e}; sample dropped");
+        }
+    }
+}
+
+/// Discovery (ros2-client counts matched readers only with a spinner, which this node does not
+/// run): the first frame goes out until its camera twist comes back (a hold's twist, stamped
+/// "now", does not count); an error after 10 s or when the node ends.
+fn discover(
+    node: &mut DdsNode,
+    twists: &Subscriber<TwistStamped>,
+    first: &[Outgoing],
+    trigger: &str,
+    node_ended: &dyn Fn() -> bool,
+) -> Result<()> {
+    let stamp = stamp_of(first, trigger);
+    let t0 = Instant::now();
+    loop {
+        send(node, first);
+        std::thread::sleep(Duration::from_millis(100));
+        while let Ok(Some(t)) = twists.try_take() {
+            if Some((t.header.stamp.sec, t.header.stamp.nanosec)) == stamp {
+                return Ok(());
+            }
+        }
+        if t0.elapsed() > Duration::from_secs(10) || node_ended() {
+            return Err(Error::Dds(
+                "the servo node did not answer within 10 s (no DDS discovery, or its detector never finds the target)".into(),
+            ));
+        }
+    }
+}
+
+/// Sends `steps` at `rate_hz` while a second thread takes the camera twists that come back;
+/// the round trip (ms) of every frame answered.
+fn round_trips(
+    node: &mut DdsNode,
+    twists: &Subscriber<TwistStamped>,
+    steps: &[Vec<Outgoing>],
+    trigger: &str,
+    rate_hz: f64,
+) -> Vec<f64> {
+    let received = std::sync::Mutex::new(Vec::<((i32, u32), Instant)>::new());
+    let done = AtomicBool::new(false);
+    let mut sent: BTreeMap<(i32, u32), Instant> = BTreeMap::new();
+    std::thread::scope(|inner| {
+        inner.spawn(|| {
+            while !done.load(Ordering::Relaxed) {
+                while let Ok(Some(t)) = twists.try_take() {
+                    let s = t.header.stamp;
+                    if let Ok(mut r) = received.lock() {
+                        r.push(((s.sec, s.nanosec), Instant::now()));
+                    }
+                }
+                std::thread::sleep(Duration::from_micros(100));
+            }
+        });
+        let period = Duration::from_secs_f64(1.0 / rate_hz);
+        let start = Instant::now();
+        for (k, step) in steps.iter().enumerate() {
+            if let Some(stamp) = stamp_of(step, trigger) {
+                sent.insert(stamp, Instant::now());
+            }
+            send(node, step);
+            let due = start + period * (k as u32 + 1);
+            if let Some(wait) = due.checked_duration_since(Instant::now()) {
+                std::thread::sleep(wait);
+            }
+        }
+        std::thread::sleep(Duration::from_millis(500));
+        done.store(true, Ordering::Relaxed);
+    });
+    let mut samples = Vec::new();
+    for (stamp, at) in received.into_inner().unwrap_or_default() {
+        if let Some(t) = sent.remove(&stamp) {
+            samples.push(at.duration_since(t).as_secs_f64() * 1e3);
+        }
+    }
+    samples
+}
+
 /// Publishes `frames` frames of `world` at `rate_hz` to a servo node run with `servo` (its
 /// `config` is used by both sides; its `seconds` is ignored) and measures the round trip
 /// (module doc). Waits up to 10 s for the node's first answer.
@@ -78,104 +197,20 @@ pub fn latency_bench(
         NodeDetector::Topic => config.topics.detections.clone(),
         NodeDetector::Detr(_) => config.topics.hand_camera.image.clone(),
     };
-    // Every frame rendered beforehand (only what the node reads), so that rendering does not
-    // compete with the node for the CPU; the first one also serves for discovery.
-    let mut bridge = SimBridge::new(world, config.clone())?;
-    let wanted = [
-        config.topics.joint_states.as_str(),
-        config.topics.hand_camera.camera_info.as_str(),
-        config.topics.hand_camera.depth.as_str(),
-        trigger.as_str(),
-    ];
-    let mut steps = Vec::with_capacity(frames as usize + 1);
-    for _ in 0..=frames {
-        let mut step = Collect(Vec::new());
-        bridge.step(&mut step)?;
-        step.0.retain(|m| wanted.contains(&m.topic.as_str()));
-        // The trigger last: the node has the frame's depth and joints when it comes.
-        step.0.sort_by_key(|m| m.topic == trigger);
-        steps.push(step.0);
-    }
-    let stamp_of = |step: &[Outgoing]| {
-        step.iter()
-            .find(|m| m.topic == trigger)
-            .map(|m| (m.stamp.sec, m.stamp.nanosec))
-    };
+    let steps = prerender(world, &config, frames, &trigger)?;
     let mut node = DdsNode::new("vservo_bench", &config)?;
     let twists = node.subscribe::<TwistStamped>(&config.topics.camera_twist, TopicClass::State)?;
     let stop = AtomicBool::new(false);
     std::thread::scope(|scope| {
         let handle = scope.spawn(|| run_servo(&spec, &stop));
-        let result = (|| -> Result<(u64, Vec<f64>)> {
-            let send = |node: &mut DdsNode, step: &[Outgoing]| {
-                for m in step {
-                    if let Err(e) = node.send(m) {
-                        log::warn!("{e}; sample dropped");
-                    }
-                }
-            };
-            // Discovery (ros2-client counts matched readers only with a spinner, which this
-            // node does not run): the first frame goes out until its camera twist comes back
-            // (a hold's twist, stamped "now", does not count).
-            let first = stamp_of(&steps[0]);
-            let t0 = Instant::now();
-            'discovery: loop {
-                send(&mut node, &steps[0]);
-                std::thread::sleep(Duration::from_millis(100));
-                while let Ok(Some(t)) = twists.try_take() {
-                    if Some((t.header.stamp.sec, t.header.stamp.nanosec)) == first {
-                        break 'discovery;
-                    }
-                }
-                if t0.elapsed() > Duration::from_secs(10) || handle.is_finished() {
-                    return Err(Error::Dds(
-                        "the servo node did not answer within 10 s (no DDS discovery, or its detector never finds the target)".into(),
-                    ));
-                }
-            }
-            let received = std::sync::Mutex::new(Vec::<((i32, u32), Instant)>::new());
-            let done = AtomicBool::new(false);
-            let mut sent: BTreeMap<(i32, u32), Instant> = BTreeMap::new();
-            std::thread::scope(|inner| {
-                inner.spawn(|| {
-                    while !done.load(Ordering::Relaxed) {
-                        while let Ok(Some(t)) = twists.try_take() {
-                            let s = t.header.stamp;
-                            if let Ok(mut r) = received.lock() {
-                                r.push(((s.sec, s.nanosec), Instant::now()));
-                            }
-                        }
-                        std::thread::sleep(Duration::from_micros(100));
-                    }
-                });
-                let period = Duration::from_secs_f64(1.0 / rate_hz);
-                let start = Instant::now();
-                for (k, step) in steps[1..].iter().enumerate() {
-                    if let Some(stamp) = stamp_of(step) {
-                        sent.insert(stamp, Instant::now());
-                    }
-                    send(&mut node, step);
-                    let due = start + period * (k as u32 + 1);
-                    if let Some(wait) = due.checked_duration_since(Instant::now()) {
-                        std::thread::sleep(wait);
-                    }
-                }
-                std::thread::sleep(Duration::from_millis(500));
-                done.store(true, Ordering::Relaxed);
-            });
-            let mut samples = Vec::new();
-            for (stamp, at) in received.into_inner().unwrap_or_default() {
-                if let Some(t) = sent.remove(&stamp) {
-                    samples.push(at.duration_since(t).as_secs_f64() * 1e3);
-                }
-            }
-            Ok((frames, samples))
-        })();
+        let ended = || handle.is_finished();
+        let result = discover(&mut node, &twists, &steps[0], &trigger, &ended)
+            .map(|()| round_trips(&mut node, &twists, &steps[1..], &trigger, rate_hz));
         stop.store(true, Ordering::Relaxed);
         let servo = handle
             .join()
             .map_err(|_| Error::Dds("the servo node panicked".into()))??;
-        let (frames, samples) = result?;
+        let samples = result?;
         Ok(LatencyReport {
             frames,
             answered: samples.len() as u64,
