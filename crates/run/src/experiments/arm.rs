@@ -21,7 +21,7 @@ use serde::{Deserialize, Serialize};
 use vservo_robot::kinematics::condition_number;
 use vservo_robot::math::{JointVec, Pose, Vec3, pose_from_tu};
 use vservo_robot::{Chain, Frame};
-use vservo_servo::arm::{ArmConfig, ArmController, JointIntegrator};
+use vservo_servo::arm::{ArmCommand, ArmConfig, ArmController, JointIntegrator, JointStep};
 use vservo_servo::error::{Error, Result};
 use vservo_servo::features::square_points;
 use vservo_servo::features::{Feature, PointFeature};
@@ -345,6 +345,106 @@ impl std::fmt::Display for Campaign {
     }
 }
 
+/// Observe: the target's points in the camera at `w_m_c`, and their point features.
+fn observe(scene: &ArmScene, w_m_c: &Pose, current: &mut Vec<Feature>) -> Result<[Vec3; 4]> {
+    let c_points = camera_points(&(w_m_c.inverse() * scene.w_m_o), &scene.o_points);
+    current.clear();
+    for (i, c_p) in c_points.iter().enumerate() {
+        let f = PointFeature::from_camera_point(c_p).map_err(|e| match e {
+            Error::InvalidDepth { z, .. } => Error::InvalidDepth { index: i, z },
+            other => other,
+        })?;
+        current.push(Feature::Point(f));
+    }
+    Ok(c_points)
+}
+
+/// What a run counts of its safety stages and the target's visibility.
+struct Tally {
+    limit_scaled: usize,
+    singular_scaled: usize,
+    min_condition: f64,
+    max_condition: f64,
+    always_visible: bool,
+}
+
+impl Tally {
+    fn new() -> Self {
+        Self {
+            limit_scaled: 0,
+            singular_scaled: 0,
+            min_condition: f64::INFINITY,
+            max_condition: 0.0,
+            always_visible: true,
+        }
+    }
+
+    fn count(&mut self, cmd: &ArmCommand, visible: usize) {
+        if cmd.velocity_scale < 1.0 || cmd.position_scale < 1.0 {
+            self.limit_scaled += 1;
+        }
+        if cmd.singularity_scale < 1.0 {
+            self.singular_scaled += 1;
+        }
+        self.min_condition = self.min_condition.min(cmd.condition);
+        self.max_condition = self.max_condition.max(cmd.condition);
+        self.always_visible &= visible == 4;
+    }
+}
+
+/// Record: iteration `k`'s step record (the camera at the end of the step).
+#[allow(clippy::too_many_arguments)]
+fn arm_record(
+    config: &ArmScenarioConfig,
+    (k, t): (usize, f64),
+    c_points: &[Vec3],
+    visible: usize,
+    error: &[f64],
+    q: &JointVec,
+    cmd: &ArmCommand,
+    step: &JointStep,
+    w_m_c_next: &Pose,
+) -> StepRecord {
+    let pixels = c_points
+        .iter()
+        .map(|c_p| {
+            let px = config
+                .camera
+                .normalized_to_pixel(&nalgebra::Point2::new(c_p.x / c_p.z, c_p.y / c_p.z));
+            [px.x, px.y]
+        })
+        .collect();
+    StepRecord {
+        camera_twist: cmd.camera_twist.into(),
+        features: Some(Features {
+            s: Vec::new(),
+            e: error.to_vec(),
+            norm_e: cmd.law.norm_e,
+            pixels,
+            visible,
+            error_px: None,
+        }),
+        law: Some(Law {
+            lambda: cmd.law.lambda,
+            rank: cmd.law.rank,
+            singular_values: cmd.law.singular_values.into(),
+        }),
+        joints: Some(Joints {
+            q: (*q).into(),
+            q_dot: step.q_dot.into(),
+            stages: Some(ArmStages {
+                condition: cmd.condition,
+                singularity_scale: cmd.singularity_scale,
+                velocity_scale: cmd.velocity_scale,
+                position_scale: cmd.position_scale,
+                acceleration_scale: step.acceleration_scale,
+            }),
+        }),
+        camera: Some(CameraPose::of(w_m_c_next)),
+        ..StepRecord::new(k, t, None)
+    }
+}
+
 fn run_arm_in(config: &ArmScenarioConfig, scene: &ArmScene, q_start: &JointVec) -> Result<ArmRun> {
     let chain = &scene.chain;
     chain.check_configuration(q_start)?;
@@ -361,93 +461,40 @@ fn run_arm_in(config: &ArmScenarioConfig, scene: &ArmScene, q_start: &JointVec) 
     let mut e1_at_start = None;
     let mut records = Vec::new();
     let mut first_converged = None;
-    let (mut limit_scaled, mut singular_scaled) = (0, 0);
-    let (mut min_condition, mut max_condition) = (f64::INFINITY, 0.0_f64);
-    let mut always_visible = true;
+    let mut tally = Tally::new();
     let mut current = Vec::with_capacity(4);
     // The camera pose at `q`, carried from one iteration's end to the next one's start.
     let mut w_m_c = chain.fk_frame(&q, Frame::Camera);
     for k in 0..config.iterations {
         let t = k as f64 * config.arm.dt;
-        // Observe.
-        let c_points = camera_points(&(w_m_c.inverse() * scene.w_m_o), &scene.o_points);
-        current.clear();
-        for (i, c_p) in c_points.iter().enumerate() {
-            let f = PointFeature::from_camera_point(c_p).map_err(|e| match e {
-                Error::InvalidDepth { z, .. } => Error::InvalidDepth { index: i, z },
-                other => other,
-            })?;
-            current.push(Feature::Point(f));
-        }
+        let c_points = observe(scene, &w_m_c, &mut current)?;
         // Law and safety.
-        let cmd = controller.command(
-            &q,
-            &task,
-            &current,
-            &LawInput {
-                t,
-                e1_at_start,
-                ..LawInput::default()
-            },
-            &mut ws,
-        )?;
-        if e1_at_start.is_none() {
-            e1_at_start = Some(cmd.law.e1);
-        }
+        let input = LawInput {
+            t,
+            e1_at_start,
+            ..LawInput::default()
+        };
+        let cmd = controller.command(&q, &task, &current, &input, &mut ws)?;
+        e1_at_start.get_or_insert(cmd.law.e1);
         // Integrate.
         let step = integrator.step(&q, &q_dot, &cmd.q_dot)?;
-        if cmd.velocity_scale < 1.0 || cmd.position_scale < 1.0 {
-            limit_scaled += 1;
-        }
-        if cmd.singularity_scale < 1.0 {
-            singular_scaled += 1;
-        }
-        min_condition = min_condition.min(cmd.condition);
-        max_condition = max_condition.max(cmd.condition);
         let visible = c_points
             .iter()
             .filter(|c_p| config.camera.visibility(c_p) == Visibility::Visible)
             .count();
-        always_visible &= visible == 4;
+        tally.count(&cmd, visible);
         let w_m_c_next = chain.fk_frame(&step.q, Frame::Camera);
-        let pixels = c_points
-            .iter()
-            .map(|c_p| {
-                let px = config
-                    .camera
-                    .normalized_to_pixel(&nalgebra::Point2::new(c_p.x / c_p.z, c_p.y / c_p.z));
-                [px.x, px.y]
-            })
-            .collect();
-        records.push(StepRecord {
-            camera_twist: cmd.camera_twist.into(),
-            features: Some(Features {
-                s: Vec::new(),
-                e: ws.error().to_vec(),
-                norm_e: cmd.law.norm_e,
-                pixels,
-                visible,
-                error_px: None,
-            }),
-            law: Some(Law {
-                lambda: cmd.law.lambda,
-                rank: cmd.law.rank,
-                singular_values: cmd.law.singular_values.into(),
-            }),
-            joints: Some(Joints {
-                q: q.into(),
-                q_dot: step.q_dot.into(),
-                stages: Some(ArmStages {
-                    condition: cmd.condition,
-                    singularity_scale: cmd.singularity_scale,
-                    velocity_scale: cmd.velocity_scale,
-                    position_scale: cmd.position_scale,
-                    acceleration_scale: step.acceleration_scale,
-                }),
-            }),
-            camera: Some(CameraPose::of(&w_m_c_next)),
-            ..StepRecord::new(k, t, None)
-        });
+        records.push(arm_record(
+            config,
+            (k, t),
+            &c_points,
+            visible,
+            ws.error(),
+            &q,
+            &cmd,
+            &step,
+            &w_m_c_next,
+        ));
         if first_converged.is_none() && cmd.law.norm_e < config.converged_below {
             first_converged = Some(k);
             if config.stop_when_converged {
@@ -468,10 +515,10 @@ fn run_arm_in(config: &ArmScenarioConfig, scene: &ArmScene, q_start: &JointVec) 
             .and_then(StepRecord::norm_e)
             .unwrap_or(f64::NAN),
         records,
-        limit_scaled_iterations: limit_scaled,
-        singularity_scaled_iterations: singular_scaled,
-        min_condition,
-        max_condition,
-        always_visible,
+        limit_scaled_iterations: tally.limit_scaled,
+        singularity_scaled_iterations: tally.singular_scaled,
+        min_condition: tally.min_condition,
+        max_condition: tally.max_condition,
+        always_visible: tally.always_visible,
     })
 }
