@@ -14,9 +14,9 @@ pub enum Error {
         /// Underlying error.
         source: std::io::Error,
     },
-    /// Atomic write or plotting through another vservo crate failed.
+    /// An atomic write (`vservo_io`) failed: the file and why.
     #[error(transparent)]
-    Robot(#[from] vservo_robot::Error),
+    Write(#[from] vservo_io::Error),
     /// A PR-curve plot could not be drawn.
     #[error(transparent)]
     Plot(#[from] vservo_plot::Error),

@@ -701,10 +701,10 @@ pub fn evaluate_voc(
             expected: "serialisable to JSON".into(),
         })?;
         let p = out.join("eval.json");
-        crate::voc::write_file(&p, text.as_bytes())?;
+        vservo_io::write_atomic(&p, text.as_bytes())?;
         written.push(p);
         let p = out.join("eval.md");
-        crate::voc::write_file(&p, table(&report).as_bytes())?;
+        vservo_io::write_atomic(&p, table(&report).as_bytes())?;
         written.push(p);
         if report.classes.iter().any(|c| c.npos > 0) {
             let p = out.join("pr_curves.png");

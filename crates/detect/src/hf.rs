@@ -23,13 +23,14 @@ use burn::nn::attention::MultiHeadAttention;
 use burn::nn::conv::Conv2d;
 use burn::nn::{LayerNorm, Linear};
 use burn::tensor::{Device, Tensor, TensorData};
-use serde_json::{Value, json};
 
 use crate::error::{Error, Result};
 use crate::model::backbone::{ConvBn, FrozenBatchNorm};
 use crate::model::transformer::{DecoderLayer, EncoderLayer, Ffn};
-use crate::model::{BackboneConfig, BackboneLayout, BlockKind, DetrConfig, DetrModel};
+use crate::model::{BackboneLayout, DetrConfig, DetrModel};
 use crate::preprocess::ProcessorConfig;
+
+pub use crate::hf_config::{HfConfig, config_json, parse_config};
 
 /// A tensor on the host: shape and f32 values, row-major.
 #[derive(Debug, Clone, PartialEq)]
@@ -470,7 +471,10 @@ pub(crate) fn save_extras(x: &crate::train::Extras, path: &Path) -> Result<()> {
     let mut x = x.clone();
     let mut saver = Saver { out: Vec::new() };
     visit_extras(&mut saver, &mut x)?;
-    write_atomic(path, &safetensors_bytes(&saver.out, path)?)
+    Ok(vservo_io::write_atomic(
+        path,
+        &safetensors_bytes(&saver.out, path)?,
+    )?)
 }
 
 /// Load what [`save_extras`] wrote; every tensor must fit.
@@ -541,298 +545,6 @@ pub fn safetensors_bytes(tensors: &[(String, HostTensor)], path: &Path) -> Resul
     })
 }
 
-/// Write a file atomically (temporary file in the same folder, synced, renamed).
-pub(crate) fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    vservo_io::write_atomic(path, bytes).map_err(|e| match e {
-        vservo_io::Error::Io { path, source } => Error::Io { path, source },
-        other => Error::Io {
-            path: path.to_path_buf(),
-            source: std::io::Error::other(other.to_string()),
-        },
-    })
-}
-
-fn parse_err(path: &Path, msg: impl Into<String>) -> Error {
-    Error::Parse {
-        path: path.to_path_buf(),
-        line: 0,
-        msg: msg.into(),
-    }
-}
-
-fn get_usize(v: &Value, key: &str, default: Option<usize>, path: &Path) -> Result<usize> {
-    match v.get(key) {
-        Some(x) => x
-            .as_u64()
-            .map(|u| u as usize)
-            .ok_or_else(|| parse_err(path, format!("{key} = {x} is not a non-negative integer"))),
-        None => default.ok_or_else(|| parse_err(path, format!("missing field {key}"))),
-    }
-}
-
-fn get_usize_vec(v: &Value, key: &str, path: &Path) -> Result<Vec<usize>> {
-    let arr = v
-        .get(key)
-        .and_then(Value::as_array)
-        .ok_or_else(|| parse_err(path, format!("backbone_config.{key} missing or not a list")))?;
-    arr.iter()
-        .map(|x| {
-            x.as_u64().map(|u| u as usize).ok_or_else(|| {
-                parse_err(
-                    path,
-                    format!("backbone_config.{key}: {x} is not an integer"),
-                )
-            })
-        })
-        .collect()
-}
-
-/// Parse a `DetrConfig` from a Hugging Face `config.json` value (read from `path`, for errors).
-/// A key left out takes transformers' default (`DetrConfig.__init__`, and `PreTrainedConfig`'s
-/// two labels for `id2label`).
-pub fn parse_config(v: &Value, path: &Path) -> Result<DetrConfig> {
-    if let Some(mt) = v.get("model_type").and_then(Value::as_str)
-        && mt != "detr"
-    {
-        return Err(parse_err(
-            path,
-            format!("model_type = {mt:?}, expected \"detr\""),
-        ));
-    }
-    for (key, want) in [
-        ("activation_function", "relu"),
-        ("position_embedding_type", "sine"),
-    ] {
-        if let Some(x) = v.get(key).and_then(Value::as_str)
-            && x != want
-        {
-            return Err(Error::Invalid {
-                what: key.into(),
-                value: x.into(),
-                expected: format!("{want:?} (the only one implemented)"),
-            });
-        }
-    }
-    if v.get("dilation").and_then(Value::as_bool) == Some(true) {
-        return Err(Error::Invalid {
-            what: "dilation".into(),
-            value: "true".into(),
-            expected: "false (DC5 backbones are not implemented)".into(),
-        });
-    }
-    let bb = v.get("backbone_config").filter(|b| !b.is_null());
-    let backbone = match bb {
-        Some(b) if b.get("model_type").and_then(Value::as_str) == Some("resnet") => {
-            if let Some(act) = b.get("hidden_act").and_then(Value::as_str)
-                && act != "relu"
-            {
-                return Err(Error::Invalid {
-                    what: "backbone_config.hidden_act".into(),
-                    value: act.into(),
-                    expected: "\"relu\"".into(),
-                });
-            }
-            // DETR reads the last stage only; HF names stages `stage1…stageN` after `depths`,
-            // so a 3-stage ResNet (stride 16) is `out_features: ["stage3"]`.
-            let stages = b
-                .get("depths")
-                .and_then(Value::as_array)
-                .map_or(4, Vec::len);
-            let last = format!("stage{stages}");
-            if let Some(of) = b.get("out_features").and_then(Value::as_array)
-                && of.last().and_then(Value::as_str) != Some(last.as_str())
-            {
-                return Err(Error::Invalid {
-                    what: "backbone_config.out_features".into(),
-                    value: format!("{of:?}"),
-                    expected: format!("ending with \"{last}\" (the last of {stages} stages)"),
-                });
-            }
-            let block = match b
-                .get("layer_type")
-                .and_then(Value::as_str)
-                .unwrap_or("bottleneck")
-            {
-                "basic" => BlockKind::Basic,
-                "bottleneck" => BlockKind::Bottleneck,
-                other => {
-                    return Err(Error::Invalid {
-                        what: "backbone_config.layer_type".into(),
-                        value: other.into(),
-                        expected: "\"basic\" or \"bottleneck\"".into(),
-                    });
-                }
-            };
-            BackboneConfig {
-                block,
-                embedding_size: get_usize(b, "embedding_size", Some(64), path)?,
-                hidden_sizes: get_usize_vec(b, "hidden_sizes", path)?,
-                depths: get_usize_vec(b, "depths", path)?,
-                downsample_in_first_stage: b
-                    .get("downsample_in_first_stage")
-                    .and_then(Value::as_bool)
-                    .unwrap_or(false),
-                downsample_in_bottleneck: b
-                    .get("downsample_in_bottleneck")
-                    .and_then(Value::as_bool)
-                    .unwrap_or(false),
-                layout: BackboneLayout::Hf,
-            }
-        }
-        other => {
-            // timm: backbone_config {model_type: timm_backbone, backbone: "resnet50"} (transformers 5)
-            // or the hub's top-level {use_timm_backbone: true, backbone: "resnet50"}.
-            let name = other
-                .and_then(|b| b.get("backbone"))
-                .or_else(|| v.get("backbone"))
-                .and_then(Value::as_str)
-                .unwrap_or("resnet50");
-            if let Some(b) = other
-                && let Some(mt) = b.get("model_type").and_then(Value::as_str)
-                && mt != "timm_backbone"
-            {
-                return Err(Error::Invalid {
-                    what: "backbone_config.model_type".into(),
-                    value: mt.into(),
-                    expected: "\"resnet\" or \"timm_backbone\"".into(),
-                });
-            }
-            let depth = name
-                .strip_prefix("resnet")
-                .and_then(|d| d.parse::<usize>().ok())
-                .and_then(|d| BackboneConfig::resnet(d, BackboneLayout::Timm));
-            depth.ok_or_else(|| Error::Invalid {
-                what: "backbone".into(),
-                value: name.into(),
-                expected: "resnet18, resnet34, resnet50 or resnet101".into(),
-            })?
-        }
-    };
-    let id2label = match v.get("id2label").and_then(Value::as_object) {
-        Some(m) => {
-            let mut pairs: Vec<(usize, String)> = m
-                .iter()
-                .map(|(k, x)| {
-                    let id = k.parse::<usize>().map_err(|_| {
-                        parse_err(path, format!("id2label key {k:?} is not an integer"))
-                    })?;
-                    Ok((id, x.as_str().unwrap_or_default().to_owned()))
-                })
-                .collect::<Result<_>>()?;
-            pairs.sort();
-            if pairs.iter().enumerate().any(|(i, (id, _))| *id != i) {
-                return Err(parse_err(path, "id2label keys are not 0..n"));
-            }
-            pairs.into_iter().map(|(_, n)| n).collect()
-        }
-        None => {
-            // transformers' `save_pretrained` leaves `id2label` out when it equals
-            // `PreTrainedConfig`'s default, two labels `LABEL_0`, `LABEL_1` (which it reads
-            // back then); `num_labels` is never written but is read when present
-            // (`tools/detect/config_defaults.py`).
-            let n = get_usize(v, "num_labels", Some(2), path)?;
-            (0..n).map(|i| format!("LABEL_{i}")).collect::<Vec<_>>()
-        }
-    };
-    let cfg = DetrConfig {
-        backbone,
-        d_model: get_usize(v, "d_model", Some(256), path)?,
-        encoder_layers: get_usize(v, "encoder_layers", Some(6), path)?,
-        decoder_layers: get_usize(v, "decoder_layers", Some(6), path)?,
-        encoder_attention_heads: get_usize(v, "encoder_attention_heads", Some(8), path)?,
-        decoder_attention_heads: get_usize(v, "decoder_attention_heads", Some(8), path)?,
-        encoder_ffn_dim: get_usize(v, "encoder_ffn_dim", Some(2048), path)?,
-        decoder_ffn_dim: get_usize(v, "decoder_ffn_dim", Some(2048), path)?,
-        num_queries: get_usize(v, "num_queries", Some(100), path)?,
-        num_labels: id2label.len(),
-        dropout: v.get("dropout").and_then(Value::as_f64).unwrap_or(0.1),
-        id2label,
-        auxiliary_loss: v
-            .get("auxiliary_loss")
-            .and_then(Value::as_bool)
-            .unwrap_or(false),
-    };
-    cfg.validate()?;
-    Ok(cfg)
-}
-
-/// The `config.json` value for `cfg`, as transformers 5 writes it (loadable by
-/// `DetrForObjectDetection.from_pretrained`).
-#[must_use]
-pub fn config_json(cfg: &DetrConfig) -> Value {
-    let b = &cfg.backbone;
-    let backbone_config = match b.layout {
-        BackboneLayout::Hf => json!({
-            "model_type": "resnet",
-            "layer_type": match b.block { BlockKind::Basic => "basic", BlockKind::Bottleneck => "bottleneck" },
-            "embedding_size": b.embedding_size,
-            "hidden_sizes": b.hidden_sizes,
-            "depths": b.depths,
-            "downsample_in_first_stage": b.downsample_in_first_stage,
-            "downsample_in_bottleneck": b.downsample_in_bottleneck,
-            "hidden_act": "relu",
-            "num_channels": 3,
-            "out_features": [format!("stage{}", b.depths.len())],
-            "out_indices": [b.depths.len()],
-            "stage_names": std::iter::once("stem".to_string())
-                .chain((1..=b.depths.len()).map(|s| format!("stage{s}")))
-                .collect::<Vec<_>>(),
-        }),
-        BackboneLayout::Timm => {
-            let depth = match (b.block, b.depths.as_slice()) {
-                (BlockKind::Basic, [2, 2, 2, 2]) => "resnet18",
-                (BlockKind::Basic, _) => "resnet34",
-                (BlockKind::Bottleneck, [3, 4, 23, 3]) => "resnet101",
-                _ => "resnet50",
-            };
-            json!({
-                "model_type": "timm_backbone",
-                "backbone": depth,
-                "num_channels": 3,
-                "features_only": true,
-                "use_pretrained_backbone": false,
-                "out_indices": [1, 2, 3, 4],
-            })
-        }
-    };
-    let id2label: serde_json::Map<String, Value> = cfg
-        .id2label
-        .iter()
-        .enumerate()
-        .map(|(i, n)| (i.to_string(), Value::String(n.clone())))
-        .collect();
-    let label2id: serde_json::Map<String, Value> = cfg
-        .id2label
-        .iter()
-        .enumerate()
-        .map(|(i, n)| (n.clone(), json!(i)))
-        .collect();
-    json!({
-        "architectures": ["DetrForObjectDetection"],
-        "model_type": "detr",
-        "activation_function": "relu",
-        "activation_dropout": 0.0,
-        "attention_dropout": 0.0,
-        "auxiliary_loss": cfg.auxiliary_loss,
-        "backbone_config": backbone_config,
-        "d_model": cfg.d_model,
-        "decoder_attention_heads": cfg.decoder_attention_heads,
-        "decoder_ffn_dim": cfg.decoder_ffn_dim,
-        "decoder_layers": cfg.decoder_layers,
-        "dilation": false,
-        "dropout": cfg.dropout,
-        "encoder_attention_heads": cfg.encoder_attention_heads,
-        "encoder_ffn_dim": cfg.encoder_ffn_dim,
-        "encoder_layers": cfg.encoder_layers,
-        "id2label": id2label,
-        "label2id": label2id,
-        "num_channels": 3,
-        "num_queries": cfg.num_queries,
-        "position_embedding_type": "sine",
-        "dtype": "float32",
-    })
-}
-
 /// A DETR loaded from a folder: its shape, weights and image processor.
 #[derive(Debug, Clone)]
 pub struct Loaded {
@@ -848,8 +560,7 @@ pub struct Loaded {
 pub fn load_folder(dir: &Path, device: &Device) -> Result<Loaded> {
     let cpath = dir.join("config.json");
     let text = std::fs::read_to_string(&cpath).map_err(Error::io(&cpath))?;
-    let v: Value = serde_json::from_str(&text).map_err(|e| parse_err(&cpath, e.to_string()))?;
-    let config = parse_config(&v, &cpath)?;
+    let config = HfConfig::from_json_str(&text, &cpath)?.to_detr(&cpath)?;
     let mut model = config.init(device)?;
     let wpath = dir.join("model.safetensors");
     if !wpath.exists() {
@@ -886,19 +597,20 @@ pub fn save_folder(
     std::fs::create_dir_all(dir).map_err(Error::io(dir))?;
     let tensors = named_tensors(model, config.backbone.layout)?;
     let wpath: PathBuf = dir.join("model.safetensors");
-    write_atomic(&wpath, &safetensors_bytes(&tensors, &wpath)?)?;
+    vservo_io::write_atomic(&wpath, &safetensors_bytes(&tensors, &wpath)?)?;
     let cpath = dir.join("config.json");
     let text = serde_json::to_string_pretty(&config_json(config)).unwrap_or_default();
-    write_atomic(&cpath, text.as_bytes())?;
+    vservo_io::write_atomic(&cpath, text.as_bytes())?;
     let ppath = dir.join("preprocessor_config.json");
     let text = serde_json::to_string_pretty(&processor.to_json()).unwrap_or_default();
-    write_atomic(&ppath, text.as_bytes())
+    Ok(vservo_io::write_atomic(&ppath, text.as_bytes())?)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::train::{ModelSpec, TrainConfig};
+    use serde_json::json;
 
     fn three_stage() -> DetrConfig {
         let cfg = TrainConfig {

@@ -91,7 +91,7 @@ pub fn write_png(path: &Path, rgb: &[u8], width: usize, height: usize) -> Result
         what: path.display().to_string(),
         msg: e.to_string(),
     })?;
-    crate::hf::write_atomic(path, &bytes)
+    Ok(vservo_io::write_atomic(path, &bytes)?)
 }
 
 /// Detect objects in the image file `image` with `detr`; with `annotated`, also write a PNG

@@ -40,6 +40,7 @@ pub mod dense;
 pub mod error;
 pub mod eval;
 pub mod hf;
+pub mod hf_config;
 pub mod infer;
 pub mod lsap;
 pub mod matcher;

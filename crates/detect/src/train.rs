@@ -1663,9 +1663,12 @@ impl Run {
             path: opath.clone(),
             msg: e.to_string(),
         })?;
-        crate::hf::write_atomic(&opath, &ob)?;
+        vservo_io::write_atomic(&opath, &ob)?;
         let text = serde_json::to_string(&self.state).unwrap_or_default();
-        crate::hf::write_atomic(&ck.join("state.json"), text.as_bytes())
+        Ok(vservo_io::write_atomic(
+            &ck.join("state.json"),
+            text.as_bytes(),
+        )?)
     }
 }
 
@@ -1747,7 +1750,7 @@ pub fn train_on(
     }
     crate::hf::save_folder(out, &run.dcfg, &run.model.valid(), &cfg.processor())?;
     let hist = serde_json::to_string_pretty(&run.state.history).unwrap_or_default();
-    crate::hf::write_atomic(&out.join("history.json"), hist.as_bytes())?;
+    vservo_io::write_atomic(&out.join("history.json"), hist.as_bytes())?;
     Ok(TrainReport {
         history: run.state.history,
         out: out.to_path_buf(),

@@ -420,17 +420,6 @@ impl VocSplit {
     }
 }
 
-/// Writes `bytes` to `path` atomically (`vservo_io`), as this crate's [`Error::Io`].
-pub(crate) fn write_file(path: &Path, bytes: &[u8]) -> Result<()> {
-    vservo_io::write_atomic(path, bytes).map_err(|e| match e {
-        vservo_io::Error::Io { path, source } => Error::Io { path, source },
-        other => Error::Io {
-            path: path.to_path_buf(),
-            source: std::io::Error::other(other.to_string()),
-        },
-    })
-}
-
 /// The file name of one class's results: `comp4_det_<split>_<class>.txt`.
 #[must_use]
 pub fn results_file_name(split: &str, class: &str) -> String {
@@ -557,7 +546,7 @@ pub fn write_detections(
     let mut paths = Vec::with_capacity(classes.len());
     for (class, text) in classes.iter().zip(&texts) {
         let path = dir.join(results_file_name(split, class));
-        write_file(&path, text.as_bytes())?;
+        vservo_io::write_atomic(&path, text.as_bytes())?;
         paths.push(path);
     }
     Ok(paths)
