@@ -69,8 +69,7 @@ impl World {
                 p.display()
             )));
         }
-        let source = vservo_run::target::displacement_source;
-        let w = vservo_sim::World::load(scene.as_deref(), Some(&source)).py()?;
+        let w = vservo_run::target::load_world(scene.as_deref()).py()?;
         Ok(Self {
             inner: Box::new(Mutex::new(w)),
         })

@@ -260,6 +260,20 @@ impl Chain {
         }
     }
 
+    /// The arm `robot` names, as `--robot` takes it: a URDF file (a name ending in `.urdf`, or
+    /// any existing file; `tip` names its flange link) or a preset with flange offset `d6` (m).
+    ///
+    /// # Errors
+    /// The URDF's read and parse errors, or an unknown preset.
+    pub fn load(robot: &str, d6: Real, tip: Option<&str>) -> Result<Self> {
+        let path = std::path::Path::new(robot);
+        if robot.ends_with(".urdf") || path.is_file() {
+            Self::from_urdf_file(path, tip)
+        } else {
+            Self::preset(robot, d6)
+        }
+    }
+
     /// Replaces the flange-to-tool transform `e_m_t`.
     #[must_use]
     pub fn with_tool(mut self, e_m_t: Pose) -> Self {

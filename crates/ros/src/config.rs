@@ -213,6 +213,23 @@ pub struct RosConfig {
 }
 
 impl RosConfig {
+    /// The configuration a servo node runs with: `config` when given, else the scenario
+    /// file's own `[ros]` table when it has one (`has_ros`), else the defaults.
+    ///
+    /// # Errors
+    /// As [`RosConfig::from_file`].
+    pub fn for_scenario(
+        config: Option<&std::path::Path>,
+        scenario_file: &std::path::Path,
+        has_ros: bool,
+    ) -> Result<Self> {
+        match (config, has_ros) {
+            (Some(p), _) => Self::from_file(p),
+            (None, true) => Self::from_file(scenario_file),
+            (None, false) => Ok(Self::default()),
+        }
+    }
+
     /// The `[ros]` section of a TOML file (other sections are left to their readers; a file
     /// without one gives the defaults), validated.
     pub fn from_file(path: &std::path::Path) -> Result<Self> {

@@ -59,7 +59,8 @@ use vservo_run::closed_loop::stages::ConvergenceGate;
 use vservo_run::detector::DetrDetector;
 use vservo_run::report::StageTimes;
 use vservo_run::{
-    BoxServo, DesiredView, Detection, Detector, Measurement, Observation, PredictorChoice, Scenario,
+    BoxServo, DesiredView, Detection, Detector, DetectorChoice, Measurement, Observation,
+    PredictorChoice, Scenario,
 };
 use vservo_vision::Intrinsics;
 
@@ -71,6 +72,27 @@ pub enum NodeDetector {
     Topic,
     /// A DETR folder (Hugging Face layout) run here on the colour image.
     Detr(PathBuf),
+}
+
+impl NodeDetector {
+    /// Parses `--detector`: `topic`, or a DETR (a folder or a committed model's name, found as
+    /// [`DetectorChoice::parse`] finds it). The oracle is refused: a robot over ROS 2 has no
+    /// ground truth.
+    ///
+    /// # Errors
+    /// [`Error::Config`] for the oracle; the detector's own errors.
+    pub fn parse(name: &str, models: Option<&std::path::Path>) -> Result<Self> {
+        if name == "topic" {
+            return Ok(Self::Topic);
+        }
+        match DetectorChoice::parse(name, models)? {
+            DetectorChoice::Detr(dir) => Ok(Self::Detr(dir)),
+            DetectorChoice::Oracle => Err(Error::Config {
+                field: "detector".into(),
+                reason: "oracle reads the simulator's ground truth, which a robot over ROS 2 does not have: use topic (a detector node's Detection2DArray; `vservo ros sim` publishes its ground truth there) or a DETR folder".into(),
+            }),
+        }
+    }
 }
 
 /// The command the node publishes.
@@ -117,6 +139,24 @@ pub enum DesiredChoice {
         /// Its depth.
         z: f64,
     },
+}
+
+impl DesiredChoice {
+    /// The desired view of the flags: a given box at a given depth (both, or neither), else
+    /// the first detection centred and scaled by `scale`.
+    ///
+    /// # Errors
+    /// [`Error::Config`] for a depth without a box (the numbers are checked by [`run_servo`]).
+    pub fn from_flags(scale: f64, box_px: Option<[f64; 4]>, z: Option<f64>) -> Result<Self> {
+        match (box_px, z) {
+            (Some(box_px), Some(z)) => Ok(Self::Box { box_px, z }),
+            (None, Some(_)) => Err(Error::Config {
+                field: "desired depth".into(),
+                reason: "needs a desired box".into(),
+            }),
+            _ => Ok(Self::Centred { scale }),
+        }
+    }
 }
 
 /// What [`run_servo`] does.

@@ -37,6 +37,16 @@ pub fn displacement_source(seed: u64) -> vservo_sim::Result<(f64, Vec<Vec3>)> {
     Ok((m.period, m.displacements))
 }
 
+/// The simulated world of a scene file, or the built-in scene, with the planner's 3-5-3
+/// trajectories for the `trajectory353` motion ([`displacement_source`]): the world every
+/// face (CLI, ROS bridge, Python) opens.
+///
+/// # Errors
+/// The scene's read, parse and build errors.
+pub fn load_world(scene: Option<&std::path::Path>) -> vservo_sim::Result<vservo_sim::World> {
+    vservo_sim::World::load(scene, Some(&displacement_source))
+}
+
 #[cfg(test)]
 mod tests {
     #![allow(clippy::unwrap_used)]

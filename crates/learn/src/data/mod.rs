@@ -68,6 +68,22 @@ impl Dataset {
     pub fn rows(&self) -> usize {
         self.trajectories.iter().map(|t| t.p.len()).sum()
     }
+
+    /// The first `n` trajectories (all of them when there are fewer), for a quicker run.
+    ///
+    /// # Errors
+    /// [`Error::InvalidConfig`] for `n < 10`: fewer cannot fill a 70/10/20 split by trajectory.
+    pub fn truncated(mut self, n: usize) -> Result<Self> {
+        if n < 10 {
+            return Err(Error::InvalidConfig {
+                field: "trajectories",
+                value: n.to_string(),
+                expected: "at least 10, for a 70/10/20 split by trajectory",
+            });
+        }
+        self.trajectories.truncate(n);
+        Ok(self)
+    }
 }
 
 /// Windowing and target options.

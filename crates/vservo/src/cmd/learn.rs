@@ -2,7 +2,7 @@
 //! classical baselines on the planner's dataset.
 
 use crate::out;
-use anyhow::{Context, bail};
+use anyhow::Context;
 use clap::{Args, Subcommand, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::ops::ControlFlow;
@@ -143,14 +143,11 @@ impl ProtocolArgs {
             .with_kan_hidden(self.kan_hidden.unwrap_or(d.kan_hidden))
     }
     fn load(&self, path: &Path) -> anyhow::Result<Dataset> {
-        let mut ds = load_dataset(path)?;
-        if let Some(n) = self.trajectories {
-            if n < 10 {
-                bail!("--trajectories {n}: at least 10 are needed for a 70/10/20 split");
-            }
-            ds.trajectories.truncate(n);
-        }
-        Ok(ds)
+        let ds = load_dataset(path)?;
+        Ok(match self.trajectories {
+            Some(n) => ds.truncated(n)?,
+            None => ds,
+        })
     }
 }
 

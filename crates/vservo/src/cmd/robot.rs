@@ -35,12 +35,7 @@ pub struct RobotArgs {
 impl RobotArgs {
     /// The chain these flags describe.
     pub fn chain(&self) -> anyhow::Result<Chain> {
-        let mut chain =
-            if self.robot.ends_with(".urdf") || std::path::Path::new(&self.robot).is_file() {
-                Chain::from_urdf_file(std::path::Path::new(&self.robot), self.tip.as_deref())?
-            } else {
-                Chain::preset(&self.robot, self.d6)?
-            };
+        let mut chain = Chain::load(&self.robot, self.d6, self.tip.as_deref())?;
         if let Some(t) = &self.tool {
             chain = chain.with_tool(self.pose(t, "--tool")?);
         }

@@ -8,8 +8,7 @@ use std::sync::atomic::AtomicBool;
 use vservo_ros::config::RosConfig;
 use vservo_ros::live::{SimSpec, run_sim};
 use vservo_ros::servo_node::{CommandKind, DesiredChoice, NodeDetector, ServoSpec, run_servo};
-use vservo_run::{DetectorChoice, PredictorChoice, Scenario};
-use vservo_sim::World;
+use vservo_run::{PredictorChoice, Scenario};
 
 /// `vservo ros` subcommands.
 #[derive(Subcommand)]
@@ -183,19 +182,6 @@ pub struct ServoArgs {
     json: bool,
 }
 
-/// The node's detector from the command line's name.
-fn node_detector(name: &str, models: Option<&Path>) -> anyhow::Result<NodeDetector> {
-    Ok(match name {
-        "topic" => NodeDetector::Topic,
-        other => match DetectorChoice::parse(other, models)? {
-            DetectorChoice::Detr(dir) => NodeDetector::Detr(dir),
-            DetectorChoice::Oracle => anyhow::bail!(
-                "--detector oracle reads the simulator's ground truth, which a robot over ROS 2 does not have: use topic (a detector node's Detection2DArray; `vservo ros sim` publishes its ground truth there) or a DETR folder"
-            ),
-        },
-    })
-}
-
 /// Runs the command.
 pub fn run(c: RosCommand) -> anyhow::Result<()> {
     match c {
@@ -214,9 +200,9 @@ pub fn run(c: RosCommand) -> anyhow::Result<()> {
             }
             let mut spec = ServoSpec::new(sc);
             spec.config.domain_id = domain;
-            spec.detector = node_detector(&detector, None)?;
+            spec.detector = NodeDetector::parse(&detector, None)?;
             vservo_ros::live::log_to_stderr();
-            let world = World::default_world(Some(&vservo_run::target::displacement_source))?;
+            let world = vservo_run::target::load_world(None)?;
             let r = vservo_ros::bench::latency_bench(world, &spec, frames, rate)?;
             if json {
                 return out::json(&r);
@@ -250,11 +236,8 @@ pub fn run(c: RosCommand) -> anyhow::Result<()> {
                 json,
             } = *a;
             let sc = Scenario::load(&scenario)?;
-            let mut cfg = match (&config, &sc.ros) {
-                (Some(p), _) => RosConfig::from_file(p)?,
-                (None, Some(_)) => RosConfig::from_file(std::path::Path::new(&scenario))?,
-                (None, None) => RosConfig::default(),
-            };
+            let mut cfg =
+                RosConfig::for_scenario(config.as_deref(), Path::new(&scenario), sc.ros.is_some())?;
             if let Some(d) = domain {
                 cfg.domain_id = d;
             }
@@ -267,17 +250,12 @@ pub fn run(c: RosCommand) -> anyhow::Result<()> {
             }
             .apply(&mut cfg.topics);
             cfg.validate()?;
-            let detector = node_detector(&detector, models.as_deref())?;
-            let desired = match (desired_box, desired_depth) {
-                (Some(b), Some(z)) => DesiredChoice::Box {
-                    box_px: [b[0], b[1], b[2], b[3]],
-                    z,
-                },
-                (None, Some(_)) => anyhow::bail!("--desired-depth needs --desired-box"),
-                _ => DesiredChoice::Centred {
-                    scale: desired_scale,
-                },
-            };
+            let detector = NodeDetector::parse(&detector, models.as_deref())?;
+            let desired = DesiredChoice::from_flags(
+                desired_scale,
+                desired_box.map(|b| [b[0], b[1], b[2], b[3]]),
+                desired_depth,
+            )?;
             let spec = ServoSpec {
                 config: cfg,
                 scenario: sc,
@@ -350,10 +328,7 @@ pub fn run(c: RosCommand) -> anyhow::Result<()> {
             if no_dds && record.is_none() {
                 anyhow::bail!("--no-dds without --record would do nothing");
             }
-            let world = World::load(
-                scene.as_deref(),
-                Some(&vservo_run::target::displacement_source),
-            )?;
+            let world = vservo_run::target::load_world(scene.as_deref())?;
             vservo_ros::live::log_to_stderr();
             let spec = SimSpec {
                 config: cfg,

@@ -103,10 +103,7 @@ pub enum SimCommand {
 }
 
 fn load(scene: Option<&Path>) -> anyhow::Result<World> {
-    Ok(World::load(
-        scene,
-        Some(&vservo_run::target::displacement_source),
-    )?)
+    Ok(vservo_run::target::load_world(scene)?)
 }
 
 /// Runs one `vservo sim` command.
