@@ -49,6 +49,7 @@ pub mod postprocess;
 pub mod preprocess;
 pub mod source;
 pub mod speed;
+pub mod step_speed;
 pub mod train;
 pub mod voc;
 

@@ -490,16 +490,20 @@ impl Extras {
     }
 }
 
-struct Sample {
-    rgb: Vec<u8>,
-    width: usize,
-    height: usize,
+pub(crate) struct Sample {
+    pub(crate) rgb: Vec<u8>,
+    pub(crate) width: usize,
+    pub(crate) height: usize,
     labels: Vec<usize>,
     /// Normalised `(cx, cy, w, h)`.
     boxes: Vec<[f32; 4]>,
 }
 
-fn load_samples(split: &VocSplit, classes: &[String], max: usize) -> Result<Vec<Sample>> {
+pub(crate) fn load_samples(
+    split: &VocSplit,
+    classes: &[String],
+    max: usize,
+) -> Result<Vec<Sample>> {
     let mut out = Vec::new();
     for ann in &split.annotations {
         if max > 0 && out.len() >= max {
@@ -941,7 +945,7 @@ fn replica_grads(
     })
 }
 
-struct ParamIds(Vec<ParamId>);
+pub(crate) struct ParamIds(pub(crate) Vec<ParamId>);
 impl ModuleVisitor for ParamIds {
     fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
         self.0.push(param.id);
@@ -1033,7 +1037,7 @@ fn param_ids(model: &DetrModel, extras: &Extras) -> Vec<u64> {
 
 /// One single-threaded rayon pool per replica (none for one replica: it runs on the global
 /// pool).
-fn replica_pools(replicas: usize) -> Result<Vec<rayon::ThreadPool>> {
+pub(crate) fn replica_pools(replicas: usize) -> Result<Vec<rayon::ThreadPool>> {
     if replicas <= 1 {
         return Ok(Vec::new());
     }
@@ -1432,7 +1436,7 @@ impl<'a> Feed<'a> {
 
 /// The model a run starts from: `from`'s (a fresh class head when the data has classes it
 /// lacks), or a fresh one for `classes`; the backbone's batch-norm mode set.
-fn initial_model(
+pub(crate) fn initial_model(
     from: Option<&Path>,
     classes: &[String],
     cfg: &TrainConfig,
@@ -1466,9 +1470,9 @@ fn initial_model(
 
 /// A run's mutable parts: the detector, the training-only modules, the optimizer and the
 /// checkpointed state.
-struct Run {
+pub(crate) struct Run {
     dcfg: DetrConfig,
-    model: DetrModel,
+    pub(crate) model: DetrModel,
     extras: Extras,
     optim: ModuleOptimizer,
     state: State,
@@ -1482,7 +1486,7 @@ impl Run {
 
     /// A fresh run (anchor queries placed), then, when `ck/state.json` exists, the checkpoint
     /// loaded over it: refused if written for another configuration.
-    fn start(
+    pub(crate) fn start(
         dcfg: DetrConfig,
         mut model: DetrModel,
         fingerprint: serde_json::Value,
@@ -1579,7 +1583,7 @@ impl Run {
     /// One optimiser step on `batch`; returns the run and the loss and its parts (the run by
     /// value, so that the optimiser updates parameters no one else holds, in place).
     #[allow(clippy::too_many_arguments)]
-    fn step(
+    pub(crate) fn step(
         self,
         batch: &[&Sample],
         lr_factor: f64,

@@ -129,9 +129,22 @@ pub enum DetectCommand {
         /// Timed rounds over them (after one warm-up round).
         #[arg(long, default_value_t = 5)]
         rounds: usize,
-        /// One JSON object: {"images", "runs", "input", "gmacs", "median_ms", "p90_ms", "images_per_s", "threads"}.
+        /// One JSON object: {"images", "runs", "input", "gmacs", "median_ms", "p90_ms", "images_per_s", "threads"}
+        /// (with --train: {"batch", "input", "runs", "median_ms", "p90_ms", "images_per_s", "loss", "threads"}).
         #[arg(long)]
         json: bool,
+        /// Time the training step instead (forward with auxiliary outputs, Hungarian set loss,
+        /// backward, clipping, AdamW) on a fixed batch of the split's first images, resized
+        /// to the first of the config's `scales`; `--rounds` steps after one warm-up.
+        /// tools/detect/torch_train_step.py times the same step in PyTorch.
+        #[arg(long)]
+        train: bool,
+        /// With --train: images per step.
+        #[arg(long, default_value_t = 4, requires = "train")]
+        batch: usize,
+        /// With --train: training settings (as `detect train --config`; `[stream]` ignored).
+        #[arg(long, requires = "train")]
+        config: Option<PathBuf>,
     },
 }
 
@@ -145,7 +158,35 @@ pub fn run(cmd: DetectCommand) -> anyhow::Result<()> {
             images,
             rounds,
             json,
+            train,
+            batch,
+            config,
         } => {
+            if train {
+                let mut cfg = match &config {
+                    Some(p) => vservo_run::detector_data::Recipe::from_toml_file(p)?.train,
+                    None => vservo_detect::train::TrainConfig::default(),
+                };
+                cfg.split = split;
+                cfg.batch_size = batch;
+                let from = vservo_detect::resolve_weights(&weights, None)?;
+                let s = vservo_detect::step_speed::measure_step(&from, &data, &cfg, rounds)?;
+                if json {
+                    return out::json(&s);
+                }
+                return out::text(&format!(
+                    "{} training steps of {} images at {}×{} ({} threads): median {:.0} ms, p90 {:.0} ms, {:.2} images/s, loss {:.3}\n",
+                    s.runs,
+                    s.batch,
+                    s.input[1],
+                    s.input[0],
+                    s.threads,
+                    s.median_ms,
+                    s.p90_ms,
+                    s.images_per_s,
+                    s.loss
+                ));
+            }
             let detr = vservo_detect::Detr::load(vservo_detect::resolve_weights(&weights, None)?)?;
             let s = vservo_detect::speed::measure_split(&detr, &data, &split, images, rounds)?;
             if json {
