@@ -12,16 +12,13 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use burn::module::Module;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
 use crate::error::{Error, Result};
 use crate::preprocess::{ProcessorConfig, SizeRule, preprocess};
-use crate::train::{
-    ParamIds, Run, Sample, TrainConfig, initial_model, load_samples, replica_pools,
-};
+use crate::train::{Run, Sample, TrainConfig, initial_model, load_samples, replica_pools};
 use crate::voc::VocSplit;
 
 /// What [`measure_step`] found.
@@ -89,14 +86,13 @@ pub fn measure_step(
         &cfg,
         &ad,
     )?;
-    let mut bb_ids = ParamIds(Vec::new());
-    run.model.backbone.visit(&mut bb_ids);
+    let bb_ids = vservo_train::param_ids(&run.model.backbone);
     let pools = replica_pools(cfg.replicas)?;
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
     let mut times = Vec::with_capacity(rounds);
     for round in 0..=rounds {
         let t0 = Instant::now();
-        let (r, loss, _) = run.step(&batch, 1.0, &bb_ids.0, &cfg, &mut rng, &pools, &ad)?;
+        let (r, loss, _) = run.step(&batch, 1.0, &bb_ids, &cfg, &mut rng, &pools, &ad)?;
         run = r;
         if round > 0 {
             times.push((t0.elapsed().as_secs_f64() * 1e3, loss));

@@ -51,7 +51,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
 
-use burn::module::{Module, ModuleVisitor, Param, ParamId};
+use burn::module::{Module, Param, ParamId};
 use burn::nn::LinearConfig;
 use burn::optim::{AdamWConfig, GradientsParams, ModuleOptimizer};
 use burn::tensor::activation::log_softmax;
@@ -887,18 +887,9 @@ fn step_grads(
         for (a, b) in acc.parts.iter_mut().zip(p.parts) {
             *a += b;
         }
-        model.visit(&mut Accumulate {
-            into: &mut acc.g_bb,
-            from: p.g_bb,
-        });
-        model.visit(&mut Accumulate {
-            into: &mut acc.g_rest,
-            from: p.g_rest,
-        });
-        extras.visit(&mut Accumulate {
-            into: &mut acc.g_extra,
-            from: p.g_extra,
-        });
+        vservo_train::accumulate(model, &mut acc.g_bb, p.g_bb);
+        vservo_train::accumulate(model, &mut acc.g_rest, p.g_rest);
+        vservo_train::accumulate(extras, &mut acc.g_extra, p.g_extra);
     }
     let inv = 1.0 / n as f32;
     acc.loss /= n as f64;
@@ -906,15 +897,9 @@ fn step_grads(
         *a /= n as f64;
     }
     for g in [&mut acc.g_bb, &mut acc.g_rest] {
-        model.visit(&mut Scale {
-            grads: g,
-            factor: inv,
-        });
+        vservo_train::scale(model, g, inv);
     }
-    extras.visit(&mut Scale {
-        grads: &mut acc.g_extra,
-        factor: inv,
-    });
+    vservo_train::scale(extras, &mut acc.g_extra, inv);
     Ok(acc)
 }
 
@@ -945,65 +930,6 @@ fn replica_grads(
     })
 }
 
-pub(crate) struct ParamIds(pub(crate) Vec<ParamId>);
-impl ModuleVisitor for ParamIds {
-    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
-        self.0.push(param.id);
-    }
-}
-
-struct SqNorm<'a> {
-    grads: &'a GradientsParams,
-    sum: f64,
-}
-impl ModuleVisitor for SqNorm<'_> {
-    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
-        if let Some(g) = self.grads.get::<D>(param.id) {
-            self.sum += f64::from(g.powi_scalar(2).sum().into_scalar::<f32>());
-        }
-    }
-}
-
-/// Adds `from`'s gradient of every visited parameter to `into`'s.
-struct Accumulate<'a> {
-    into: &'a mut GradientsParams,
-    from: GradientsParams,
-}
-impl ModuleVisitor for Accumulate<'_> {
-    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
-        if let Some(g) = self.from.remove::<D>(param.id) {
-            let sum = match self.into.remove::<D>(param.id) {
-                Some(a) => a + g,
-                None => g,
-            };
-            self.into.register(param.id, sum);
-        }
-    }
-}
-
-struct Scale<'a> {
-    grads: &'a mut GradientsParams,
-    factor: f32,
-}
-impl ModuleVisitor for Scale<'_> {
-    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
-        if let Some(g) = self.grads.remove::<D>(param.id) {
-            self.grads.register(param.id, g.mul_scalar(self.factor));
-        }
-    }
-}
-
-/// The L2 norm of the gradient groups of `model`, over all their tensors together.
-fn grad_norm<M: Module>(model: &M, groups: &[&GradientsParams]) -> f64 {
-    let mut sum = 0.0;
-    for g in groups {
-        let mut v = SqNorm { grads: g, sum: 0.0 };
-        model.visit(&mut v);
-        sum += v.sum;
-    }
-    sum.sqrt()
-}
-
 #[derive(Serialize, Deserialize)]
 struct State {
     epoch: usize,
@@ -1017,43 +943,22 @@ struct State {
     param_ids: Vec<u64>,
 }
 
-/// Gives the float parameters of a module the ids `ids` in visiting order.
-struct SetIds<'a>(std::slice::Iter<'a, u64>);
-impl burn::module::ModuleMapper for SetIds<'_> {
-    fn map_float<const D: usize>(&mut self, mut param: Param<Tensor<D>>) -> Param<Tensor<D>> {
-        if let Some(&id) = self.0.next() {
-            param.id = ParamId::from(id);
-        }
-        param
-    }
-}
-
 fn param_ids(model: &DetrModel, extras: &Extras) -> Vec<u64> {
-    let mut ids = ParamIds(Vec::new());
-    model.visit(&mut ids);
-    extras.visit(&mut ids);
-    ids.0.iter().map(ParamId::val).collect()
+    let ids = vservo_train::param_ids(model);
+    ids.iter()
+        .chain(&vservo_train::param_ids(extras))
+        .map(|id| id.val())
+        .collect()
 }
 
 /// One single-threaded rayon pool per replica (none for one replica: it runs on the global
 /// pool).
 pub(crate) fn replica_pools(replicas: usize) -> Result<Vec<rayon::ThreadPool>> {
-    if replicas <= 1 {
-        return Ok(Vec::new());
-    }
-    (0..replicas)
-        .map(|i| {
-            rayon::ThreadPoolBuilder::new()
-                .num_threads(1)
-                .thread_name(move |_| format!("detr-replica-{i}"))
-                .build()
-                .map_err(|e| Error::Invalid {
-                    what: "replicas".into(),
-                    value: replicas.to_string(),
-                    expected: format!("a thread pool per replica ({e})"),
-                })
-        })
-        .collect()
+    vservo_train::replica_pools(replicas, "detr").map_err(|e| Error::Invalid {
+        what: "replicas".into(),
+        value: replicas.to_string(),
+        expected: format!("a thread pool per replica ({e})"),
+    })
 }
 
 /// mAP@0.5 (VOC07) of the current weights on the validation set, with the saved processor
@@ -1555,7 +1460,7 @@ impl Run {
                 ),
             });
         }
-        let mut ids = SetIds(st.param_ids.iter());
+        let mut ids = vservo_train::SetIds(st.param_ids.iter());
         self.model = self.model.clone().map(&mut ids);
         self.extras = self.extras.clone().map(&mut ids);
         let layout = self.dcfg.backbone.layout;
@@ -1613,17 +1518,14 @@ impl Run {
             return Ok((self, loss, parts));
         }
         // clip by one global norm over the detector and the training-only modules
-        let norm =
-            grad_norm(&self.model, &[&g_bb, &g_rest]).hypot(grad_norm(&self.extras, &[&g_extra]));
+        let norm = vservo_train::grad_norm(&self.model, &[&g_bb, &g_rest])
+            .hypot(vservo_train::grad_norm(&self.extras, &[&g_extra]));
         if cfg.clip_max_norm > 0.0 && norm > cfg.clip_max_norm {
             let factor = (cfg.clip_max_norm / (norm + 1e-6)) as f32;
             for g in [&mut g_bb, &mut g_rest] {
-                self.model.visit(&mut Scale { grads: g, factor });
+                vservo_train::scale(&self.model, g, factor);
             }
-            self.extras.visit(&mut Scale {
-                grads: &mut g_extra,
-                factor,
-            });
+            vservo_train::scale(&self.extras, &mut g_extra, factor);
         }
         let has_extras = self.has_extras();
         let Self {
@@ -1729,11 +1631,10 @@ pub fn train_on(
             epochs_done: run.state.epoch,
         });
     }
-    let mut bb_ids = ParamIds(Vec::new());
-    run.model.backbone.visit(&mut bb_ids);
+    let bb_ids = vservo_train::param_ids(&run.model.backbone);
     let pools = replica_pools(cfg.replicas)?;
     while run.state.epoch < cfg.epochs {
-        let (r, stats) = train_epoch(run, &images, &bb_ids.0, cfg, &pools, &ad, device, hook)?;
+        let (r, stats) = train_epoch(run, &images, &bb_ids, cfg, &pools, &ad, device, hook)?;
         run = r;
         let Some(stats) = stats else {
             return Ok(TrainReport {
@@ -1841,7 +1742,7 @@ mod tests {
         scale: f32,
         count: usize,
     }
-    impl ModuleVisitor for MaxDiff<'_> {
+    impl burn::module::ModuleVisitor for MaxDiff<'_> {
         fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
             let (Some(x), Some(y)) = (self.a.get::<D>(param.id), self.b.get::<D>(param.id)) else {
                 assert!(
@@ -1903,14 +1804,13 @@ mod tests {
             labels: vec![0, 1],
             boxes: vec![[0.3, 0.4, 0.2, 0.3], [0.7, 0.6, 0.25, 0.2]],
         };
-        let mut bb = ParamIds(Vec::new());
-        model.backbone.visit(&mut bb);
+        let bb = vservo_train::param_ids(&model.backbone);
         let refs = [&s, &s];
         let pools = replica_pools(2).unwrap();
         let mut grads = Vec::new();
         for p in [&pools[..0], &pools[..]] {
             let mut rng = ChaCha8Rng::seed_from_u64(1);
-            grads.push(step_grads(&model, &extras, &bb.0, &refs, &cfg, &mut rng, p, &ad).unwrap());
+            grads.push(step_grads(&model, &extras, &bb, &refs, &cfg, &mut rng, p, &ad).unwrap());
         }
         let (one, two) = (&grads[0], &grads[1]);
         assert!(

@@ -208,22 +208,11 @@ impl TrainConfig {
 /// # Errors
 /// When a pool cannot be built.
 pub fn replica_pools(replicas: usize) -> Result<Vec<rayon::ThreadPool>> {
-    if replicas <= 1 {
-        return Ok(Vec::new());
-    }
-    (0..replicas)
-        .map(|i| {
-            rayon::ThreadPoolBuilder::new()
-                .num_threads(1)
-                .thread_name(move |_| format!("learn-replica-{i}"))
-                .build()
-                .map_err(|e| Error::InvalidConfig {
-                    field: "replicas",
-                    value: format!("{replicas} ({e})"),
-                    expected: "a thread pool per replica",
-                })
-        })
-        .collect()
+    vservo_train::replica_pools(replicas, "learn").map_err(|e| Error::InvalidConfig {
+        field: "replicas",
+        value: format!("{replicas} ({e})"),
+        expected: "a thread pool per replica",
+    })
 }
 
 /// One step's training MSE and the gradient of its loss (MSE plus the KAN regularisation),
@@ -284,29 +273,9 @@ pub fn step_grads(
     let mut acc = GradientsParams::new();
     for (m, g) in parts {
         mse += m;
-        model.visit(&mut Accumulate {
-            into: &mut acc,
-            from: g,
-        });
+        vservo_train::accumulate(model, &mut acc, g);
     }
     (mse, acc)
-}
-
-/// Adds `from`'s gradient of every visited parameter to `into`'s.
-struct Accumulate<'a> {
-    into: &'a mut GradientsParams,
-    from: GradientsParams,
-}
-impl burn::module::ModuleVisitor for Accumulate<'_> {
-    fn visit_float<const D: usize>(&mut self, param: &burn::module::Param<Tensor<D>>) {
-        if let Some(g) = self.from.remove::<D>(param.id) {
-            let sum = match self.into.remove::<D>(param.id) {
-                Some(a) => a + g,
-                None => g,
-            };
-            self.into.register(param.id, sum);
-        }
-    }
 }
 
 /// One epoch of history.
