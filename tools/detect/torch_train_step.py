@@ -13,7 +13,9 @@ step, then `--rounds` timed ones; median and p90 with speed.rs's index rule.
         --data data/voc-cv --split train --batch 4 --short 240 --rounds 5 --threads 1
 
 Prints one JSON line with the keys of `vservo detect bench --train --json` (batch, input, runs,
-median_ms, p90_ms, images_per_s, loss, threads) plus impl, torch and transformers.
+median_ms, p90_ms, images_per_s, loss, first_loss, threads) plus impl, torch and transformers;
+first_loss is the warm-up step's, at the folder's weights before any update (the same
+weights and batch as vservo's first_loss; the matchers' random parts, if any, differ).
 tools/detect/torch_train_step.sh runs both sides at 1 and 2 threads.
 """
 import argparse
@@ -110,6 +112,8 @@ def main():
         dt = (time.perf_counter() - t0) * 1e3
         if r > 0:
             times.append((dt, float(loss.detach())))
+        else:
+            first_loss = float(loss.detach())
     times.sort()
     q = lambda p: times[round((len(times) - 1) * p)]  # noqa: E731
     median_ms, med_loss = q(0.5)
@@ -125,6 +129,7 @@ def main():
                 "p90_ms": q(0.9)[0],
                 "images_per_s": a.batch * 1e3 / median_ms,
                 "loss": med_loss,
+                "first_loss": first_loss,
                 "threads": a.threads,
                 "mean_ms": statistics.mean(t for t, _ in times),
                 # transformers' DETR freezes the backbone's stem and first stage, as DETR's

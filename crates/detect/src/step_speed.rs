@@ -36,8 +36,12 @@ pub struct StepSpeed {
     pub p90_ms: f64,
     /// Training images per second at the median, `batch · 1000 / median_ms`.
     pub images_per_s: f64,
-    /// The median step's loss (a check that both sides train the same thing).
+    /// The median step's loss.
     pub loss: f64,
+    /// The first (warm-up) step's loss, at the folder's weights before any update: the number
+    /// to set beside transformers' `outputs.loss` for the same batch and weights
+    /// (`tools/detect/torch_train_step.py` prints it too).
+    pub first_loss: f64,
     /// Threads of the CPU backend.
     pub threads: usize,
 }
@@ -90,12 +94,15 @@ pub fn measure_step(
     let pools = replica_pools(cfg.replicas)?;
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
     let mut times = Vec::with_capacity(rounds);
+    let mut first_loss = f64::NAN;
     for round in 0..=rounds {
         let t0 = Instant::now();
         let (r, loss, _) = run.step(&batch, 1.0, &bb_ids, &cfg, &mut rng, &pools, &ad)?;
         run = r;
         if round > 0 {
             times.push((t0.elapsed().as_secs_f64() * 1e3, loss));
+        } else {
+            first_loss = loss;
         }
     }
     times.sort_by(|a, b| a.0.total_cmp(&b.0));
@@ -113,6 +120,7 @@ pub fn measure_step(
         p90_ms: q(0.9).0,
         images_per_s: cfg.batch_size as f64 * 1e3 / median_ms,
         loss,
+        first_loss,
         threads,
     })
 }

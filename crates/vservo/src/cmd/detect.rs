@@ -130,7 +130,7 @@ pub enum DetectCommand {
         #[arg(long, default_value_t = 5)]
         rounds: usize,
         /// One JSON object: {"images", "runs", "input", "gmacs", "median_ms", "p90_ms", "images_per_s", "threads"}
-        /// (with --train: {"batch", "input", "runs", "median_ms", "p90_ms", "images_per_s", "loss", "threads"}).
+        /// (with --train: {"batch", "input", "runs", "median_ms", "p90_ms", "images_per_s", "loss", "first_loss", "threads"}).
         #[arg(long)]
         json: bool,
         /// Time the training step instead (forward with auxiliary outputs, Hungarian set loss,
