@@ -286,12 +286,15 @@ struct DepthIn {
     depth: Vec<f32>,
 }
 
-/// Counts a repeated fault and warns about the first few, then every hundredth.
-fn throttled(count: &mut u64, message: impl FnOnce() -> String) {
+/// Counts a repeated fault and warns about the first five, then every hundredth (the #100,
+/// #200, ...); true when it warned.
+fn throttled(count: &mut u64, message: impl FnOnce() -> String) -> bool {
     *count += 1;
-    if *count <= 5 || count.is_multiple_of(100) {
+    let warn = *count <= 5 || count.is_multiple_of(100);
+    if warn {
         log::warn!("{} (#{count})", message());
     }
+    warn
 }
 
 /// Warns about a bad message (throttled) and counts it.
@@ -991,6 +994,17 @@ pub fn run_servo(spec: &ServoSpec, stop: &AtomicBool) -> Result<ServoSummary> {
 #[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn repeated_faults_warn_five_times_then_every_hundredth() {
+        let mut count = 0;
+        let warned: Vec<u64> = (1..=1000)
+            .filter(|_| throttled(&mut count, || "fault".into()))
+            .collect();
+        assert_eq!(count, 1000, "every fault counted");
+        let want: Vec<u64> = (1..=5).chain((100..=1000).step_by(100)).collect();
+        assert_eq!(warned, want);
+    }
 
     #[test]
     fn latency_statistics_by_nearest_rank() {

@@ -16,13 +16,16 @@
 //! The same world, commands and settings give the same messages byte for byte.
 
 use crate::cdr;
-use crate::config::{CameraTopics, RosConfig};
+use crate::config::{RosConfig, Topics};
 use crate::convert::{
     self, HAND_CAMERA_FRAME, SIDE_CAMERA_FRAME, WORLD_FRAME, camera_info, depth_image, rgb8_image,
 };
 use crate::error::{Error, Result};
 use crate::msg::builtin_interfaces::Time;
+use crate::msg::sensor_msgs::{CameraInfo, Image, JointState};
 use crate::msg::std_msgs::Header;
+use crate::msg::tf2_msgs::TFMessage;
+use crate::msg::vision_msgs::Detection2DArray;
 use crate::msg::{Message, MsgDef};
 use vservo_robot::math::JointVec;
 use vservo_sim::{CameraId, World};
@@ -88,6 +91,80 @@ impl Sink for Vec<Outgoing> {
     }
 }
 
+/// One step's messages as built ([`SimBridge::build`]), before encoding.
+#[derive(Debug, Clone)]
+pub struct StepMessages {
+    /// Simulation time of the step.
+    pub stamp: Time,
+    /// The arm's joint positions and commanded velocities.
+    pub joint_state: JointState,
+    /// World → arm → flange → hand camera, world → side camera, world → each target.
+    pub tf: TFMessage,
+    /// The cameras rendered this step (hand, then side; none between `image_every` steps).
+    pub cameras: Vec<CameraMessages>,
+}
+
+/// One camera's messages of a step.
+#[derive(Debug, Clone)]
+pub struct CameraMessages {
+    /// Which camera.
+    pub camera: CameraId,
+    /// `image_raw` (rgb8).
+    pub image: Image,
+    /// `camera_info`, also published as the depth camera's.
+    pub info: CameraInfo,
+    /// `depth/image_raw` (32FC1, m).
+    pub depth: Image,
+    /// The hand camera's ground-truth boxes (none for the side camera).
+    pub detections: Option<Detection2DArray>,
+}
+
+impl StepMessages {
+    /// The encoded messages in publishing order: joint states, tf, then per camera image,
+    /// camera info, depth, depth camera info and (hand camera) detections.
+    pub fn encode(&self, topics: &Topics) -> Result<Vec<Outgoing>> {
+        let stamp = self.stamp;
+        let mut out = vec![
+            Outgoing::new(
+                &topics.joint_states,
+                TopicClass::State,
+                stamp,
+                &self.joint_state,
+            )?,
+            Outgoing::new(&topics.tf, TopicClass::State, stamp, &self.tf)?,
+        ];
+        for c in &self.cameras {
+            let t = match c.camera {
+                CameraId::Hand => &topics.hand_camera,
+                CameraId::Side => &topics.side_camera,
+            };
+            out.push(Outgoing::new(&t.image, TopicClass::Image, stamp, &c.image)?);
+            out.push(Outgoing::new(
+                &t.camera_info,
+                TopicClass::State,
+                stamp,
+                &c.info,
+            )?);
+            out.push(Outgoing::new(&t.depth, TopicClass::Image, stamp, &c.depth)?);
+            out.push(Outgoing::new(
+                &t.depth_camera_info,
+                TopicClass::State,
+                stamp,
+                &c.info,
+            )?);
+            if let Some(d) = &c.detections {
+                out.push(Outgoing::new(
+                    &topics.detections,
+                    TopicClass::State,
+                    stamp,
+                    d,
+                )?);
+            }
+        }
+        Ok(out)
+    }
+}
+
 /// The simulator as a message source (module doc).
 pub struct SimBridge {
     world: World,
@@ -149,22 +226,24 @@ impl SimBridge {
     }
 
     /// Emits the messages of the current step to `sink`, then advances the world by one step
-    /// (module doc). Returns how many messages were sent.
+    /// (module doc): [`Self::build`], [`StepMessages::encode`], [`Self::advance`]. Returns how
+    /// many messages were sent.
     pub fn step(&mut self, sink: &mut dyn Sink) -> Result<usize> {
+        let out = self.build()?.encode(&self.config.topics)?;
+        for m in &out {
+            sink.send(m)?;
+        }
+        self.advance()?;
+        Ok(out.len())
+    }
+
+    /// The current step's messages as built, before encoding (items 1-3 of the module doc);
+    /// the world does not move.
+    pub fn build(&mut self) -> Result<StepMessages> {
         let stamp = Time::from_seconds(self.world.time());
-        let mut n = 0;
-        let mut send = |m: Outgoing, sink: &mut dyn Sink| -> Result<()> {
-            n += 1;
-            sink.send(&m)
-        };
-        let topics = self.config.topics.clone();
         let chain = self.world.chain().clone();
         let q = self.world.joints();
-        let js = convert::joint_state(&chain, stamp, &q, Some(&self.q_dot));
-        send(
-            Outgoing::new(&topics.joint_states, TopicClass::State, stamp, &js)?,
-            sink,
-        )?;
+        let joint_state = convert::joint_state(&chain, stamp, &q, Some(&self.q_dot));
         let mut tfs = convert::arm_transforms(&chain, stamp, &q);
         tfs.push(convert::transform(
             stamp,
@@ -178,39 +257,32 @@ impl SimBridge {
                 tfs.push(convert::transform(stamp, WORLD_FRAME, &name, &w_m_o));
             }
         }
-        send(
-            Outgoing::new(
-                &topics.tf,
-                TopicClass::State,
-                stamp,
-                &convert::tf_message(tfs),
-            )?,
-            sink,
-        )?;
+        let mut cameras = Vec::new();
         if self
             .step
             .is_multiple_of(u64::from(self.config.rates.image_every))
         {
-            for (cam, frame_id, t) in [
-                (CameraId::Hand, HAND_CAMERA_FRAME, &topics.hand_camera),
-                (CameraId::Side, SIDE_CAMERA_FRAME, &topics.side_camera),
+            for (cam, frame_id) in [
+                (CameraId::Hand, HAND_CAMERA_FRAME),
+                (CameraId::Side, SIDE_CAMERA_FRAME),
             ] {
-                for m in self.camera_messages(cam, frame_id, t, stamp)? {
-                    send(m, sink)?;
-                }
+                cameras.push(self.camera_messages(cam, frame_id, stamp)?);
             }
         }
-        self.advance()?;
-        Ok(n)
+        Ok(StepMessages {
+            stamp,
+            joint_state,
+            tf: convert::tf_message(tfs),
+            cameras,
+        })
     }
 
     fn camera_messages(
         &mut self,
         cam: CameraId,
         frame_id: &str,
-        topics: &CameraTopics,
         stamp: Time,
-    ) -> Result<Vec<Outgoing>> {
+    ) -> Result<CameraMessages> {
         let intr = self.world.intrinsics(cam)?;
         if self.frame.width != intr.width_px as usize
             || self.frame.height != intr.height_px as usize
@@ -220,24 +292,7 @@ impl SimBridge {
         self.world.render(cam, &mut self.frame)?;
         let header = Header::new(stamp, frame_id);
         let (w, h) = (self.frame.width, self.frame.height);
-        let info = camera_info(&Camera::pinhole(intr), header.clone());
-        let mut out = vec![
-            Outgoing::new(
-                &topics.image,
-                TopicClass::Image,
-                stamp,
-                &rgb8_image(header.clone(), w, h, &self.frame.rgb)?,
-            )?,
-            Outgoing::new(&topics.camera_info, TopicClass::State, stamp, &info)?,
-            Outgoing::new(
-                &topics.depth,
-                TopicClass::Image,
-                stamp,
-                &depth_image(header.clone(), w, h, &self.frame.depth)?,
-            )?,
-            Outgoing::new(&topics.depth_camera_info, TopicClass::State, stamp, &info)?,
-        ];
-        if cam == CameraId::Hand {
+        let detections = if cam == CameraId::Hand {
             let dets = self
                 .world
                 .truth(cam, &self.frame)?
@@ -247,17 +302,22 @@ impl SimBridge {
                         .map(|b| convert::detection(header.clone(), o.class.name(), 1.0, b))
                 })
                 .collect();
-            out.push(Outgoing::new(
-                &self.config.topics.detections,
-                TopicClass::State,
-                stamp,
-                &convert::detections(header, dets),
-            )?);
-        }
-        Ok(out)
+            Some(convert::detections(header.clone(), dets))
+        } else {
+            None
+        };
+        Ok(CameraMessages {
+            camera: cam,
+            image: rgb8_image(header.clone(), w, h, &self.frame.rgb)?,
+            info: camera_info(&Camera::pinhole(intr), header.clone()),
+            depth: depth_image(header, w, h, &self.frame.depth)?,
+            detections,
+        })
     }
 
-    fn advance(&mut self) -> Result<()> {
+    /// Integrates the commanded joint velocity over one step and advances time (item 4 of the
+    /// module doc).
+    pub fn advance(&mut self) -> Result<()> {
         let dt = self.dt();
         if self.q_dot.iter().any(|v| *v != 0.0) {
             let mut q = self.world.joints() + self.q_dot * dt;

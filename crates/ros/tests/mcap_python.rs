@@ -1,5 +1,6 @@
 //! The MCAP bag read back by an independent implementation: PyPI `mcap` + `mcap-ros2-support`
-//! (`tools/ros/check_mcap.py`) must decode every recorded message to the published values.
+//! (`tools/ros/check_mcap.py`) must decode every recorded message to the values of the
+//! message as built (the structs the bridge and the test made, never vservo's own decoding).
 //!
 //! Needs the Python venv, so it is ignored by default; `.ci/run` runs it with
 //! `VSERVO_ROS_PYTHON=tools/.venv-ros/bin/python cargo test -p vservo-ros --test mcap_python --
@@ -10,17 +11,14 @@ use serde_json::{Value, json};
 use std::path::PathBuf;
 use vservo_robot::math::JointVec;
 use vservo_ros::config::RosConfig;
+use vservo_ros::config::Topics;
 use vservo_ros::msg::builtin_interfaces::{Duration, Time};
 use vservo_ros::msg::geometry_msgs::{Twist, TwistStamped};
-use vservo_ros::msg::sensor_msgs::{CameraInfo, Image, JointState};
 use vservo_ros::msg::std_msgs::{Float64MultiArray, Header};
-use vservo_ros::msg::tf2_msgs::TFMessage;
 use vservo_ros::msg::trajectory_msgs::{JointTrajectory, JointTrajectoryPoint};
-use vservo_ros::msg::vision_msgs::Detection2DArray;
 use vservo_ros::record::Recorder;
-use vservo_ros::sim::{Outgoing, SimBridge, Sink, TopicClass};
-use vservo_ros::{Message, cdr};
-use vservo_sim::World;
+use vservo_ros::sim::{Outgoing, SimBridge, Sink, StepMessages, TopicClass};
+use vservo_sim::{CameraId, World};
 
 fn fnv1a64(data: &[u8]) -> String {
     let mut h: u64 = 0xcbf2_9ce4_8422_2325;
@@ -47,41 +45,50 @@ fn reduce(v: Value) -> Value {
     }
 }
 
-fn value<M: Message + serde::Serialize>(payload: &[u8]) -> Value {
-    reduce(serde_json::to_value(cdr::decode::<M>(payload).unwrap()).unwrap())
+/// A message as built, in the manifest's form.
+fn value<M: serde::Serialize>(msg: &M) -> Value {
+    reduce(serde_json::to_value(msg).unwrap())
 }
 
-fn decoded(m: &Outgoing) -> Value {
-    let p = &m.payload;
-    match m.def.type_name().as_str() {
-        "sensor_msgs/msg/JointState" => value::<JointState>(p),
-        "sensor_msgs/msg/Image" => value::<Image>(p),
-        "sensor_msgs/msg/CameraInfo" => value::<CameraInfo>(p),
-        "tf2_msgs/msg/TFMessage" => value::<TFMessage>(p),
-        "vision_msgs/msg/Detection2DArray" => value::<Detection2DArray>(p),
-        "geometry_msgs/msg/TwistStamped" => value::<TwistStamped>(p),
-        "std_msgs/msg/Float64MultiArray" => value::<Float64MultiArray>(p),
-        "trajectory_msgs/msg/JointTrajectory" => value::<JointTrajectory>(p),
-        t => panic!("no decoder for {t}"),
+/// The step's messages as the bridge built them, in `StepMessages::encode`'s order (its doc),
+/// each with the topic it must go to: the expected values come from the structs, not from
+/// decoding what vservo encoded.
+fn as_built(step: &StepMessages, t: &Topics) -> Vec<(String, Value)> {
+    let mut out = vec![
+        (t.joint_states.clone(), value(&step.joint_state)),
+        (t.tf.clone(), value(&step.tf)),
+    ];
+    for c in &step.cameras {
+        let ct = match c.camera {
+            CameraId::Hand => &t.hand_camera,
+            CameraId::Side => &t.side_camera,
+        };
+        out.push((ct.image.clone(), value(&c.image)));
+        out.push((ct.camera_info.clone(), value(&c.info)));
+        out.push((ct.depth.clone(), value(&c.depth)));
+        out.push((ct.depth_camera_info.clone(), value(&c.info)));
+        if let Some(d) = &c.detections {
+            out.push((t.detections.clone(), value(d)));
+        }
     }
+    out
 }
 
-/// Records and remembers every message.
+/// Records every message and remembers it with its value as built.
 struct Both {
     recorder: Recorder,
     manifest: Vec<Value>,
 }
 
-impl Sink for Both {
-    fn send(&mut self, m: &Outgoing) -> vservo_ros::Result<()> {
-        self.recorder.send(m)?;
+impl Both {
+    fn send(&mut self, m: &Outgoing, built: Value) {
+        self.recorder.send(m).unwrap();
         self.manifest.push(json!({
             "topic": m.topic,
             "type": m.def.type_name(),
             "log_time": m.stamp.nanos(),
-            "value": decoded(m),
+            "value": built,
         }));
-        Ok(())
     }
 }
 
@@ -104,7 +111,15 @@ fn python_mcap_reads_back_every_message() {
         .command_velocity(&JointVec::new(0.2, -0.1, 0.05, 0.3, -0.2, 0.1))
         .unwrap();
     for k in 0..7 {
-        bridge.step(&mut sink).unwrap();
+        let built = bridge.build().unwrap();
+        let out = built.encode(&bridge.config().topics).unwrap();
+        let want = as_built(&built, &bridge.config().topics);
+        assert_eq!(out.len(), want.len());
+        for (m, (topic, v)) in out.iter().zip(want) {
+            assert_eq!(m.topic, topic);
+            sink.send(m, v);
+        }
+        bridge.advance().unwrap();
         // The servo's outputs and the three command forms, as `vservo ros servo` publishes them.
         let stamp = Time::from_seconds(f64::from(k) / 30.0);
         let q_dot = vec![0.125 * f64::from(k), -0.5, 0.25, 0.0, 1.0, -2.0];
@@ -128,18 +143,27 @@ fn python_mcap_reads_back_every_message() {
             }],
         };
         let t = &bridge.config().topics;
-        for m in [
-            Outgoing::new(&t.camera_twist, TopicClass::State, stamp, &twist).unwrap(),
-            Outgoing::new(&t.velocity_command, TopicClass::Command, stamp, &velocity).unwrap(),
-            Outgoing::new(
-                &t.trajectory_command,
-                TopicClass::Command,
-                stamp,
-                &trajectory,
-            )
-            .unwrap(),
+        for (m, v) in [
+            (
+                Outgoing::new(&t.camera_twist, TopicClass::State, stamp, &twist).unwrap(),
+                value(&twist),
+            ),
+            (
+                Outgoing::new(&t.velocity_command, TopicClass::Command, stamp, &velocity).unwrap(),
+                value(&velocity),
+            ),
+            (
+                Outgoing::new(
+                    &t.trajectory_command,
+                    TopicClass::Command,
+                    stamp,
+                    &trajectory,
+                )
+                .unwrap(),
+                value(&trajectory),
+            ),
         ] {
-            sink.send(&m).unwrap();
+            sink.send(&m, v);
         }
     }
     let summary = sink.recorder.finish().unwrap();

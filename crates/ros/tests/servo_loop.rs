@@ -237,3 +237,185 @@ fn a_detr_node_takes_the_fragmented_images() {
     let why = s.stopped.expect("stops without the target");
     assert!(why.contains("detections of the target"), "{why}");
 }
+
+/// Payloads of `M`'s type name that are not an `M` (issue 32 item 11): empty, a huge string or
+/// sequence length, seeded random bytes, a valid message cut short. Each one checked here to
+/// be refused by vservo's decoder, so that the test's premise holds.
+fn garbage<M: vservo_ros::Message>(valid: &M, seed: u64) -> Vec<Vec<u8>> {
+    let mut x = seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) | 1;
+    let mut random = |n: usize| -> Vec<u8> {
+        (0..n)
+            .map(|_| {
+                x ^= x << 13;
+                x ^= x >> 7;
+                x ^= x << 17;
+                (x >> 56) as u8
+            })
+            .collect()
+    };
+    let whole = vservo_ros::cdr::encode(valid).unwrap();
+    let header = whole[..4].to_vec();
+    let mut out = vec![
+        header.clone(),
+        [header.clone(), vec![0xff; 12]].concat(),
+        [
+            header.clone(),
+            vec![0, 0, 0, 0, 0, 0, 0, 0, 0xf0, 0xff, 0xff, 0x7f],
+        ]
+        .concat(),
+        whole[..whole.len() / 2].to_vec(),
+    ];
+    for n in [4, 40, 200] {
+        let mut r = random(n);
+        r[0] = 0xff; // no string or sequence of this length fits
+        r[3] = 0xff;
+        out.push([header.clone(), r].concat());
+    }
+    for p in &out {
+        assert!(vservo_ros::cdr::decode::<M>(p).is_err(), "{p:?} decodes");
+    }
+    out
+}
+
+#[test]
+#[ignore = "needs DDS multicast: run inside `unshare -n` (see .ci/run)"]
+fn servo_keeps_serving_through_garbage() {
+    // A third participant publishes undecodable samples of the right type names on every topic
+    // the node subscribes to, and decodable but unusable ones (NaN joints, a camera without
+    // intrinsics, a depth image in the wrong encoding), all the while the robot runs: the node
+    // still converges, counts every bad sample that reached it and keeps serving.
+    use vservo_ros::Message;
+    use vservo_ros::msg::builtin_interfaces::Time;
+    use vservo_ros::msg::sensor_msgs::{CameraInfo, Image, JointState};
+    use vservo_ros::msg::std_msgs::{Float64MultiArray, Header};
+    use vservo_ros::msg::vision_msgs::Detection2DArray;
+    use vservo_ros::node::DdsNode;
+    use vservo_ros::sim::{Outgoing, Sink, TopicClass};
+    let cfg = config(6);
+    let t = cfg.topics.clone();
+    let header = || Header::new(Time::default(), "hand_camera_optical_frame");
+    let nan_joints = JointState {
+        header: header(),
+        name: (1..=6).map(|i| format!("joint_{i}")).collect(),
+        position: vec![f64::NAN; 6],
+        velocity: Vec::new(),
+        effort: Vec::new(),
+    };
+    let blind = CameraInfo {
+        header: header(),
+        width: 640,
+        height: 480,
+        ..Default::default()
+    };
+    let wrong_depth = Image {
+        header: header(),
+        height: 2,
+        width: 2,
+        encoding: "rgb8".into(),
+        is_bigendian: 0,
+        step: 6,
+        data: vec![0; 12],
+    };
+    let detections = Detection2DArray {
+        header: header(),
+        detections: Vec::new(),
+    };
+    let mut samples: Vec<Outgoing> = Vec::new();
+    let mut add = |topic: &str, class, payloads: Vec<Vec<u8>>, def| {
+        for payload in payloads {
+            samples.push(Outgoing {
+                topic: topic.to_string(),
+                def,
+                class,
+                stamp: Time::default(),
+                payload,
+            });
+        }
+    };
+    let cam = &t.hand_camera;
+    let state = TopicClass::State;
+    add(
+        &t.joint_states,
+        state,
+        garbage(&nan_joints, 1),
+        JointState::DEF,
+    );
+    add(&cam.camera_info, state, garbage(&blind, 2), CameraInfo::DEF);
+    add(
+        &cam.depth,
+        TopicClass::Image,
+        garbage(&wrong_depth, 3),
+        Image::DEF,
+    );
+    add(
+        &t.detections,
+        state,
+        garbage(&detections, 4),
+        Detection2DArray::DEF,
+    );
+    let unusable = [
+        Outgoing::new(&t.joint_states, state, Time::default(), &nan_joints).unwrap(),
+        Outgoing::new(&cam.camera_info, state, Time::default(), &blind).unwrap(),
+        Outgoing::new(&cam.depth, TopicClass::Image, Time::default(), &wrong_depth).unwrap(),
+    ];
+    samples.extend(unusable);
+    let stop = AtomicBool::new(false);
+    let (servo, sent) = std::thread::scope(|scope| {
+        scope.spawn(|| robot(&cfg, 12.0, &stop));
+        let servo = scope.spawn(|| {
+            let mut sc = Scenario::preset("static").unwrap();
+            sc.phases.converged_px = 1.5;
+            let mut spec = ServoSpec::new(sc);
+            spec.config = cfg.clone();
+            spec.seconds = Some(10.0);
+            run_servo(&spec, &stop).unwrap()
+        });
+        let mut peer = DdsNode::new("vservo_test_garbage", &cfg).unwrap();
+        for s in &samples {
+            peer.advertise(&s.topic, s.def, s.class).unwrap();
+        }
+        // Reliable and volatile: only what is sent after the node's readers matched ours reaches
+        // it. ros2-client's subscription_count needs a spinner this node does not have, so the
+        // node's first output means discovery is done (its endpoints are announced together).
+        let outputs = peer
+            .subscribe::<Float64MultiArray>(&t.feature_error, TopicClass::State)
+            .unwrap();
+        let t0 = std::time::Instant::now();
+        while !matches!(outputs.try_take(), Ok(Some(_))) {
+            assert!(t0.elapsed().as_secs_f64() < 8.0, "the node never published");
+            std::thread::sleep(std::time::Duration::from_millis(10));
+        }
+        std::thread::sleep(std::time::Duration::from_millis(1500));
+        let mut sent = 0_u64;
+        for round in 0..20 {
+            for s in &samples {
+                peer.send(s).unwrap();
+                sent += 1;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(if round < 10 {
+                50
+            } else {
+                300
+            }));
+        }
+        (servo.join().unwrap(), sent)
+    });
+    eprintln!(
+        "servo: {}",
+        serde_json::to_string_pretty(&servo).unwrap_or_default()
+    );
+    assert!(servo.stopped.is_none(), "{:?}", servo.stopped);
+    let last = servo.final_error_px.unwrap();
+    assert!(last <= 1.5, "final error {last} px");
+    assert!(servo.converged_after_s.is_some(), "reached the track phase");
+    assert_eq!(servo.dropped, 0);
+    // Every bad sample is counted once and nothing of the robot's: reliable loopback loses
+    // none, but a first-round sample may still beat the endpoints' matching (620 of 620 counted
+    // with the 1.5 s wait, 616 with 0.5 s).
+    let round = samples.len() as u64;
+    assert!(
+        servo.bad_messages <= sent && servo.bad_messages + round >= sent,
+        "{} bad messages counted, {sent} sent",
+        servo.bad_messages
+    );
+}
