@@ -203,7 +203,7 @@ pub fn dense_loss(
             .abs()
             .sum()
             .div_scalar(n as f32);
-        let gl = crate::train::giou_pairs(pred, tgt)
+        let gl = crate::loss::giou_pairs(pred, tgt)
             .neg()
             .add_scalar(1.0)
             .sum()
@@ -246,7 +246,7 @@ impl DenseDetector {
         let detr = crate::Detr::load(dir)?;
         let device = crate::default_device();
         let mut head = DenseHead::new(detr.config.d_model, detr.config.num_labels, &device);
-        crate::hf::load_dense_head(&mut head, &dir.join("extras.safetensors"), &device)?;
+        load_dense_head(&mut head, &dir.join("extras.safetensors"), &device)?;
         let spath = dir.join("state.json");
         let text = std::fs::read_to_string(&spath).map_err(crate::Error::io(&spath))?;
         let state: serde_json::Value =
@@ -330,7 +330,7 @@ impl DenseDetector {
     }
 }
 
-impl crate::eval::Detector for DenseDetector {
+impl crate::voc::Detector for DenseDetector {
     fn detect_file(
         &self,
         path: &std::path::Path,
@@ -361,6 +361,22 @@ impl crate::eval::Detector for DenseDetector {
             })
             .collect())
     }
+}
+
+/// Load the dense head alone from a training checkpoint's `extras.safetensors` (other
+/// training-only tensors in the file are ignored); every dense tensor must be there and fit.
+pub(crate) fn load_dense_head(
+    head: &mut DenseHead,
+    path: &std::path::Path,
+    device: &Device,
+) -> crate::Result<()> {
+    let mut loader = crate::hf::Loader {
+        path,
+        map: crate::hf::read_safetensors(path)?,
+        device: device.clone(),
+    };
+    crate::hf::visit_linear(&mut loader, "dense.hidden", &mut head.hidden)?;
+    crate::hf::visit_linear(&mut loader, "dense.out", &mut head.out)
 }
 
 #[cfg(test)]

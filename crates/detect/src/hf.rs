@@ -109,14 +109,14 @@ pub fn read_safetensors(path: &Path) -> Result<BTreeMap<String, (String, HostTen
 }
 
 /// Visits every tensor of a [`DetrModel`] with its canonical name.
-trait Visitor {
+pub(crate) trait Visitor {
     fn t1(&mut self, name: &str, p: &mut Param<Tensor<1>>) -> Result<()>;
     /// `transposed`: a burn `Linear` weight (`[in, out]`, stored `[out, in]`).
     fn t2(&mut self, name: &str, p: &mut Param<Tensor<2>>, transposed: bool) -> Result<()>;
     fn t4(&mut self, name: &str, p: &mut Param<Tensor<4>>) -> Result<()>;
 }
 
-fn visit_linear(v: &mut dyn Visitor, name: &str, l: &mut Linear) -> Result<()> {
+pub(crate) fn visit_linear(v: &mut dyn Visitor, name: &str, l: &mut Linear) -> Result<()> {
     v.t2(&format!("{name}.weight"), &mut l.weight, true)?;
     if let Some(b) = l.bias.as_mut() {
         v.t1(&format!("{name}.bias"), b)?;
@@ -300,10 +300,10 @@ fn transpose2(data: &[f32], rows: usize, cols: usize) -> Vec<f32> {
     out
 }
 
-struct Loader<'a> {
-    path: &'a Path,
-    map: BTreeMap<String, (String, HostTensor)>,
-    device: Device,
+pub(crate) struct Loader<'a> {
+    pub(crate) path: &'a Path,
+    pub(crate) map: BTreeMap<String, (String, HostTensor)>,
+    pub(crate) device: Device,
 }
 
 impl Loader<'_> {
@@ -371,8 +371,8 @@ impl Visitor for Loader<'_> {
     }
 }
 
-struct Saver {
-    out: Vec<(String, HostTensor)>,
+pub(crate) struct Saver {
+    pub(crate) out: Vec<(String, HostTensor)>,
 }
 
 impl Visitor for Saver {
@@ -453,66 +453,6 @@ pub fn named_tensors(
     let mut saver = Saver { out: Vec::new() };
     visit_model(&mut saver, &mut m, layout)?;
     Ok(saver.out)
-}
-
-fn visit_extras(v: &mut dyn Visitor, x: &mut crate::train::Extras) -> Result<()> {
-    if let Some(head) = x.dense.as_mut() {
-        visit_linear(v, "dense.hidden", &mut head.hidden)?;
-        visit_linear(v, "dense.out", &mut head.out)?;
-    }
-    if let Some(g) = x.groups.as_mut() {
-        v.t2("groups.query_position_embeddings", g, false)?;
-    }
-    Ok(())
-}
-
-/// Save the training-only modules ([`crate::train::Extras`]) as a safetensors file.
-pub(crate) fn save_extras(x: &crate::train::Extras, path: &Path) -> Result<()> {
-    let mut x = x.clone();
-    let mut saver = Saver { out: Vec::new() };
-    visit_extras(&mut saver, &mut x)?;
-    Ok(vservo_io::write_atomic(
-        path,
-        &safetensors_bytes(&saver.out, path)?,
-    )?)
-}
-
-/// Load what [`save_extras`] wrote; every tensor must fit.
-pub(crate) fn load_extras(
-    x: &mut crate::train::Extras,
-    path: &Path,
-    device: &Device,
-) -> Result<()> {
-    let mut loader = Loader {
-        path,
-        map: read_safetensors(path)?,
-        device: device.clone(),
-    };
-    visit_extras(&mut loader, x)?;
-    if let Some((_, (stored, _))) = loader.map.iter().next() {
-        return Err(Error::UnexpectedTensor {
-            path: path.to_path_buf(),
-            name: stored.clone(),
-            more: String::new(),
-        });
-    }
-    Ok(())
-}
-
-/// Load the dense head alone from a training checkpoint's `extras.safetensors` (other
-/// training-only tensors in the file are ignored); every dense tensor must be there and fit.
-pub(crate) fn load_dense_head(
-    head: &mut crate::dense::DenseHead,
-    path: &Path,
-    device: &Device,
-) -> Result<()> {
-    let mut loader = Loader {
-        path,
-        map: read_safetensors(path)?,
-        device: device.clone(),
-    };
-    visit_linear(&mut loader, "dense.hidden", &mut head.hidden)?;
-    visit_linear(&mut loader, "dense.out", &mut head.out)
 }
 
 /// Serialise tensors as a safetensors file (F32, `{"format": "pt"}` metadata as HF writes).

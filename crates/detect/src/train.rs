@@ -54,21 +54,20 @@ use std::time::Instant;
 use burn::module::{Module, Param, ParamId};
 use burn::nn::LinearConfig;
 use burn::optim::{AdamWConfig, GradientsParams, ModuleOptimizer};
-use burn::tensor::activation::log_softmax;
-use burn::tensor::{Bytes, Device, Int, Tensor, TensorData};
+use burn::tensor::{Bytes, Device, Tensor, TensorData};
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::crop::{CropConfig, crop_rgb, crop_targets, draw_window};
-use crate::dense::{DenseHead, DenseImage, DenseWeights, dense_loss};
+use crate::dense::{DenseImage, DenseWeights, dense_loss};
 use crate::error::{Error, Result};
+use crate::extras::Extras;
 use crate::infer::read_rgb;
-use crate::matcher::{MatcherConfig, Predictions as MPred, Targets, match_image, softmax_rows};
-use crate::model::{
-    BackboneConfig, BackboneLayout, BlockKind, DetrConfig, DetrModel, PixelMask, Predictions,
-};
+use crate::loss::{SetCriterion, set_loss};
+use crate::matcher::MatcherConfig;
+use crate::model::{BackboneConfig, BackboneLayout, BlockKind, DetrConfig, DetrModel, PixelMask};
 use crate::preprocess::{Processed, ProcessorConfig, SizeRule, pad_batch, preprocess};
 use crate::source::{ImageSource, LabelledImage, Prefetch};
 use crate::voc::VocSplit;
@@ -257,6 +256,17 @@ impl Default for TrainConfig {
 }
 
 impl TrainConfig {
+    /// The set criterion's weights and matcher.
+    pub(crate) fn criterion(&self) -> SetCriterion<'_> {
+        SetCriterion {
+            matcher: &self.matcher,
+            eos_coef: self.eos_coef,
+            loss_ce: self.loss_ce,
+            loss_bbox: self.loss_bbox,
+            loss_giou: self.loss_giou,
+        }
+    }
+
     /// Read a TOML file (missing fields take their defaults).
     pub fn from_toml_file(path: &Path) -> Result<Self> {
         let text = std::fs::read_to_string(path).map_err(Error::io(path))?;
@@ -465,31 +475,6 @@ pub struct TrainReport {
     pub seconds: f64,
 }
 
-/// Training-only modules, saved in the checkpoint (`extras.safetensors`), never in the
-/// detector.
-#[derive(Module, Debug)]
-pub struct Extras {
-    /// The dense head on the encoder tokens (`dense_aux > 0`).
-    pub dense: Option<DenseHead>,
-    /// Query positions of groups 2… (`query_groups > 1`), `[(G − 1)·Q, d]`.
-    pub groups: Option<Param<Tensor<2>>>,
-}
-
-impl Extras {
-    fn new(cfg: &TrainConfig, d: usize, queries: usize, classes: usize, device: &Device) -> Self {
-        Self {
-            dense: (cfg.dense_aux > 0.0).then(|| DenseHead::new(d, classes, device)),
-            groups: (cfg.query_groups > 1).then(|| {
-                Param::from_tensor(Tensor::random(
-                    [(cfg.query_groups - 1) * queries, d],
-                    burn::tensor::Distribution::Normal(0.0, 1.0),
-                    device,
-                ))
-            }),
-        }
-    }
-}
-
 pub(crate) struct Sample {
     pub(crate) rgb: Vec<u8>,
     pub(crate) width: usize,
@@ -569,114 +554,11 @@ fn hflip(s: &Sample) -> (Vec<u8>, Vec<[f32; 4]>) {
     (rgb, boxes)
 }
 
-/// GIoU of matched box pairs `[N, 4]` cxcywh → `[N]`.
-pub(crate) fn giou_pairs(a: Tensor<2>, b: Tensor<2>) -> Tensor<1> {
-    let xyxy = |t: Tensor<2>| {
-        let c = t.clone().slice([0..t.dims()[0], 0..2]);
-        let wh = t.clone().slice([0..t.dims()[0], 2..4]);
-        let half = wh.mul_scalar(0.5);
-        (c.clone() - half.clone(), c + half)
-    };
-    let (a0, a1) = xyxy(a);
-    let (b0, b1) = xyxy(b);
-    let area = |p0: Tensor<2>, p1: Tensor<2>| {
-        let d = p1 - p0;
-        let n = d.dims()[0];
-        d.clone().slice([0..n, 0..1]) * d.slice([0..n, 1..2])
-    };
-    let area_a = area(a0.clone(), a1.clone());
-    let area_b = area(b0.clone(), b1.clone());
-    let lt = a0.clone().max_pair(b0.clone());
-    let rb = a1.clone().min_pair(b1.clone());
-    let inter = area(lt.clone(), lt.max_pair(rb));
-    let union = area_a + area_b - inter.clone();
-    let iou = inter / union.clone();
-    let elt = a0.min_pair(b0);
-    let erb = a1.max_pair(b1);
-    let enclosing = area(elt, erb);
-    let g = iou - (enclosing.clone() - union) / enclosing;
-    let n = g.dims()[0];
-    g.reshape([n])
-}
-
 struct LossParts {
     total: Tensor<1>,
     ce: f64,
     bbox: f64,
     giou: f64,
-}
-
-fn set_loss(
-    p: &Predictions,
-    targets: &[(Vec<usize>, Vec<[f32; 4]>)],
-    cfg: &TrainConfig,
-    num_boxes: f32,
-    device: &Device,
-) -> Result<(Tensor<1>, [f64; 3])> {
-    let [b, q, c1] = p.logits.dims();
-    let probs = crate::host_f32(p.logits.clone().detach(), "training logits")?;
-    let boxes = crate::host_f32(p.boxes.clone().detach(), "training boxes")?;
-    let mut target_class = vec![(c1 - 1) as i64; b * q];
-    let mut weights = vec![cfg.eos_coef as f32; b * q];
-    let mut idx = Vec::new();
-    let mut tboxes = Vec::new();
-    for (i, (labels, tb)) in targets.iter().enumerate() {
-        if labels.is_empty() {
-            continue;
-        }
-        let pr = softmax_rows(&probs[i * q * c1..(i + 1) * q * c1], c1);
-        let pb: Vec<[f32; 4]> = (0..q)
-            .map(|k| {
-                let s = &boxes[(i * q + k) * 4..(i * q + k) * 4 + 4];
-                [s[0], s[1], s[2], s[3]]
-            })
-            .collect();
-        let m = match_image(
-            &MPred {
-                prob: &pr,
-                boxes: &pb,
-            },
-            &Targets { labels, boxes: tb },
-            &cfg.matcher,
-        )?;
-        for (&qi, &ti) in m.queries.iter().zip(&m.targets) {
-            target_class[i * q + qi] = labels[ti] as i64;
-            weights[i * q + qi] = 1.0;
-            idx.push((i * q + qi) as i64);
-            tboxes.extend_from_slice(&tb[ti]);
-        }
-    }
-    let logp = log_softmax(p.logits.clone().reshape([b * q, c1]), 1);
-    let tc: Tensor<2, Int> = Tensor::from_data(TensorData::new(target_class, [b * q, 1]), device);
-    let nll = logp.gather(1, tc).reshape([b * q]).neg();
-    let wsum: f32 = weights.iter().sum();
-    let w: Tensor<1> = Tensor::from_data(TensorData::new(weights, [b * q]), device);
-    let ce = (nll * w).sum().div_scalar(wsum);
-    let mut total = ce.clone().mul_scalar(cfg.loss_ce as f32);
-    let mut parts = [
-        f64::from(ce.clone().detach().into_scalar::<f32>()),
-        0.0,
-        0.0,
-    ];
-    if !idx.is_empty() {
-        let n = idx.len();
-        let it: Tensor<1, Int> = Tensor::from_data(TensorData::new(idx, [n]), device);
-        let src = p.boxes.clone().reshape([b * q, 4]).select(0, it);
-        let tgt: Tensor<2> = Tensor::from_data(TensorData::new(tboxes, [n, 4]), device);
-        let l1 = (src.clone() - tgt.clone())
-            .abs()
-            .sum()
-            .div_scalar(num_boxes);
-        let gl = giou_pairs(src, tgt)
-            .neg()
-            .add_scalar(1.0)
-            .sum()
-            .div_scalar(num_boxes);
-        parts[1] = f64::from(l1.clone().detach().into_scalar::<f32>());
-        parts[2] = f64::from(gl.clone().detach().into_scalar::<f32>());
-        total = total + l1.mul_scalar(cfg.loss_bbox as f32) + gl.mul_scalar(cfg.loss_giou as f32);
-    }
-    Ok((total, parts))
 }
 
 /// Labels and normalised `(cx, cy, w, h)` boxes of one image.
@@ -766,9 +648,9 @@ fn batch_loss(
     let nb = processed.len();
     let q = model.query_position_embeddings.val();
     let (last, aux) = model.decode(&enc, q.unsqueeze::<3>().repeat_dim(0, nb), cfg.aux_loss);
-    let (mut total, parts) = set_loss(&last, targets, cfg, num_boxes, device)?;
+    let (mut total, parts) = set_loss(&last, targets, &cfg.criterion(), num_boxes, device)?;
     for a in &aux {
-        let (t, _) = set_loss(a, targets, cfg, num_boxes, device)?;
+        let (t, _) = set_loss(a, targets, &cfg.criterion(), num_boxes, device)?;
         total = total + t;
     }
     if let Some(gq) = &extras.groups {
@@ -785,7 +667,7 @@ fn batch_loss(
         let gt: Vec<_> = (0..g).flat_map(|_| targets.iter().cloned()).collect();
         let gn = num_boxes * g as f32;
         for p in std::iter::once(&glast).chain(&gaux) {
-            let (t, _) = set_loss(p, &gt, cfg, gn, device)?;
+            let (t, _) = set_loss(p, &gt, &cfg.criterion(), gn, device)?;
             total = total + t.mul_scalar(g as f32);
         }
     }
@@ -971,10 +853,10 @@ fn validate(
     device: &Device,
 ) -> Result<Option<f64>> {
     let detr = crate::Detr::from_parts(dcfg.clone(), model.valid(), cfg.processor(), device);
-    let ev = crate::eval::evaluate_voc(
+    let ev = crate::voc::evaluate_voc(
         &v.data,
         &v.split,
-        &crate::eval::DetectionSource::Detector(&detr),
+        &crate::voc::DetectionSource::Detector(&detr),
         &crate::eval::EvalConfig::default(),
         None,
         &mut |_, _| {},
@@ -1401,7 +1283,14 @@ impl Run {
         ad: &Device,
     ) -> Result<(Self, bool)> {
         let classes = dcfg.id2label.clone();
-        let mut extras = Extras::new(cfg, dcfg.d_model, dcfg.num_queries, classes.len(), ad);
+        let mut extras = Extras::new(
+            cfg.dense_aux > 0.0,
+            cfg.query_groups,
+            dcfg.d_model,
+            dcfg.num_queries,
+            classes.len(),
+            ad,
+        );
         if cfg.anchor_queries && from.is_none() {
             model = crate::anchor::init_anchors(model, dcfg.decoder_attention_heads, ad);
             if let Some(g) = extras.groups.as_mut() {
@@ -1471,7 +1360,7 @@ impl Run {
             ad,
         )?;
         if self.has_extras() {
-            crate::hf::load_extras(&mut self.extras, &self.ck.join("extras.safetensors"), ad)?;
+            crate::extras::load_extras(&mut self.extras, &self.ck.join("extras.safetensors"), ad)?;
         }
         let opath = self.ck.join("optimizer.bin");
         let bytes = std::fs::read(&opath).map_err(Error::io(&opath))?;
@@ -1562,7 +1451,7 @@ impl Run {
         std::fs::create_dir_all(ck).map_err(Error::io(ck))?;
         crate::hf::save_folder(ck, &self.dcfg, &self.model.valid(), &cfg.processor())?;
         if self.has_extras() {
-            crate::hf::save_extras(&self.extras, &ck.join("extras.safetensors"))?;
+            crate::extras::save_extras(&self.extras, &ck.join("extras.safetensors"))?;
         }
         let opath = ck.join("optimizer.bin");
         let ob = self.optim.into_bytes().map_err(|e| Error::Checkpoint {
@@ -1794,7 +1683,14 @@ mod tests {
         let dcfg = cfg.detr_config_for(&classes);
         let mut model = dcfg.init(&ad).unwrap();
         model.backbone = model.backbone.with_batch_statistics(true);
-        let extras = Extras::new(&cfg, dcfg.d_model, dcfg.num_queries, classes.len(), &ad);
+        let extras = Extras::new(
+            cfg.dense_aux > 0.0,
+            cfg.query_groups,
+            dcfg.d_model,
+            dcfg.num_queries,
+            classes.len(),
+            &ad,
+        );
         let (w, h) = (64, 48);
         let rgb: Vec<u8> = (0..w * h * 3).map(|i| (i * 37 % 251) as u8).collect();
         let s = Sample {

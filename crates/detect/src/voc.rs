@@ -20,7 +20,9 @@
 //! evaluated by `vservo detect eval --detections DIR`.
 
 use crate::error::{Error, Result};
-use crate::eval::{Detection, GroundTruth};
+use crate::eval::{
+    Detection, EvalConfig, EvalReport, GroundTruth, evaluate, plot_pr_curves, table,
+};
 use quick_xml::events::Event;
 use std::collections::BTreeSet;
 use std::fmt::Write as _;
@@ -550,6 +552,165 @@ pub fn write_detections(
         paths.push(path);
     }
     Ok(paths)
+}
+
+/// Something that detects objects in an image file, for [`evaluate_voc`]: boxes are continuous
+/// corners `[x0, y0, x1, y1]` in pixels of the image (the `image` field is filled in by the
+/// caller). DETR implements it with all queries kept (threshold 0), as mAP needs.
+pub trait Detector {
+    /// Detections in the image at `path`.
+    ///
+    /// # Errors
+    /// Whatever reading the image or running the model reports.
+    fn detect_file(&self, path: &Path) -> Result<Vec<ImageDetection>>;
+}
+
+impl Detector for crate::Detr {
+    /// Decodes the image (PNG or JPEG) and runs DETR with every query kept.
+    fn detect_file(&self, path: &Path) -> Result<Vec<ImageDetection>> {
+        let img = image::open(path)
+            .map_err(|e| Error::Image {
+                what: path.display().to_string(),
+                msg: e.to_string(),
+            })?
+            .to_rgb8();
+        let (w, h) = (img.width() as usize, img.height() as usize);
+        Ok(self
+            .detect(img.as_raw(), w, h, 0.0)?
+            .into_iter()
+            .map(|d| ImageDetection {
+                image: String::new(),
+                class: d.class_name,
+                score: f64::from(d.score),
+                bbox: d.box_xyxy.map(f64::from),
+            })
+            .collect())
+    }
+}
+
+/// Where [`evaluate_voc`] gets its detections.
+pub enum DetectionSource<'a> {
+    /// A folder of devkit results files `comp4_det_<split>_<class>.txt` (only `Annotations/`
+    /// and `ImageSets/` of the VOC folder are read).
+    ResultsDir(&'a Path),
+    /// A detector run on every image of the split (`JPEGImages/` is read).
+    Detector(&'a dyn Detector),
+}
+
+/// The outcome of [`evaluate_voc`].
+#[derive(Debug, Clone)]
+pub struct VocEvaluation {
+    /// The metric.
+    pub report: EvalReport,
+    /// Classes with ground truth but no results file (evaluated as no detections).
+    pub missing_results: Vec<String>,
+    /// Files written under the output folder.
+    pub written: Vec<std::path::PathBuf>,
+}
+
+/// Evaluates detections on split `split` of the VOC folder `root` with the devkit metric.
+/// With `out`, writes there `eval.json` (the summary plus per-class PR curves), `eval.md` (the
+/// table), `pr_curves.png`, and, for a detector, its detections as devkit results files under
+/// `results/` (so they can be evaluated again with [`DetectionSource::ResultsDir`]).
+/// `progress(done, total)` is called after each image a detector processes.
+///
+/// # Errors
+/// A missing or malformed annotation, image set, image or results file, by name; a detection
+/// on an image outside the split; a failed write.
+pub fn evaluate_voc(
+    root: &Path,
+    split: &str,
+    source: &DetectionSource<'_>,
+    cfg: &EvalConfig,
+    out: Option<&Path>,
+    progress: &mut dyn FnMut(usize, usize),
+) -> Result<VocEvaluation> {
+    cfg.validate()?;
+    let data = VocSplit::load(root, split)?;
+    let gt = data.ground_truth();
+    let ids = data.ids();
+    let mut written = Vec::new();
+    let (detections, with_file) = match source {
+        DetectionSource::ResultsDir(dir) => read_detections(dir, split)?,
+        DetectionSource::Detector(det) => {
+            let mut all = Vec::new();
+            for (k, ann) in data.annotations.iter().enumerate() {
+                let path = data.image_path(ann)?;
+                for mut d in det.detect_file(&path)? {
+                    d.image.clone_from(&ann.id);
+                    all.push(d);
+                }
+                progress(k + 1, data.annotations.len());
+            }
+            let mut classes = data.classes();
+            for d in &all {
+                if !classes.contains(&d.class) {
+                    classes.push(d.class.clone());
+                }
+            }
+            classes.sort();
+            if let Some(out) = out {
+                written.extend(write_detections(
+                    &out.join("results"),
+                    split,
+                    &classes,
+                    &all,
+                )?);
+            }
+            let dets = all
+                .iter()
+                .map(|d| Detection {
+                    image: d.image.clone(),
+                    class: d.class.clone(),
+                    score: d.score,
+                    bbox: to_devkit(d.bbox),
+                })
+                .collect();
+            (dets, classes)
+        }
+    };
+    let report = evaluate(&ids, &gt, &detections, cfg)?;
+    let missing_results = report
+        .classes
+        .iter()
+        .filter(|c| c.npos > 0 && !with_file.contains(&c.name))
+        .map(|c| c.name.clone())
+        .collect();
+    if let Some(out) = out {
+        let mut json = report.summary_json();
+        json["pr_curves"] = report
+            .classes
+            .iter()
+            .map(|c| {
+                (
+                    c.name.clone(),
+                    serde_json::json!({"score": c.scores, "precision": c.precision, "recall": c.recall}),
+                )
+            })
+            .collect::<serde_json::Map<_, _>>()
+            .into();
+        let text = serde_json::to_string_pretty(&json).map_err(|e| Error::Invalid {
+            what: "evaluation report".into(),
+            value: e.to_string(),
+            expected: "serialisable to JSON".into(),
+        })?;
+        let p = out.join("eval.json");
+        vservo_io::write_atomic(&p, text.as_bytes())?;
+        written.push(p);
+        let p = out.join("eval.md");
+        vservo_io::write_atomic(&p, table(&report).as_bytes())?;
+        written.push(p);
+        if report.classes.iter().any(|c| c.npos > 0) {
+            let p = out.join("pr_curves.png");
+            plot_pr_curves(&report, &p)?;
+            written.push(p);
+        }
+    }
+    Ok(VocEvaluation {
+        report,
+        missing_results,
+        written,
+    })
 }
 
 #[cfg(test)]

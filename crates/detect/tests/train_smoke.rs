@@ -268,7 +268,7 @@ fn training_only_modules_checkpoint_and_resume_like_an_uninterrupted_run() {
     // the checkpoint's dense head reads as a one-stage detector (the diagnostic of
     // `vservo detect eval --dense`); a folder without the training-only file is refused by name
     {
-        use vservo_detect::eval::Detector;
+        use vservo_detect::voc::Detector;
         let dense = vservo_detect::dense::DenseDetector::load(&a.join("checkpoint"), 0.5).unwrap();
         let img = root.join("JPEGImages/000001.png");
         let dets = dense.detect_file(&img).unwrap();

@@ -150,7 +150,8 @@ pub fn evaluate<'py>(
     let detr = Detr::load(&dir).py()?;
     let ev = py
         .detach(|| {
-            use vservo_detect::eval::{DetectionSource, EvalConfig, evaluate_voc};
+            use vservo_detect::eval::EvalConfig;
+            use vservo_detect::voc::{DetectionSource, evaluate_voc};
             let source = DetectionSource::Detector(&detr);
             evaluate_voc(
                 &data,

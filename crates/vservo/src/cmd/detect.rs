@@ -4,7 +4,8 @@ use crate::out;
 use clap::Subcommand;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::PathBuf;
-use vservo_detect::eval::{DetectionSource, EvalConfig, evaluate_voc, table};
+use vservo_detect::eval::{EvalConfig, table};
+use vservo_detect::voc::{DetectionSource, evaluate_voc};
 
 /// `vservo detect` subcommands.
 #[derive(Subcommand)]
