@@ -1,8 +1,7 @@
 //! The prediction figures: training curves (the paper's Figs. 38-44), predicted against true
-//! position (Fig. 45), and the bench's per-model curves. Drawn with `vservo-plot`; every file
+//! position (Fig. 45), which the bench's figures ([`crate::bench`]) reuse. Drawn with `vservo-plot`; every file
 //! is written atomically by it.
 
-use crate::bench::BenchReport;
 use crate::error::Result;
 use crate::eval::EvalReport;
 use crate::train::EpochStats;
@@ -90,66 +89,5 @@ pub fn prediction_plot(path: &Path, report: &EvalReport) -> Result<()> {
         3,
         (520, 380),
     )?;
-    Ok(())
-}
-
-/// The files [`write_bench_figures`] writes.
-pub const BENCH_FIGURES: [&str; 3] = ["mse_curves.png", "r2_curves.png", "prediction.png"];
-
-/// The bench's figures in `dir`: [`BENCH_FIGURES`] — validation MSE and R² per model (one
-/// line per seed) and the prediction plot of the first bilstm-kan run with a report (or of
-/// the first run with one).
-pub fn write_bench_figures(dir: &Path, r: &BenchReport) -> Result<()> {
-    let mut mse = Vec::new();
-    let mut r2 = Vec::new();
-    let mut names: Vec<&str> = r.runs.iter().map(|x| x.model.as_str()).collect();
-    names.dedup();
-    for name in &names {
-        let mut m = Panel::new(format!("{name}: val MSE"), "epoch", "MSE (std)").log_y();
-        let mut q = Panel::new(format!("{name}: val R² (displacement)"), "epoch", "R²");
-        for run in r.runs.iter().filter(|x| x.model == *name) {
-            m = m.with(Series::line(
-                format!("seed {}", run.seed),
-                run.history
-                    .iter()
-                    .map(|s| (s.epoch as f64 + 1.0, s.val_mse))
-                    .collect(),
-            ));
-            q = q.with(Series::line(
-                format!("seed {}", run.seed),
-                run.history
-                    .iter()
-                    .map(|s| (s.epoch as f64 + 1.0, s.val_r2_disp))
-                    .collect(),
-            ));
-        }
-        mse.push(m);
-        r2.push(q);
-    }
-    if !mse.is_empty() {
-        figure(
-            &dir.join("mse_curves.png"),
-            "Validation MSE over epochs (Figs. 38-44)",
-            &mse,
-            4,
-            (420, 320),
-        )?;
-        figure(
-            &dir.join("r2_curves.png"),
-            "Validation R² over epochs (Figs. 38-44)",
-            &r2,
-            4,
-            (420, 320),
-        )?;
-    }
-    let pick = r
-        .runs
-        .iter()
-        .filter(|x| x.report.is_some())
-        .find(|x| x.model == "bilstm-kan")
-        .or_else(|| r.runs.iter().find(|x| x.report.is_some()));
-    if let Some(report) = pick.and_then(|x| x.report.as_ref()) {
-        prediction_plot(&dir.join("prediction.png"), report)?;
-    }
     Ok(())
 }

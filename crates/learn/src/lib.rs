@@ -38,6 +38,7 @@ pub mod folder;
 pub mod fused;
 pub mod host;
 pub mod kan;
+mod kernels;
 pub mod metrics;
 pub mod models;
 pub mod store;

@@ -28,7 +28,7 @@
 
 use burn::config::Config;
 use burn::module::Module;
-use burn::nn::conv::{Conv1d, Conv1dConfig};
+use burn::nn::conv::Conv1dConfig;
 use burn::nn::transformer::{
     TransformerEncoder, TransformerEncoderConfig, TransformerEncoderInput,
 };
@@ -36,12 +36,12 @@ use burn::nn::{
     BiLstm, BiLstmConfig, LayerNorm, LayerNormConfig, Linear, LinearConfig, Lstm, LstmConfig,
     PaddingConfig1d, PositionalEncoding, PositionalEncodingConfig,
 };
-use burn::tensor::activation::relu;
 use burn::tensor::{Device, Tensor};
 
 use crate::error::{Error, Result};
 use crate::fused;
 use crate::kan::{Kan, KanConfig};
+pub use crate::tcn::{Tcn, TemporalBlock};
 use crate::{tcn, transformer};
 
 /// Sequence encoder family.
@@ -348,37 +348,6 @@ impl ModelConfig {
             horizon: self.horizon,
         })
     }
-}
-
-/// One TCN residual block.
-#[derive(Module, Debug)]
-pub struct TemporalBlock {
-    /// First dilated causal convolution.
-    pub conv1: Conv1d,
-    /// Second dilated causal convolution.
-    pub conv2: Conv1d,
-    /// 1×1 convolution on the skip path when the widths differ.
-    pub skip: Option<Conv1d>,
-}
-
-impl TemporalBlock {
-    /// `[batch, c_in, W] → [batch, hidden, W]`.
-    pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
-        let y = relu(self.conv1.forward(x.clone()));
-        let y = relu(self.conv2.forward(y));
-        let res = match &self.skip {
-            Some(s) => s.forward(x),
-            None => x,
-        };
-        relu(y + res)
-    }
-}
-
-/// Temporal convolutional network.
-#[derive(Module, Debug)]
-pub struct Tcn {
-    /// Residual blocks, dilation `2^l`.
-    pub blocks: Vec<TemporalBlock>,
 }
 
 /// Transformer encoder with embedding and positional encoding.

@@ -1,6 +1,6 @@
 //! The TCN encoder's pass over burn's own `Conv1d` parameters, for the feature the
 //! predictors read: the last time step of the last block. Same weights and arithmetic as
-//! [`crate::models::TemporalBlock::forward`] (checkpoints and [`crate::host`] unchanged), in
+//! [`TemporalBlock::forward`] (checkpoints and [`crate::host`] unchanged), in
 //! a form that trains faster on the CPU.
 //!
 //! A causal convolution of kernel `k` and dilation `d` over `x` `[B, T, C]` (time-major,
@@ -19,12 +19,42 @@
 //! the causal padding `((k−1)·d, 0)` take this path ([`fusable`]); the tests compare it with
 //! the `Conv1d` blocks to 1e-5 in value and in every parameter's gradient.
 
+use burn::module::Module;
 use burn::nn::PaddingConfig1d;
 use burn::nn::conv::Conv1d;
 use burn::tensor::Tensor;
 use burn::tensor::activation::relu;
 
-use crate::models::{Tcn, TemporalBlock};
+/// One TCN residual block.
+#[derive(Module, Debug)]
+pub struct TemporalBlock {
+    /// First dilated causal convolution.
+    pub conv1: Conv1d,
+    /// Second dilated causal convolution.
+    pub conv2: Conv1d,
+    /// 1×1 convolution on the skip path when the widths differ.
+    pub skip: Option<Conv1d>,
+}
+
+impl TemporalBlock {
+    /// `[batch, c_in, W] → [batch, hidden, W]`.
+    pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
+        let y = relu(self.conv1.forward(x.clone()));
+        let y = relu(self.conv2.forward(y));
+        let res = match &self.skip {
+            Some(s) => s.forward(x),
+            None => x,
+        };
+        relu(y + res)
+    }
+}
+
+/// Temporal convolutional network.
+#[derive(Module, Debug)]
+pub struct Tcn {
+    /// Residual blocks, dilation `2^l`.
+    pub blocks: Vec<TemporalBlock>,
+}
 
 fn causal(c: &Conv1d) -> bool {
     c.stride == 1

@@ -8,7 +8,7 @@
 //! Why by hand: burn-flex evaluates `erf` (and, in the backward pass, `exp`) with libm, one
 //! scalar call per element, and burn's GELU is several tensor operations each way; in an MLP
 //! head's training step that was 7 % of the time (perf, lstm-mlp, batch 256). Here it is one
-//! vectorised pass each way, with [`crate::host`]'s branch-free `erf` (Abramowitz & Stegun
+//! vectorised pass each way, with [`crate::kernels`]' branch-free `erf` (Abramowitz & Stegun
 //! 7.1.26, |error| ≤ 1.5e-7) and `exp`, the same functions the single-window evaluator uses.
 //! Equal to burn's `gelu` in value and input gradient to 1e-6 (tests below).
 
@@ -23,7 +23,7 @@ use burn::backend::flex::FlexTensor;
 use burn::tensor::{DType, Tensor};
 
 use super::{Ad, Kernel, tensor, values, vectorised};
-use crate::host::{self, erf, exp};
+use crate::kernels::{self, erf, exp};
 
 /// `GELU(x)` element-wise: this operation on burn-flex f32 tensors, burn's `gelu` elsewhere.
 pub(crate) fn gelu<const D: usize>(x: Tensor<D>) -> Tensor<D> {
@@ -71,7 +71,7 @@ impl Kernel for Forward<'_> {
     #[inline(always)]
     fn run(self) {
         for (y, &x) in self.y.iter_mut().zip(self.x) {
-            *y = host::gelu(x);
+            *y = kernels::gelu(x);
         }
     }
 }

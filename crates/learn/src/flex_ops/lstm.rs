@@ -27,7 +27,7 @@
 //! per block and direction: one wake-up per pass, where letting flex spread each small
 //! per-step product over the pool would cost one per product. The element-wise work is one
 //! pass per step over `[B, H]`, compiled for AVX2 + FMA inside `pulp`'s run-time dispatch
-//! ([`super::Kernel`]), with [`crate::host`]'s branch-free `σ` and `tanh`. The activations the backward pass needs
+//! ([`super::Kernel`]), with [`crate::kernels`]' branch-free `σ` and `tanh`. The activations the backward pass needs
 //! (`i, f, o, g`, `c_t`, `tanh c_t`, `h_t`) are kept from the forward pass: `K·T·B·7H`
 //! floats, 3.7 MB at the bench's size. Equal in value and gradient to `nn::Lstm` /
 //! `nn::BiLstm` to 1e-5 (tests below, every parameter and the input).
@@ -50,7 +50,7 @@ use burn::tensor::{DType, Tensor};
 use rayon::prelude::*;
 
 use super::{Ad, AdTensor, Kernel, tensor, values, vectorised};
-use crate::host::{axpy, sigmoid, tanh};
+use crate::kernels::{axpy, sigmoid, tanh};
 
 /// Sizes of one call: `k` directions, batch `b`, `t` steps, `d` inputs, `h` hidden units.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

@@ -2,8 +2,6 @@
 //! directional lights and ambient term, and the Lambert shading of one pixel,
 //! `c = albedo · (ambient + Σ_l I_l · max(0, −n · d_l))`.
 
-use super::Instance;
-use super::raster::ScreenTri;
 use std::sync::Arc;
 use vservo_robot::math::Vec3;
 
@@ -116,45 +114,4 @@ impl Shade {
         }
         light
     }
-}
-
-/// Lambert + ambient shading of the surface of `t` seen at pixel centre `(x, y)`, depth `z`.
-#[inline]
-pub(super) fn shade_pixel(
-    t: &ScreenTri,
-    inst: &Instance<'_>,
-    shade: &Shade,
-    x: f64,
-    y: f64,
-    z: f64,
-    out: &mut [u8],
-) {
-    if let Some(rgb) = t.flat_rgb {
-        out.copy_from_slice(&rgb);
-        return;
-    }
-    let e = t.es.map(|[ea, eb, ec]| ea * x + eb * y + ec);
-    let albedo = match inst.albedo {
-        Albedo::Color(c) => *c,
-        Albedo::Texture { texture, scale } => {
-            let u = (e[0] * t.uv[0][0] + e[1] * t.uv[1][0] + e[2] * t.uv[2][0]) * z;
-            let v = (e[0] * t.uv[0][1] + e[1] * t.uv[1][1] + e[2] * t.uv[2][1]) * z;
-            texture.sample(u * scale, v * scale)
-        }
-    };
-    let light = if t.flat_normal.is_some() {
-        t.flat_light
-    } else {
-        let n = (Vec3::from(t.n[0]) * e[0] + Vec3::from(t.n[1]) * e[1] + Vec3::from(t.n[2]) * e[2])
-            .try_normalize(1e-300)
-            .unwrap_or_else(Vec3::z);
-        // Two-sided: shade the face the camera sees (normal against the pixel's ray).
-        let ray = Vec3::new(
-            (x - shade.ray[0]) * shade.ray[2],
-            (y - shade.ray[1]) * shade.ray[3],
-            1.0,
-        );
-        shade.light(&if n.dot(&ray) > 0.0 { -n } else { n })
-    };
-    out.copy_from_slice(&to_rgb(albedo, light));
 }

@@ -384,7 +384,7 @@ pub fn run(cmd: LearnCommand) -> anyhow::Result<()> {
                 "{}\nwrote {}/{{bench.md, bench.json, {}}}\n",
                 markdown(&report),
                 dir.display(),
-                vservo_learn::figures::BENCH_FIGURES.join(", ")
+                vservo_learn::bench::BENCH_FIGURES.join(", ")
             ))
         }
     }
