@@ -1,0 +1,194 @@
+//! The README and the tour (`docs/tour.md`) as shown: every `$ vservo …` command of a `text`
+//! block that is followed by its output is run (through `sh`, so the README's pipes work) in a
+//! scratch folder with the repository's `models/`, and what it prints must be what the page
+//! shows, line for line. Lines that report wall time (`… s wall`, `ms/frame`, `… in 7.3 s`)
+//! are compared with their numbers masked; a line `…` in the page skips to the tail of the
+//! output. A page's output starting with `error:` must come with a non-zero exit. Commands
+//! shown without output are synopses with placeholders (`DIR`, `[--json]`) and are not run.
+//!
+//! The one input a shown command needs and no block makes, the README's dataset (named inline:
+//! `vservo plan dataset … --out data/traj.parquet`), is made first from that inline command.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+/// One shown command and the output the page shows for it.
+struct Shown {
+    page: &'static str,
+    line: usize,
+    command: String,
+    output: Vec<String>,
+}
+
+/// `$ ` commands of the page's `text` blocks with the lines up to the next command, blank line
+/// or the block's end; a trailing `   # comment` is the page's, not the shell's.
+fn shown(page: &'static str, text: &str) -> Vec<Shown> {
+    let mut out: Vec<Shown> = Vec::new();
+    let mut in_text = false;
+    let mut open: Option<Shown> = None;
+    for (i, line) in text.lines().enumerate() {
+        if line.starts_with("```") {
+            in_text = !in_text && line.trim() == "```text";
+            out.extend(open.take());
+            continue;
+        }
+        if !in_text {
+            continue;
+        }
+        if let Some(cmd) = line.strip_prefix("$ ") {
+            out.extend(open.take());
+            let cmd = cmd.split("   #").next().unwrap().trim_end();
+            open = Some(Shown {
+                page,
+                line: i + 1,
+                command: cmd.to_string(),
+                output: Vec::new(),
+            });
+        } else if line.trim().is_empty() {
+            out.extend(open.take());
+        } else if let Some(s) = open.as_mut() {
+            s.output.push(line.to_string());
+        }
+    }
+    out.extend(open);
+    out.into_iter().filter(|s| !s.output.is_empty()).collect()
+}
+
+/// Numbers of a line that reports wall time, masked.
+fn masked(line: &str) -> String {
+    let timed = ["s wall", "ms/frame", "ms a frame"]
+        .iter()
+        .any(|w| line.contains(w))
+        || line.contains(" s (rows");
+    if !timed {
+        return line.to_string();
+    }
+    let mut s = String::new();
+    let mut in_number = false;
+    for c in line.chars() {
+        if c.is_ascii_digit() || (in_number && c == '.') {
+            if !in_number {
+                s.push('#');
+            }
+            in_number = true;
+        } else {
+            in_number = false;
+            s.push(c);
+        }
+    }
+    s
+}
+
+fn check(s: &Shown, dir: &Path, bin_dir: &Path) -> Result<(), String> {
+    let path = format!(
+        "{}:{}",
+        bin_dir.display(),
+        std::env::var("PATH").unwrap_or_default()
+    );
+    let out = Command::new("sh")
+        .arg("-c")
+        .arg(format!("{} 2>&1", s.command))
+        .current_dir(dir)
+        .env("PATH", path)
+        .output()
+        .map_err(|e| format!("cannot run sh: {e}"))?;
+    let text = String::from_utf8_lossy(&out.stdout);
+    let got: Vec<&str> = text.lines().collect();
+    let error = s.output[0].starts_with("error:");
+    let mut fail = Vec::new();
+    if error == out.status.success() {
+        fail.push(format!("exit status {}", out.status));
+    }
+    let (head, tail) = match s.output.iter().position(|l| l.trim() == "…") {
+        Some(k) => (&s.output[..k], &s.output[k + 1..]),
+        None => (&s.output[..], &s.output[..0]),
+    };
+    let at_end = got.len().saturating_sub(tail.len());
+    let pairs = head
+        .iter()
+        .enumerate()
+        .chain(tail.iter().enumerate().map(|(k, l)| (at_end + k, l)));
+    for (k, want) in pairs {
+        let have = got.get(k).copied().unwrap_or("<no line>");
+        if masked(have) != masked(want) {
+            fail.push(format!("line {}:\n  page: {want}\n  got:  {have}", k + 1));
+        }
+    }
+    if tail.is_empty() && got.len() != head.len() {
+        fail.push(format!(
+            "{} lines printed, the page shows {}",
+            got.len(),
+            head.len()
+        ));
+    }
+    if fail.is_empty() {
+        return Ok(());
+    }
+    let shown_lines = if got.len() > 24 {
+        let n = got.len();
+        [&got[..12], &["…"], &got[n - 12..]].concat().join("\n")
+    } else {
+        got.join("\n")
+    };
+    Err(format!(
+        "{}:{}: `{}`\n{}\n--- printed:\n{shown_lines}",
+        s.page,
+        s.line,
+        s.command,
+        fail.join("\n")
+    ))
+}
+
+#[test]
+fn readme_and_tour_commands_print_what_the_pages_show() {
+    let bin = PathBuf::from(env!("CARGO_BIN_EXE_vservo"));
+    let bin_dir = bin.parent().unwrap();
+    let root = repo();
+    let dir = std::env::temp_dir().join(format!("vservo-readme-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    std::os::unix::fs::symlink(root.join("models"), dir.join("models")).unwrap();
+    let readme = std::fs::read_to_string(root.join("README.md")).unwrap();
+    let tour = std::fs::read_to_string(root.join("docs/tour.md")).unwrap();
+    // The README's inline dataset command, run first.
+    let dataset = readme
+        .split('`')
+        .find(|s| s.starts_with("vservo plan dataset") && s.contains("data/traj.parquet"))
+        .expect("the README names the dataset its prediction example reads");
+    let st = Command::new(&bin)
+        .args(dataset.split_whitespace().skip(1))
+        .current_dir(&dir)
+        .output()
+        .unwrap();
+    assert!(st.status.success(), "{dataset}: {st:?}");
+    let all: Vec<Shown> = shown("README.md", &readme)
+        .into_iter()
+        .chain(shown("docs/tour.md", &tour))
+        .collect();
+    assert!(all.len() >= 15, "{} shown commands found", all.len());
+    let failures: Vec<String> = all
+        .iter()
+        .filter_map(|s| check(s, &dir, bin_dir).err())
+        .collect();
+    std::fs::remove_dir_all(&dir).ok();
+    assert!(
+        failures.is_empty(),
+        "{} of {} shown commands differ from their page:\n\n{}",
+        failures.len(),
+        all.len(),
+        failures.join("\n\n")
+    );
+}
+
+#[test]
+fn masking_touches_only_timed_lines() {
+    assert_eq!(
+        masked("  12.0 s simulated in 4.98 s wall: real-time factor 2.4 (render 6.16 ms/frame)"),
+        "  # s simulated in # s wall: real-time factor # (render # ms/frame)"
+    );
+    assert_eq!(masked("final 0.00, RMS 0.00"), "final 0.00, RMS 0.00");
+}
