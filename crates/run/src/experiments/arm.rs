@@ -133,6 +133,57 @@ pub struct ArmRun {
     pub final_norm_e: f64,
 }
 
+/// An arm run in one line (`vservo servo arm --json` prints it after the records).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ArmSummary {
+    /// The start configuration (rad).
+    pub q_start: [f64; 6],
+    /// Whether `‖e‖₂ < converged_below` was reached.
+    pub converged: bool,
+    /// The first converged iteration.
+    pub first_converged: Option<usize>,
+    /// Iterations run.
+    pub iterations: usize,
+    /// `‖e‖₂` at the last iteration.
+    pub final_norm_e: f64,
+    /// Iterations where a joint velocity or position limit scaled the command.
+    pub limit_scaled_iterations: usize,
+    /// Iterations where the singularity stage scaled the command.
+    pub singularity_scaled_iterations: usize,
+    /// Smallest κ(c_J) met.
+    pub min_condition: f64,
+    /// Largest κ(c_J) met.
+    pub max_condition: f64,
+    /// Whether every point stayed visible throughout.
+    pub always_visible: bool,
+    /// The last configuration (rad), if a step was recorded.
+    pub q_final: Option<[f64; 6]>,
+}
+
+impl ArmRun {
+    /// The run without its records.
+    #[must_use]
+    pub fn summary(&self) -> ArmSummary {
+        ArmSummary {
+            q_start: self.q_start,
+            converged: self.converged,
+            first_converged: self.first_converged,
+            iterations: self.iterations,
+            final_norm_e: self.final_norm_e,
+            limit_scaled_iterations: self.limit_scaled_iterations,
+            singularity_scaled_iterations: self.singularity_scaled_iterations,
+            min_condition: self.min_condition,
+            max_condition: self.max_condition,
+            always_visible: self.always_visible,
+            q_final: self
+                .records
+                .last()
+                .and_then(|r| r.joints.as_ref())
+                .map(|j| j.q),
+        }
+    }
+}
+
 /// The scene built from a configuration.
 #[derive(Debug, Clone)]
 pub struct ArmScene {

@@ -164,6 +164,33 @@ pub struct FourPointsRun {
     pub saturated_iterations: usize,
 }
 
+/// A four-point run in one line (`vservo servo four-points --json` prints it after the
+/// records).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct FourPointsSummary {
+    /// Iterations run.
+    pub iterations: usize,
+    /// The first iteration with `‖e‖₂ < converged_below`, if any.
+    pub first_converged: Option<usize>,
+    /// `‖e‖₂` at the last iteration.
+    pub final_norm_e: f64,
+    /// Iterations whose command was saturated.
+    pub saturated_iterations: usize,
+}
+
+impl FourPointsRun {
+    /// The run without its records.
+    #[must_use]
+    pub fn summary(&self) -> FourPointsSummary {
+        FourPointsSummary {
+            iterations: self.records.len(),
+            first_converged: self.first_converged,
+            final_norm_e: self.final_norm_e,
+            saturated_iterations: self.saturated_iterations,
+        }
+    }
+}
+
 impl FourPointsConfig {
     /// Checks every parameter's range.
     pub fn validate(&self) -> Result<()> {

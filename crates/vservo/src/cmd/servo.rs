@@ -4,7 +4,6 @@ use crate::args::{floats, positive};
 use crate::out;
 use anyhow::bail;
 use clap::{Args, Subcommand, ValueEnum};
-use serde::Serialize;
 use std::path::{Path, PathBuf};
 use vservo_robot::math::JointVec;
 use vservo_run::StepRecord;
@@ -227,19 +226,7 @@ pub fn run(cmd: ServoCommand) -> anyhow::Result<()> {
 }
 
 fn print_four_points(run: &FourPointsRun, json: bool) -> anyhow::Result<()> {
-    #[derive(Serialize)]
-    struct Summary {
-        iterations: usize,
-        first_converged: Option<usize>,
-        final_norm_e: f64,
-        saturated_iterations: usize,
-    }
-    let summary = Summary {
-        iterations: run.records.len(),
-        first_converged: run.first_converged,
-        final_norm_e: run.final_norm_e,
-        saturated_iterations: run.saturated_iterations,
-    };
+    let summary = run.summary();
     if json {
         return out::json_lines(&run.records, &summary);
     }
@@ -278,37 +265,7 @@ fn plots(dir: &Path, records: &[StepRecord], what: &str) -> anyhow::Result<()> {
 }
 
 fn print_arm(run: &ArmRun, json: bool) -> anyhow::Result<()> {
-    #[derive(Serialize)]
-    struct Summary<'a> {
-        q_start: [f64; 6],
-        converged: bool,
-        first_converged: Option<usize>,
-        iterations: usize,
-        final_norm_e: f64,
-        limit_scaled_iterations: usize,
-        singularity_scaled_iterations: usize,
-        min_condition: f64,
-        max_condition: f64,
-        always_visible: bool,
-        q_final: Option<&'a [f64; 6]>,
-    }
-    let summary = Summary {
-        q_start: run.q_start,
-        converged: run.converged,
-        first_converged: run.first_converged,
-        iterations: run.iterations,
-        final_norm_e: run.final_norm_e,
-        limit_scaled_iterations: run.limit_scaled_iterations,
-        singularity_scaled_iterations: run.singularity_scaled_iterations,
-        min_condition: run.min_condition,
-        max_condition: run.max_condition,
-        always_visible: run.always_visible,
-        q_final: run
-            .records
-            .last()
-            .and_then(|r| r.joints.as_ref())
-            .map(|j| &j.q),
-    };
+    let summary = run.summary();
     if json {
         return out::json_lines(&run.records, &summary);
     }
