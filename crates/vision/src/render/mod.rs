@@ -21,8 +21,8 @@
 //! is no allocation per pixel or per triangle: scratch buffers live in a reusable [`Renderer`].
 //!
 //! The code follows those seams: [`Mesh`] and its builders in `mesh.rs`, the pipeline (vertices,
-//! clipping, binning, depth raster) and the [`Renderer`] in `raster.rs`, lights, albedo and the
-//! Lambert shading in `shading.rs`.
+//! clipping, binning, depth raster, the shading pass over each pixel) and the [`Renderer`] in
+//! `raster.rs`, lights, albedo and the Lambert term in `shading.rs`.
 
 mod mesh;
 mod raster;
