@@ -11,6 +11,7 @@ tests may reach anywhere. Prints every strongly connected component with more th
 module and exits 1 if there is one.
 
     python3 tools/dev/module_cycles.py [crates/NAME ...]
+    python3 tools/dev/module_cycles.py --self-test
 """
 import re
 import sys
@@ -108,7 +109,31 @@ def crate_cycles(crate: Path):
     return [sorted(c) for c in sccs(nodes, edges) if len(c) > 1], edges
 
 
+def self_test():
+    """A crate with a cycle (a -> b -> a, through `use` and an inline `super::` path) is found;
+    one whose only back-reference is in its tests, a parent naming its child or a child its
+    parent, is not."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as d:
+        src = Path(d) / "c" / "src"
+        (src / "f").mkdir(parents=True)
+        (src / "lib.rs").write_text("mod a;\nmod b;\nmod f;\n")
+        (src / "a.rs").write_text("use crate::b::B;\n")
+        (src / "b.rs").write_text("pub struct B;\nfn g() { crate::a::x(); }\n")
+        (src / "f" / "mod.rs").write_text("mod g;\nuse g::G;\n")
+        (src / "f" / "g.rs").write_text("use super::*;\n")
+        cycles, _ = crate_cycles(src.parent)
+        assert cycles == [[("a",), ("b",)]], cycles
+        (src / "b.rs").write_text("pub struct B;\n#[cfg(test)]\nmod tests { use crate::a::x; }\n")
+        cycles, _ = crate_cycles(src.parent)
+        assert cycles == [], cycles
+    print("self-test passed")
+
+
 def main():
+    if sys.argv[1:] == ["--self-test"]:
+        return self_test()
     crates = [Path(a) for a in sys.argv[1:]] or sorted((ROOT / "crates").iterdir())
     bad = 0
     for c in crates:
