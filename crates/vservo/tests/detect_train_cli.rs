@@ -110,27 +110,23 @@ fn trains_on_the_simulator_stream_validates_resumes_and_refuses_an_ambiguous_sou
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("both --data and a [stream]"));
     let plain = dir.join("plain.toml");
+    let train_plain = || {
+        vservo(&[
+            "detect",
+            "train",
+            "--config",
+            plain.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ])
+    };
     std::fs::write(&plain, TINY).unwrap();
-    let o = vservo(&[
-        "detect",
-        "train",
-        "--config",
-        plain.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let o = train_plain();
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("neither --data nor a [stream]"));
     // a misspelt key of the stream is named
     std::fs::write(&plain, format!("{TINY}[stream]\nimages_per_epok = 4\n")).unwrap();
-    let o = vservo(&[
-        "detect",
-        "train",
-        "--config",
-        plain.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let o = train_plain();
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("images_per_epok"));
     std::fs::remove_dir_all(&dir).unwrap();

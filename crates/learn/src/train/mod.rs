@@ -434,9 +434,7 @@ pub fn train(
         .as_deref()
         .filter(|p| cfg.resume && p.exists())
     {
-        let resumed;
-        (model, resumed) = run.resume(path, model, hook)?;
-        stop = resumed;
+        (model, stop) = run.resume(path, model, hook)?;
     }
     let steps_at_start = run.state.steps;
     if run.train_set.n == 0 {
