@@ -13,7 +13,7 @@
 //! and node; in parallel on two cores they would slow each other down).
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use std::sync::atomic::AtomicBool;
+use std::sync::atomic::{AtomicBool, Ordering};
 use vservo_ros::config::RosConfig;
 use vservo_ros::live::{SimSpec, run_sim};
 use vservo_ros::servo_node::{ServoSpec, run_servo};
@@ -61,8 +61,13 @@ fn servo_centres_the_target_over_dds() {
             sc.phases.converged_px = 1.5;
             let mut spec = ServoSpec::new(sc);
             spec.config = cfg.clone();
-            spec.seconds = Some(10.0);
-            run_servo(&spec, &stop).unwrap()
+            // It converges in about 2 s; 3 s more of holding the target in the track phase.
+            spec.seconds = Some(5.0);
+            let s = run_servo(&spec, &stop).unwrap();
+            // The robot stops once the last commands in flight had time to arrive.
+            std::thread::sleep(std::time::Duration::from_millis(300));
+            stop.store(true, Ordering::Relaxed);
+            s
         });
         (sim.join().unwrap(), servo.join().unwrap())
     });
@@ -398,6 +403,8 @@ fn servo_keeps_serving_through_garbage() {
                 300
             }));
         }
+        // The last round had 300 ms to arrive; node and robot stop (the node's 10 s are a bound).
+        stop.store(true, Ordering::Relaxed);
         (servo.join().unwrap(), sent)
     });
     eprintln!(

@@ -7,7 +7,9 @@
 //! shown without output are synopses with placeholders (`DIR`, `[--json]`) and are not run.
 //!
 //! The one input a shown command needs and no block makes, the README's dataset (named inline:
-//! `vservo plan dataset … --out data/traj.parquet`), is made first from that inline command.
+//! `vservo plan dataset … --out data/traj.parquet`), comes from that inline command. The tour
+//! shows the same command with another `--out`, so the tour runs first and its file is copied
+//! to the inline path (checked to be the same command; otherwise the inline command is run).
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::path::{Path, PathBuf};
@@ -144,6 +146,19 @@ fn check(s: &Shown, dir: &Path, bin_dir: &Path) -> Result<(), String> {
     ))
 }
 
+/// `(their --out, our --out)` when `theirs` is the command `ours` but for the value of `--out`.
+fn same_but_out<'a>(ours: &'a str, theirs: &'a str) -> Option<(&'a str, &'a str)> {
+    let split = |c: &'a str| {
+        let words: Vec<&str> = c.split_whitespace().collect();
+        let k = words.iter().position(|w| *w == "--out")?;
+        let out = *words.get(k + 1)?;
+        let rest: Vec<&str> = [&words[..k], &words[k + 2..]].concat();
+        Some((rest, out))
+    };
+    let ((a, ours_out), (b, theirs_out)) = (split(ours)?, split(theirs)?);
+    (a == b).then_some((theirs_out, ours_out))
+}
+
 #[test]
 fn readme_and_tour_commands_print_what_the_pages_show() {
     let bin = PathBuf::from(env!("CARGO_BIN_EXE_vservo"));
@@ -154,34 +169,59 @@ fn readme_and_tour_commands_print_what_the_pages_show() {
     std::os::unix::fs::symlink(root.join("models"), dir.join("models")).unwrap();
     let readme = std::fs::read_to_string(root.join("README.md")).unwrap();
     let tour = std::fs::read_to_string(root.join("docs/tour.md")).unwrap();
-    // The README's inline dataset command, run first.
     let dataset = readme
         .split('`')
         .find(|s| s.starts_with("vservo plan dataset") && s.contains("data/traj.parquet"))
         .expect("the README names the dataset its prediction example reads");
-    let st = Command::new(&bin)
-        .args(dataset.split_whitespace().skip(1))
-        .current_dir(&dir)
-        .output()
-        .unwrap();
-    assert!(st.status.success(), "{dataset}: {st:?}");
-    let all: Vec<Shown> = shown("README.md", &readme)
-        .into_iter()
-        .chain(shown("docs/tour.md", &tour))
-        .collect();
-    assert!(all.len() >= 15, "{} shown commands found", all.len());
-    let failures: Vec<String> = all
+    let (tour_shown, readme_shown) = (shown("docs/tour.md", &tour), shown("README.md", &readme));
+    let all = tour_shown.len() + readme_shown.len();
+    assert!(all >= 15, "{all} shown commands found");
+    let mut failures: Vec<String> = tour_shown
         .iter()
         .filter_map(|s| check(s, &dir, bin_dir).err())
         .collect();
+    let made = tour_shown.iter().find_map(|s| same_but_out(dataset, &s.command));
+    match made {
+        Some((theirs, ours)) => {
+            let ours = dir.join(ours);
+            std::fs::create_dir_all(ours.parent().unwrap()).unwrap();
+            std::fs::copy(dir.join(theirs), &ours).unwrap();
+        }
+        None => {
+            let st = Command::new(&bin)
+                .args(dataset.split_whitespace().skip(1))
+                .current_dir(&dir)
+                .output()
+                .unwrap();
+            assert!(st.status.success(), "{dataset}: {st:?}");
+        }
+    }
+    failures.extend(
+        readme_shown
+            .iter()
+            .filter_map(|s| check(s, &dir, bin_dir).err()),
+    );
     std::fs::remove_dir_all(&dir).ok();
     assert!(
         failures.is_empty(),
         "{} of {} shown commands differ from their page:\n\n{}",
         failures.len(),
-        all.len(),
+        all,
         failures.join("\n\n")
     );
+}
+
+#[test]
+fn the_readme_dataset_is_the_tour_command_but_for_its_out() {
+    let ours = "vservo plan dataset --trajectories 1000 --seed 0 --out data/traj.parquet";
+    let theirs = "vservo plan dataset --trajectories 1000 --seed 0 --out out/data/t.parquet";
+    assert_eq!(
+        same_but_out(ours, theirs),
+        Some(("out/data/t.parquet", "data/traj.parquet"))
+    );
+    let other_seed = "vservo plan dataset --trajectories 1000 --seed 1 --out out/t.parquet";
+    assert_eq!(same_but_out(ours, other_seed), None);
+    assert_eq!(same_but_out(ours, "vservo plan dataset --seed 0"), None);
 }
 
 #[test]
