@@ -180,7 +180,9 @@ fn readme_and_tour_commands_print_what_the_pages_show() {
         .iter()
         .filter_map(|s| check(s, &dir, bin_dir).err())
         .collect();
-    let made = tour_shown.iter().find_map(|s| same_but_out(dataset, &s.command));
+    let made = tour_shown
+        .iter()
+        .find_map(|s| same_but_out(dataset, &s.command));
     match made {
         Some((theirs, ours)) => {
             let ours = dir.join(ours);
