@@ -13,11 +13,30 @@ fn vservo(args: &[&str]) -> Output {
         .expect("vservo runs")
 }
 
-fn tmp(name: &str) -> PathBuf {
+/// A scratch folder of this test process, removed when dropped unless the test is failing
+/// (then it stays to be looked at).
+struct Scratch(PathBuf);
+
+impl std::ops::Deref for Scratch {
+    type Target = Path;
+    fn deref(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        if !std::thread::panicking() {
+            let _ = std::fs::remove_dir_all(&self.0);
+        }
+    }
+}
+
+fn tmp(name: &str) -> Scratch {
     let d = std::env::temp_dir().join(format!("vservo-detcli-{}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
-    d
+    Scratch(d)
 }
 
 /// One object: class, 1-based inclusive box, difficult.
@@ -48,8 +67,9 @@ fn write_voc(root: &Path, images: &[(&str, Vec<Obj<'_>>)]) {
     std::fs::write(root.join("ImageSets/Main/test.txt"), list).unwrap();
 }
 
-/// The issue's vectors, shifted to 1-based pixels (the metric is shift-invariant).
-fn issue_folder(name: &str) -> (PathBuf, PathBuf) {
+/// The issue's vectors, shifted to 1-based pixels (the metric is shift-invariant): the VOC
+/// folder and the results folder, inside the scratch folder (the third value).
+fn issue_folder(name: &str) -> (PathBuf, PathBuf, Scratch) {
     let d = tmp(name);
     let voc = d.join("voc");
     write_voc(
@@ -78,12 +98,12 @@ fn issue_folder(name: &str) -> (PathBuf, PathBuf) {
         "img1 0.9 1 1 10 10\nimg1 0.8 1 1 10 10\nimg2 0.7 51 51 60 60\nimg1 0.6 21 21 30 30\nimg2 0.5 1 1 10 10\n",
     )
     .unwrap();
-    (voc, res)
+    (voc, res, d)
 }
 
 #[test]
 fn issue_vectors_through_results_files() {
-    let (voc, res) = issue_folder("issue");
+    let (voc, res, _scratch) = issue_folder("issue");
     let o = vservo(&[
         "detect",
         "eval",
@@ -114,7 +134,7 @@ fn issue_vectors_through_results_files() {
 
 #[test]
 fn table_and_output_files() {
-    let (voc, res) = issue_folder("out");
+    let (voc, res, _scratch) = issue_folder("out");
     let out = voc.parent().unwrap().join("eval");
     let o = vservo(&[
         "detect",
@@ -158,7 +178,7 @@ fn fails_with(args: &[&str], needle: &str) {
 
 #[test]
 fn bad_input_names_the_file() {
-    let (voc, res) = issue_folder("bad");
+    let (voc, res, _scratch) = issue_folder("bad");
     let (v, r) = (voc.to_str().unwrap(), res.to_str().unwrap());
     // A detection on an image outside the split.
     std::fs::write(res.join("comp4_det_test_chair.txt"), "img9 0.5 1 1 5 5\n").unwrap();

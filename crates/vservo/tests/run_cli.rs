@@ -2,7 +2,7 @@
 
 //! End-to-end tests of `vservo run`, the closed loop.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 fn vservo(args: &[&str]) -> Output {
@@ -12,16 +12,35 @@ fn vservo(args: &[&str]) -> Output {
         .expect("vservo runs")
 }
 
-fn tmp(name: &str) -> PathBuf {
+/// A scratch folder of this test process, removed when dropped unless the test is failing
+/// (then it stays to be looked at).
+struct Scratch(PathBuf);
+
+impl std::ops::Deref for Scratch {
+    type Target = Path;
+    fn deref(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        if !std::thread::panicking() {
+            let _ = std::fs::remove_dir_all(&self.0);
+        }
+    }
+}
+
+fn tmp(name: &str) -> Scratch {
     let d = std::env::temp_dir().join(format!("vservo-run-cli-{}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
-    d
+    Scratch(d)
 }
 
 /// Runs the scenario `toml` (written as `NAME.toml`) without animation; its JSON report and
-/// its run folder.
-fn run_scenario(name: &str, toml: &str) -> (serde_json::Value, PathBuf) {
+/// its run folder (inside the scratch folder, which lives as long as the third value).
+fn run_scenario(name: &str, toml: &str) -> (serde_json::Value, PathBuf, Scratch) {
     let d = tmp(name);
     let f = d.join(format!("{name}.toml"));
     std::fs::write(&f, toml).unwrap();
@@ -35,7 +54,7 @@ fn run_scenario(name: &str, toml: &str) -> (serde_json::Value, PathBuf) {
         out.to_str().unwrap(),
         "--json",
     ]));
-    (r, out)
+    (r, out, d)
 }
 
 fn report(o: &Output) -> serde_json::Value {
@@ -248,7 +267,7 @@ fn a_detector_that_does_not_fit_is_a_clear_error() {
 #[test]
 fn a_target_that_leaves_the_view_is_recorded_as_lost_and_the_run_finishes() {
     // Once tracked, the bottle flies off sideways at 3 m/s: no arm can follow.
-    let (r, out) = run_scenario(
+    let (r, out, _scratch) = run_scenario(
         "leave",
         "name = \"leave\"\nseconds = 11\n[target.motion]\nkind = \"waypoints\"\npoints = [[1.2, 3.5, 0.75]]\nspeed = 3.0\n",
     );
@@ -271,7 +290,7 @@ fn a_target_that_leaves_the_view_is_recorded_as_lost_and_the_run_finishes() {
 fn a_target_lost_while_tracked_is_found_again_and_its_motion_does_not_restart() {
     // Once tracked, the bottle hops 0.6 m sideways at 4 m/s and stays there: the hand camera
     // loses it, the side camera finds it again.
-    let (r, out) = run_scenario(
+    let (r, out, _scratch) = run_scenario(
         "hop",
         "name = \"hop\"\nseconds = 16\n[target.motion]\nkind = \"waypoints\"\npoints = [[1.2, 0.6, 0.75]]\nspeed = 4.0\n",
     );
