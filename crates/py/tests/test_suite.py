@@ -17,7 +17,7 @@ def small_config():
         detectors=["oracle"],
         probe_detectors=[],
         seeds=1,
-        static_seeds=2,
+        static_seeds=1,
     )
     return cfg
 

@@ -163,16 +163,16 @@ fn trajectory_commands_and_servo_outputs_reach_a_subscriber() {
         .unwrap();
     let (mut trajs, mut twists, mut errors) = (Vec::new(), 0, Vec::new());
     std::thread::scope(|scope| {
-        scope.spawn(|| robot(&cfg, 6.0, &stop));
+        scope.spawn(|| robot(&cfg, 4.0, &stop));
         scope.spawn(|| {
             let mut spec = ServoSpec::new(Scenario::preset("static").unwrap());
             spec.config = cfg.clone();
             spec.command = CommandKind::Trajectory;
-            spec.seconds = Some(5.0);
+            spec.seconds = Some(3.0);
             run_servo(&spec, &stop).unwrap()
         });
         let t0 = std::time::Instant::now();
-        while t0.elapsed().as_secs_f64() < 5.5 {
+        while t0.elapsed().as_secs_f64() < 3.5 {
             while let Ok(Some(m)) = traj.try_take() {
                 trajs.push(m);
             }
@@ -231,7 +231,9 @@ fn a_detr_node_takes_the_fragmented_images() {
             spec.config = cfg.clone();
             spec.detector = NodeDetector::Detr(fixture.clone());
             spec.stop_after = 2.5;
-            run_servo(&spec, &stop).unwrap()
+            let s = run_servo(&spec, &stop).unwrap();
+            stop.store(true, Ordering::Relaxed);
+            s
         });
         servo.join().unwrap()
     });

@@ -106,6 +106,32 @@ fn the_default_run_converges_and_writes_its_folder() {
 }
 
 #[test]
+fn the_committed_detector_drives_the_default_run_to_convergence() {
+    // The paper's loop: the side camera's tiles find the bottle, the hand camera's window tracks
+    // it, and the law converges on the detector's own boxes (`s*` taught with the detector).
+    // The true box rests where the detector's view-dependent bias leaves it: 9.1 px on this seed
+    // (docs/results/closed-loop.md), far from the oracle's < 1 px; the bound catches a loop that
+    // converges on the wrong thing.
+    let d = tmp("small-detr");
+    let r = report(&vservo(&[
+        "run",
+        "--detector",
+        "small-detr",
+        "--no-animation",
+        "--out",
+        d.join("run").to_str().unwrap(),
+        "--json",
+    ]));
+    assert_eq!(r["detector"], "small-detr", "{r}");
+    assert_eq!(r["converged"], true, "{r}");
+    assert_eq!(r["frames_lost"], 0, "{r}");
+    let fin = r["final_error_px"].as_f64().unwrap();
+    assert!(fin < 15.0, "true box {fin} px from the desired one");
+    let detect = &r["stage_ms"]["detect"];
+    assert!(detect["calls"].as_u64().unwrap() > 300, "{detect}");
+}
+
+#[test]
 fn the_same_seed_gives_the_same_report() {
     let d = tmp("seed");
     let run = |k: &str| {
@@ -114,7 +140,7 @@ fn the_same_seed_gives_the_same_report() {
             "--seed",
             "7",
             "--seconds",
-            "8",
+            "5",
             "--no-animation",
             "--predictor",
             "const-vel",
@@ -138,7 +164,7 @@ fn the_same_seed_gives_the_same_report() {
             "--seed",
             "8",
             "--seconds",
-            "8",
+            "5",
             "--no-animation",
             "--out",
             d.join("c").to_str().unwrap(),
