@@ -422,9 +422,10 @@ fn a_stream_trains_on_new_images_every_epoch_and_resumes_like_an_uninterrupted_r
         images_per_epoch: 0,
         prefetch: 2,
     };
-    let err = train_on(&bad, &tmp("stream-c"), None, &cfg, &dev, &mut { go }).unwrap_err();
+    let c = tmp("stream-c");
+    let err = train_on(&bad, &c, None, &cfg, &dev, &mut { go }).unwrap_err();
     assert!(err.to_string().contains("images per epoch"), "{err}");
-    for d in [a, b] {
+    for d in [a, b, c] {
         std::fs::remove_dir_all(d).unwrap();
     }
 }
