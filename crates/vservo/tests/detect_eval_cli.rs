@@ -6,6 +6,9 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
+mod common;
+use common::Scratch;
+
 fn vservo(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_vservo"))
         .args(args)
@@ -13,30 +16,8 @@ fn vservo(args: &[&str]) -> Output {
         .expect("vservo runs")
 }
 
-/// A scratch folder of this test process, removed when dropped unless the test is failing
-/// (then it stays to be looked at).
-struct Scratch(PathBuf);
-
-impl std::ops::Deref for Scratch {
-    type Target = Path;
-    fn deref(&self) -> &Path {
-        &self.0
-    }
-}
-
-impl Drop for Scratch {
-    fn drop(&mut self) {
-        if !std::thread::panicking() {
-            let _ = std::fs::remove_dir_all(&self.0);
-        }
-    }
-}
-
 fn tmp(name: &str) -> Scratch {
-    let d = std::env::temp_dir().join(format!("vservo-detcli-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    Scratch(d)
+    Scratch::new("vservo-detcli", name)
 }
 
 /// One object: class, 1-based inclusive box, difficult.

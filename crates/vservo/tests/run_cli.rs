@@ -2,8 +2,11 @@
 
 //! End-to-end tests of `vservo run`, the closed loop.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::{Command, Output};
+
+mod common;
+use common::Scratch;
 
 fn vservo(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_vservo"))
@@ -12,30 +15,8 @@ fn vservo(args: &[&str]) -> Output {
         .expect("vservo runs")
 }
 
-/// A scratch folder of this test process, removed when dropped unless the test is failing
-/// (then it stays to be looked at).
-struct Scratch(PathBuf);
-
-impl std::ops::Deref for Scratch {
-    type Target = Path;
-    fn deref(&self) -> &Path {
-        &self.0
-    }
-}
-
-impl Drop for Scratch {
-    fn drop(&mut self) {
-        if !std::thread::panicking() {
-            let _ = std::fs::remove_dir_all(&self.0);
-        }
-    }
-}
-
 fn tmp(name: &str) -> Scratch {
-    let d = std::env::temp_dir().join(format!("vservo-run-cli-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    Scratch(d)
+    Scratch::new("vservo-run-cli", name)
 }
 
 /// Runs the scenario `toml` (written as `NAME.toml`) without animation; its JSON report and
