@@ -91,8 +91,8 @@ fn the_committed_detector_drives_the_default_run_to_convergence() {
     // The paper's loop: the side camera's tiles find the bottle, the hand camera's window tracks
     // it, and the law converges on the detector's own boxes (`s*` taught with the detector).
     // The true box rests where the detector's view-dependent bias leaves it: 9.1 px on this seed
-    // (docs/results/closed-loop.md), far from the oracle's < 1 px; the bound catches a loop that
-    // converges on the wrong thing.
+    // when this test was written (docs/results/closed-loop.md has why), far from the oracle's
+    // < 1 px; the bound catches a loop that converges on the wrong thing.
     let d = tmp("small-detr");
     let r = report(&vservo(&[
         "run",
