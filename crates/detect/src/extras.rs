@@ -1,13 +1,15 @@
-//! The training-only modules of a DETR run (the dense head of [`crate::dense`] and the query
-//! positions of the extra Group-DETR groups), kept in a checkpoint's `extras.safetensors` and
-//! never in the detector's folder. Tensor names: `dense.hidden.*`, `dense.out.*`,
-//! `groups.query_position_embeddings` (`[(G − 1)·Q, d]`).
+//! The training-only modules of a DETR run (the dense head of [`crate::dense`], the query
+//! positions of the extra Group-DETR groups and the denoising queries' embeddings of
+//! [`crate::denoise`]), kept in a checkpoint's `extras.safetensors` and never in the detector's
+//! folder. Tensor names: `dense.hidden.*`, `dense.out.*`, `groups.query_position_embeddings`
+//! (`[(G − 1)·Q, d]`), `dn.label_embeddings` (`[C, d]`), `dn.size.*`.
 
 use std::path::Path;
 
 use burn::module::{Module, Param};
 use burn::tensor::{Device, Tensor};
 
+use crate::denoise::DnEmbed;
 use crate::dense::DenseHead;
 use crate::error::{Error, Result};
 use crate::hf::{Loader, Saver, Visitor, read_safetensors, safetensors_bytes, visit_linear};
@@ -20,14 +22,17 @@ pub struct Extras {
     pub dense: Option<DenseHead>,
     /// Query positions of groups 2… (`query_groups > 1`), `[(G − 1)·Q, d]`.
     pub groups: Option<Param<Tensor<2>>>,
+    /// The denoising queries' label and size embeddings (`dn_groups > 0`).
+    pub dn: Option<DnEmbed>,
 }
 
 impl Extras {
     /// A dense head when `dense`, query positions for `groups − 1` extra groups when
-    /// `groups > 1`.
+    /// `groups > 1`, the denoising embeddings when `dn`.
     pub(crate) fn new(
         dense: bool,
         groups: usize,
+        dn: bool,
         d: usize,
         queries: usize,
         classes: usize,
@@ -42,6 +47,7 @@ impl Extras {
                     device,
                 ))
             }),
+            dn: dn.then(|| DnEmbed::new(d, classes, device)),
         }
     }
 }
@@ -53,6 +59,10 @@ fn visit_extras(v: &mut dyn Visitor, x: &mut Extras) -> Result<()> {
     }
     if let Some(g) = x.groups.as_mut() {
         v.t2("groups.query_position_embeddings", g, false)?;
+    }
+    if let Some(dn) = x.dn.as_mut() {
+        v.t2("dn.label_embeddings", &mut dn.label, false)?;
+        visit_linear(v, "dn.size", &mut dn.size)?;
     }
     Ok(())
 }

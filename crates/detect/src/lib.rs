@@ -36,6 +36,7 @@
 pub mod anchor;
 pub mod boxes;
 pub mod crop;
+pub mod denoise;
 pub mod dense;
 pub mod error;
 pub mod eval;

@@ -429,12 +429,32 @@ impl DetrModel {
         query_pos: Tensor<3>,
         aux: bool,
     ) -> (Predictions, Vec<Predictions>) {
-        let [b, nq, d] = query_pos.dims();
-        let mut t: Tensor<3> = Tensor::zeros([b, nq, d], &query_pos.device());
+        let t = Tensor::zeros(query_pos.dims(), &query_pos.device());
+        self.decode_from(enc, t, query_pos, None, aux)
+    }
+
+    /// The decoder from input `t` `[B, Q, d]` (DETR's queries start at zeros; training's
+    /// denoising queries, [`crate::denoise`], do not), the queries of `self_pad` `[B, Q]`
+    /// (true = hidden) hidden from self-attention.
+    pub fn decode_from(
+        &self,
+        enc: &Encoded,
+        mut t: Tensor<3>,
+        query_pos: Tensor<3>,
+        self_pad: Option<&Tensor<2, Bool>>,
+        aux: bool,
+    ) -> (Predictions, Vec<Predictions>) {
         let mut aux_out = Vec::new();
         let nl = self.decoder.len();
         for (i, l) in self.decoder.iter().enumerate() {
-            t = l.forward(t, &query_pos, &enc.memory, &enc.pos, enc.pad.as_ref());
+            t = l.forward(
+                t,
+                &query_pos,
+                &enc.memory,
+                &enc.pos,
+                enc.pad.as_ref(),
+                self_pad,
+            );
             if self.hf_aux_chain {
                 t = self.decoder_layernorm.forward(t);
                 if aux && i + 1 < nl {

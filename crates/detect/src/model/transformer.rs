@@ -141,7 +141,8 @@ impl DecoderLayer {
         }
     }
 
-    /// `t, query_pos: [B, Q, d]`, `memory, pos: [B, S, d]`, `pad: [B, S]` `→ [B, Q, d]`.
+    /// `t, query_pos: [B, Q, d]`, `memory, pos: [B, S, d]`, `pad: [B, S]`, `self_pad: [B, Q]`
+    /// (queries hidden from self-attention; true = hidden) `→ [B, Q, d]`.
     #[must_use]
     pub fn forward(
         &self,
@@ -150,9 +151,10 @@ impl DecoderLayer {
         memory: &Tensor<3>,
         pos: &Tensor<3>,
         pad: Option<&Tensor<2, Bool>>,
+        self_pad: Option<&Tensor<2, Bool>>,
     ) -> Tensor<3> {
         let qk = t.clone() + query_pos.clone();
-        let a = attend(&self.self_attn, qk.clone(), qk, t.clone(), None);
+        let a = attend(&self.self_attn, qk.clone(), qk, t.clone(), self_pad);
         let t = self
             .self_attn_layer_norm
             .forward(t + self.dropout.forward(a));

@@ -178,6 +178,14 @@ pub struct TrainConfig {
     /// without seeing the others, so every ground-truth box trains several queries per step;
     /// the saved detector keeps group 1 alone. 1 = off.
     pub query_groups: usize,
+    /// Groups of denoising queries during training (DN-DETR, Li et al., CVPR 2022;
+    /// [`crate::denoise`]): noised copies of the ground truth decoded by the detector's decoder,
+    /// each reconstructing its own object without matching. Training-only; 0 = off.
+    pub dn_groups: usize,
+    /// Box noise scale λ of the denoising queries (DN-DETR: 0.4).
+    pub dn_box_noise: f64,
+    /// Label flip probability of the denoising queries (DN-DETR: 0.2).
+    pub dn_label_noise: f64,
     /// From scratch, start the queries as anchor points on a grid and the decoder's
     /// cross-attention as looking near them ([`crate::anchor`]); ignored with `--from`.
     pub anchor_queries: bool,
@@ -245,6 +253,9 @@ impl Default for TrainConfig {
             dense_aux: 0.0,
             dense_absolute: false,
             query_groups: 1,
+            dn_groups: 0,
+            dn_box_noise: 0.4,
+            dn_label_noise: 0.2,
             batch_statistics: None,
             anchor_queries: false,
             crop: None,
@@ -317,15 +328,19 @@ impl TrainConfig {
             ("clip_max_norm", self.clip_max_norm),
             ("dense_aux", self.dense_aux),
             ("min_lr_factor", self.min_lr_factor),
+            ("dn_box_noise", self.dn_box_noise),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return bad(n, v.to_string(), "finite and ≥ 0");
             }
         }
-        if !(0.0..=1.0).contains(&self.hflip) || !(0.0..=1.0).contains(&self.eos_coef) {
+        if !(0.0..=1.0).contains(&self.hflip)
+            || !(0.0..=1.0).contains(&self.eos_coef)
+            || !(0.0..=1.0).contains(&self.dn_label_noise)
+        {
             return bad(
-                "hflip/eos_coef",
-                format!("{}/{}", self.hflip, self.eos_coef),
+                "hflip/eos_coef/dn_label_noise",
+                format!("{}/{}/{}", self.hflip, self.eos_coef, self.dn_label_noise),
                 "in [0, 1]",
             );
         }
@@ -651,7 +666,7 @@ pub(crate) struct Run {
 
 impl Run {
     fn has_extras(&self) -> bool {
-        self.extras.dense.is_some() || self.extras.groups.is_some()
+        self.extras.dense.is_some() || self.extras.groups.is_some() || self.extras.dn.is_some()
     }
 
     /// A fresh run (anchor queries placed), then, when `ck/state.json` exists, the checkpoint
@@ -669,6 +684,7 @@ impl Run {
         let mut extras = Extras::new(
             cfg.dense_aux > 0.0,
             cfg.query_groups,
+            cfg.dn_groups > 0,
             dcfg.d_model,
             dcfg.num_queries,
             classes.len(),
@@ -1044,6 +1060,7 @@ mod tests {
             max_size: 80,
             dense_aux: 1.0,
             query_groups: 2,
+            dn_groups: 2,
             model: ModelSpec {
                 embedding_size: 8,
                 hidden_sizes: vec![8, 8, 16, 16],
@@ -1069,6 +1086,7 @@ mod tests {
         let extras = Extras::new(
             cfg.dense_aux > 0.0,
             cfg.query_groups,
+            cfg.dn_groups > 0,
             dcfg.d_model,
             dcfg.num_queries,
             classes.len(),

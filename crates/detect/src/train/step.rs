@@ -1,8 +1,10 @@
 //! One batch's loss and its gradient: DETR's set loss on the final and auxiliary decoder
-//! outputs ([`crate::loss`]), the Group-DETR groups and the dense head's loss, the batch split
-//! over data-parallel replicas by DETR's multi-GPU rule (module doc of [`super`]).
+//! outputs ([`crate::loss`]), the Group-DETR groups, the denoising queries
+//! ([`crate::denoise`]) and the dense head's loss, the batch split over data-parallel replicas
+//! by DETR's multi-GPU rule (module doc of [`super`]).
 
 use super::*;
+use crate::denoise::{self, DnImage, DnNoise};
 
 pub(super) struct LossParts {
     pub(super) total: Tensor<1>,
@@ -11,12 +13,15 @@ pub(super) struct LossParts {
     pub(super) giou: f64,
 }
 
-/// The loss of pre-processed images, box terms divided by `num_boxes`.
+/// The loss of pre-processed images, box terms divided by `num_boxes`; `dn`, one per image,
+/// the denoising queries (with `dn_groups > 0`).
+#[allow(clippy::too_many_arguments)]
 pub(super) fn batch_loss(
     model: &DetrModel,
     extras: &Extras,
     processed: &[Processed],
     targets: &[Target],
+    dn: Option<&[DnImage]>,
     num_boxes: f32,
     cfg: &TrainConfig,
     device: &Device,
@@ -61,6 +66,20 @@ pub(super) fn batch_loss(
         for p in std::iter::once(&glast).chain(&gaux) {
             let (t, _) = set_loss(p, &gt, &cfg.criterion(), gn, device)?;
             total = total + t.mul_scalar(g as f32);
+        }
+    }
+    if let (Some(embed), Some(dn)) = (&extras.dn, dn)
+        && let Some(l) = denoise::layout(dn, targets, cfg.dn_groups, model.d_model)
+    {
+        let (dlast, daux) = denoise::decode(model, embed, &enc, &l, cfg.aux_loss);
+        let w = [
+            cfg.loss_ce as f32,
+            cfg.loss_bbox as f32,
+            cfg.loss_giou as f32,
+        ];
+        let norm = num_boxes * cfg.dn_groups as f32;
+        for p in std::iter::once(&dlast).chain(&daux) {
+            total = total + denoise::loss(p, &l, w, norm, device)?;
         }
     }
     if let Some(head) = &extras.dense {
@@ -116,11 +135,32 @@ pub(super) fn step_grads(
     device: &Device,
 ) -> Result<StepGrads> {
     let (processed, targets) = prepare_batch(samples, cfg, rng)?;
+    // the denoising queries are drawn for the whole batch, so they do not depend on `pools`
+    let dn: Option<Vec<DnImage>> = (cfg.dn_groups > 0).then(|| {
+        let noise = DnNoise {
+            groups: cfg.dn_groups,
+            box_noise: cfg.dn_box_noise,
+            label_noise: cfg.dn_label_noise,
+            classes: model.class_labels_classifier.weight.dims()[1] - 1,
+        };
+        targets
+            .iter()
+            .map(|t| denoise::noise_image(&t.0, &t.1, &noise, rng))
+            .collect()
+    });
     let boxes = targets.iter().map(|t| t.0.len()).sum::<usize>();
     if pools.len() <= 1 {
         let num_boxes = boxes.max(1) as f32;
         return replica_grads(
-            model, extras, bb_ids, &processed, &targets, num_boxes, cfg, device,
+            model,
+            extras,
+            bb_ids,
+            &processed,
+            &targets,
+            dn.as_deref(),
+            num_boxes,
+            cfg,
+            device,
         );
     }
     // DETR's distributed rule: each replica divides its box terms by the batch's boxes per
@@ -128,18 +168,23 @@ pub(super) fn step_grads(
     let per = processed.len().div_ceil(pools.len());
     // replicas that get images (a short last batch may leave one idle)
     let r = processed.len().div_ceil(per);
+    let dn_chunks: Vec<Option<&[DnImage]>> = match &dn {
+        Some(d) => d.chunks(per).map(Some).collect(),
+        None => vec![None; r],
+    };
     let num_boxes = (boxes as f32 / r as f32).max(1.0);
     let parts: Vec<Result<StepGrads>> = std::thread::scope(|scope| {
         let handles: Vec<_> = pools
             .iter()
             .zip(processed.chunks(per).zip(targets.chunks(per)))
-            .map(|(pool, (p, t))| {
+            .zip(dn_chunks)
+            .map(|((pool, (p, t)), dn)| {
                 scope.spawn(move || {
                     pool.install(|| {
                         // fresh autodiff leaves: each replica records its own graph
                         let m = model.clone().fork(device);
                         let x = extras.clone().fork(device);
-                        replica_grads(&m, &x, bb_ids, p, t, num_boxes, cfg, device)
+                        replica_grads(&m, &x, bb_ids, p, t, dn, num_boxes, cfg, device)
                     })
                 })
             })
@@ -185,11 +230,14 @@ pub(super) fn replica_grads(
     bb_ids: &[ParamId],
     processed: &[Processed],
     targets: &[Target],
+    dn: Option<&[DnImage]>,
     num_boxes: f32,
     cfg: &TrainConfig,
     device: &Device,
 ) -> Result<StepGrads> {
-    let parts = batch_loss(model, extras, processed, targets, num_boxes, cfg, device)?;
+    let parts = batch_loss(
+        model, extras, processed, targets, dn, num_boxes, cfg, device,
+    )?;
     let loss = f64::from(parts.total.clone().detach().into_scalar::<f32>());
     let mut grads = parts.total.backward();
     let g_bb = GradientsParams::from_params(&mut grads, model, bb_ids);
