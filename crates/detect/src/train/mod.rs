@@ -19,11 +19,13 @@
 //! Boxes are normalised by the image size, so a resize leaves the targets unchanged.
 //!
 //! Training from scratch converges slowly in DETR (its set loss trains a few matched queries per
-//! image), so two training-only aids can be turned on; both are off by default (DETR as
-//! published) and neither changes the saved model: `dense_aux`, a one-stage head on the encoder
-//! tokens with its own loss ([`crate::dense`]), and `query_groups` (Group DETR, Chen et al.
+//! image), so three training-only aids can be turned on; all are off by default (DETR as
+//! published) and none changes the saved model: `dense_aux`, a one-stage head on the encoder
+//! tokens with its own loss ([`crate::dense`]); `query_groups` (Group DETR, Chen et al.
 //! 2023): `G − 1` extra groups of learned queries, decoded on the same memory without seeing
-//! each other, each matched one-to-one and its set loss added, so each box trains `G` queries.
+//! each other, each matched one-to-one and its set loss added, so each box trains `G` queries;
+//! and `dn_groups` (DN-DETR, Li et al. 2022): noised copies of the ground truth as extra
+//! queries, each trained to reconstruct its object without matching ([`crate::denoise`]).
 //!
 //! From scratch, the backbone's batch-norm trains with batch statistics by default
 //! (`batch_statistics`, [`crate::model::backbone`]): without pretrained statistics a
