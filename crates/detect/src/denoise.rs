@@ -39,8 +39,7 @@ use burn::tensor::activation::log_softmax;
 use burn::tensor::{Bool, Device, Distribution, Int, Tensor, TensorData};
 use rand::Rng;
 
-use crate::error::Result;
-use crate::loss::giou_pairs;
+use crate::loss::box_terms;
 use crate::model::position::sine_embedding_at;
 use crate::model::{DetrModel, Encoded, Predictions};
 
@@ -233,7 +232,7 @@ pub fn loss(
     weights: [f32; 3],
     norm: f32,
     device: &Device,
-) -> Result<Tensor<1>> {
+) -> Tensor<1> {
     let [e, m, c1] = p.logits.dims();
     let n = l.real.len();
     let slots: Vec<i64> = l.real.iter().map(|r| r.0 as i64).collect();
@@ -242,20 +241,11 @@ pub fn loss(
     let idx: Tensor<1, Int> = Tensor::from_data(TensorData::new(slots, [n]), device);
     let logits = p.logits.clone().reshape([e * m, c1]).select(0, idx.clone());
     let tc: Tensor<2, Int> = Tensor::from_data(TensorData::new(cls, [n, 1]), device);
-    let ce = log_softmax(logits, 1)
-        .gather(1, tc)
-        .neg()
-        .mean()
-        .reshape([1]);
+    let ce = log_softmax(logits, 1).gather(1, tc).neg().mean();
     let src = p.boxes.clone().reshape([e * m, 4]).select(0, idx);
     let tgt: Tensor<2> = Tensor::from_data(TensorData::new(tb, [n, 4]), device);
-    let l1 = (src.clone() - tgt.clone()).abs().sum().div_scalar(norm);
-    let gl = giou_pairs(src, tgt)
-        .neg()
-        .add_scalar(1.0)
-        .sum()
-        .div_scalar(norm);
-    Ok(ce.mul_scalar(weights[0]) + l1.mul_scalar(weights[1]) + gl.mul_scalar(weights[2]))
+    let (l1, gl) = box_terms(src, tgt, norm);
+    ce.mul_scalar(weights[0]) + l1.mul_scalar(weights[1]) + gl.mul_scalar(weights[2])
 }
 
 #[cfg(test)]
@@ -379,23 +369,15 @@ mod tests {
             boxes[slot * 4..slot * 4 + 4].copy_from_slice(&b);
         }
         logits[3 * 3 + 2] = 50.0;
-        let p = Predictions {
-            logits: Tensor::from_data(TensorData::new(logits.clone(), [2, 2, 3]), &device),
-            boxes: Tensor::from_data(TensorData::new(boxes.clone(), [2, 2, 4]), &device),
+        let preds = |logits: &[f32], boxes: &[f32]| Predictions {
+            logits: Tensor::from_data(TensorData::new(logits.to_vec(), [2, 2, 3]), &device),
+            boxes: Tensor::from_data(TensorData::new(boxes.to_vec(), [2, 2, 4]), &device),
         };
-        let v: f32 = loss(&p, &l, [1.0, 5.0, 2.0], 3.0, &device)
-            .unwrap()
-            .into_scalar();
+        let v: f32 = loss(&preds(&logits, &boxes), &l, [1.0, 5.0, 2.0], 3.0, &device).into_scalar();
         assert!(v.abs() < 1e-4, "{v}");
         // one box off by 0.1 in cx: L1 0.1 / norm, times 5
         boxes[0] += 0.1;
-        let p = Predictions {
-            logits: Tensor::from_data(TensorData::new(logits, [2, 2, 3]), &device),
-            boxes: Tensor::from_data(TensorData::new(boxes, [2, 2, 4]), &device),
-        };
-        let v: f32 = loss(&p, &l, [1.0, 5.0, 0.0], 3.0, &device)
-            .unwrap()
-            .into_scalar();
+        let v: f32 = loss(&preds(&logits, &boxes), &l, [1.0, 5.0, 0.0], 3.0, &device).into_scalar();
         assert!((v - 5.0 * 0.1 / 3.0).abs() < 1e-4, "{v}");
     }
 }

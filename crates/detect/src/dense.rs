@@ -199,15 +199,7 @@ pub fn dense_loss(
         let size = sigmoid(o.slice([0..n, 2..4]));
         let pred = Tensor::cat(vec![centre, size], 1);
         let tgt: Tensor<2> = Tensor::from_data(TensorData::new(tboxes, [n, 4]), device);
-        let l1 = (pred.clone() - tgt.clone())
-            .abs()
-            .sum()
-            .div_scalar(n as f32);
-        let gl = crate::loss::giou_pairs(pred, tgt)
-            .neg()
-            .add_scalar(1.0)
-            .sum()
-            .div_scalar(n as f32);
+        let (l1, gl) = crate::loss::box_terms(pred, tgt, n as f32);
         total = total + l1.mul_scalar(weights.l1) + gl.mul_scalar(weights.giou);
     }
     total

@@ -56,6 +56,18 @@ pub(crate) fn giou_pairs(a: Tensor<2>, b: Tensor<2>) -> Tensor<1> {
     g.reshape([n])
 }
 
+/// The box terms of matched pairs `src`, `tgt` `[N, 4]` (cxcywh): `Σ ‖b − b̂‖₁ / norm` and
+/// `Σ (1 − GIoU(b, b̂)) / norm`.
+pub(crate) fn box_terms(src: Tensor<2>, tgt: Tensor<2>, norm: f32) -> (Tensor<1>, Tensor<1>) {
+    let l1 = (src.clone() - tgt.clone()).abs().sum().div_scalar(norm);
+    let gl = giou_pairs(src, tgt)
+        .neg()
+        .add_scalar(1.0)
+        .sum()
+        .div_scalar(norm);
+    (l1, gl)
+}
+
 /// The set loss of one decoder output against `targets` (labels, boxes per image): the
 /// weighted total (with its graph) and the plain `[ce, l1, giou]` terms.
 pub(crate) fn set_loss(
@@ -115,15 +127,7 @@ pub(crate) fn set_loss(
         let it: Tensor<1, Int> = Tensor::from_data(TensorData::new(idx, [n]), device);
         let src = p.boxes.clone().reshape([b * q, 4]).select(0, it);
         let tgt: Tensor<2> = Tensor::from_data(TensorData::new(tboxes, [n, 4]), device);
-        let l1 = (src.clone() - tgt.clone())
-            .abs()
-            .sum()
-            .div_scalar(num_boxes);
-        let gl = giou_pairs(src, tgt)
-            .neg()
-            .add_scalar(1.0)
-            .sum()
-            .div_scalar(num_boxes);
+        let (l1, gl) = box_terms(src, tgt, num_boxes);
         parts[1] = f64::from(l1.clone().detach().into_scalar::<f32>());
         parts[2] = f64::from(gl.clone().detach().into_scalar::<f32>());
         total = total + l1.mul_scalar(crit.loss_bbox as f32) + gl.mul_scalar(crit.loss_giou as f32);

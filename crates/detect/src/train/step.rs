@@ -79,7 +79,7 @@ pub(super) fn batch_loss(
         ];
         let norm = num_boxes * cfg.dn_groups as f32;
         for p in std::iter::once(&dlast).chain(&daux) {
-            total = total + denoise::loss(p, &l, w, norm, device)?;
+            total = total + denoise::loss(p, &l, w, norm, device);
         }
     }
     if let Some(head) = &extras.dense {
@@ -136,12 +136,12 @@ pub(super) fn step_grads(
 ) -> Result<StepGrads> {
     let (processed, targets) = prepare_batch(samples, cfg, rng)?;
     // the denoising queries are drawn for the whole batch, so they do not depend on `pools`
-    let dn: Option<Vec<DnImage>> = (cfg.dn_groups > 0).then(|| {
+    let dn: Option<Vec<DnImage>> = extras.dn.as_ref().map(|embed| {
         let noise = DnNoise {
             groups: cfg.dn_groups,
             box_noise: cfg.dn_box_noise,
             label_noise: cfg.dn_label_noise,
-            classes: model.class_labels_classifier.weight.dims()[1] - 1,
+            classes: embed.label.dims()[0],
         };
         targets
             .iter()
