@@ -28,6 +28,13 @@
 //!
 //! A window's boxes map back to the frame exactly: `u = u_window + x₀`, `v = v_window + y₀`
 //! (pixel coordinates of the window are those of the frame shifted by its integer origin).
+//!
+//! [`Refined`] wraps a detector with the *refinement stage* (`[detection.refine]`): each box is
+//! replaced by the box of the object it points at in the depth image, found by
+//! [`vservo_vision::segment::segment_box`] (the support plane removed, the rest split at depth
+//! edges, the component that overlaps the box most); a box with no such object is kept as the
+//! detector gave it. The detector decides *what* and *where*; the depth image decides the edges,
+//! so the box no longer carries the detector's view-dependent bias of a few pixels.
 
 use crate::error::Result;
 use rand::{Rng, SeedableRng};
@@ -317,6 +324,90 @@ impl<D: Detector> Detector for Focused<D> {
     }
 }
 
+/// The refinement stage of a learned detector (`[detection.refine]` of a scenario, module doc).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RefineConfig {
+    /// Refine a learned detector's boxes on the depth image. Default true.
+    pub enabled: bool,
+    /// The segmentation's tolerances.
+    pub depth: vservo_vision::segment::SegmentConfig,
+}
+
+impl Default for RefineConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            depth: vservo_vision::segment::SegmentConfig::default(),
+        }
+    }
+}
+
+impl RefineConfig {
+    /// Checks every tolerance.
+    pub fn validate(&self) -> Result<()> {
+        match self.depth.problem() {
+            Some(p) => Err(crate::error::invalid("detection.refine.depth", p)),
+            None => Ok(()),
+        }
+    }
+}
+
+/// A detector whose boxes are refined on the depth image (module doc).
+pub struct Refined<D> {
+    inner: D,
+    cfg: RefineConfig,
+    seen: u64,
+    refined: u64,
+}
+
+impl<D: Detector> Refined<D> {
+    /// `inner` refined by `cfg`.
+    pub fn new(inner: D, cfg: RefineConfig) -> Result<Self> {
+        cfg.validate()?;
+        Ok(Self {
+            inner,
+            cfg,
+            seen: 0,
+            refined: 0,
+        })
+    }
+
+    /// Boxes seen and boxes refined so far.
+    #[must_use]
+    pub fn counts(&self) -> (u64, u64) {
+        (self.seen, self.refined)
+    }
+}
+
+impl<D: Detector> Detector for Refined<D> {
+    fn name(&self) -> String {
+        self.inner.name()
+    }
+
+    fn detect(&mut self, obs: &Observation<'_>) -> Result<Vec<Detection>> {
+        let mut dets = self.inner.detect(obs)?;
+        if !self.cfg.enabled {
+            return Ok(dets);
+        }
+        for d in &mut dets {
+            self.seen += 1;
+            let seg = vservo_vision::segment::segment_box(
+                obs.depth,
+                obs.width,
+                obs.height,
+                &d.box_px,
+                &self.cfg.depth,
+            );
+            if let Some(s) = seg {
+                d.box_px = s.box_px;
+                self.refined += 1;
+            }
+        }
+        Ok(dets)
+    }
+}
+
 /// One detected object.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Detection {
@@ -592,6 +683,70 @@ impl Detector for DetrDetector {
 mod tests {
     #![allow(clippy::unwrap_used)]
     use super::*;
+
+    /// A detector that always reports the same boxes.
+    struct Fixed(Vec<[f64; 4]>);
+
+    impl Detector for Fixed {
+        fn name(&self) -> String {
+            "fixed".into()
+        }
+
+        fn detect(&mut self, _: &Observation<'_>) -> Result<Vec<Detection>> {
+            Ok(self
+                .0
+                .iter()
+                .map(|b| Detection {
+                    class: "bottle".into(),
+                    score: 0.9,
+                    box_px: *b,
+                })
+                .collect())
+        }
+    }
+
+    #[test]
+    fn refinement_puts_a_loose_box_on_the_object_and_keeps_a_box_on_nothing() {
+        // a floor 1 m away, a 20 × 30 px object 0.2 m in front of it at columns 30..50, rows
+        // 20..50
+        let (w, h) = (100, 80);
+        let mut depth = vec![1.0f32; w * h];
+        for y in 20..50 {
+            for x in 30..50 {
+                depth[y * w + x] = 0.8;
+            }
+        }
+        let loose = [27.6, 23.2, 47.9, 52.4];
+        let nothing = [70.0, 5.0, 90.0, 20.0];
+        let obs = Observation {
+            width: w,
+            height: h,
+            rgb: &[],
+            depth: &depth,
+            truth_ids: None,
+            frame_index: 0,
+            region: Region::Full,
+        };
+        let mut r = Refined::new(Fixed(vec![loose, nothing]), RefineConfig::default()).unwrap();
+        let d = r.detect(&obs).unwrap();
+        assert_eq!(d[0].box_px, [30.0, 20.0, 50.0, 50.0]);
+        assert_eq!(d[1].box_px, nothing);
+        assert_eq!(r.counts(), (2, 1));
+        let off = RefineConfig {
+            enabled: false,
+            ..RefineConfig::default()
+        };
+        let mut r = Refined::new(Fixed(vec![loose]), off).unwrap();
+        assert_eq!(r.detect(&obs).unwrap()[0].box_px, loose);
+        let bad = RefineConfig {
+            depth: vservo_vision::segment::SegmentConfig {
+                height_tol: -1.0,
+                ..Default::default()
+            },
+            ..RefineConfig::default()
+        };
+        assert!(Refined::new(Fixed(vec![]), bad).is_err());
+    }
 
     #[test]
     fn boxes_of_ids_are_half_open_pixel_extents() {

@@ -70,11 +70,13 @@ pub enum EventKind {
     Timeout,
     /// The desired view's box could not be taught as asked (`detection.teach`).
     Teach,
+    /// The approach turned to the hand camera's fix of the target.
+    Reaim,
 }
 
 impl EventKind {
     /// Every kind.
-    pub const ALL: [Self; 12] = [
+    pub const ALL: [Self; 13] = [
         Self::Phase,
         Self::Lost,
         Self::Hold,
@@ -87,6 +89,7 @@ impl EventKind {
         Self::Predictor,
         Self::Timeout,
         Self::Teach,
+        Self::Reaim,
     ];
 
     /// The kebab-case name (as serialised).
@@ -105,6 +108,7 @@ impl EventKind {
             Self::Predictor => "predictor",
             Self::Timeout => "timeout",
             Self::Teach => "teach",
+            Self::Reaim => "reaim",
         }
     }
 }

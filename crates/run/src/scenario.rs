@@ -12,7 +12,7 @@
 //! ticks (0.05 s, the paper's period), joint integration under the velocity and acceleration
 //! limits every tick (600 Hz).
 
-use crate::detector::{OracleConfig, RoiConfig};
+use crate::detector::{OracleConfig, RefineConfig, RoiConfig};
 use crate::error::{Error, Result, invalid};
 use crate::predictor::PredictorUnits;
 use serde::{Deserialize, Serialize};
@@ -166,6 +166,13 @@ pub struct PhaseConfig {
     /// Frames without a detection after which the side camera searches for the target again.
     /// Default 30.
     pub lost_search_frames: u32,
+    /// During the approach, a hand-camera fix of the target (the whole box in the image) that
+    /// lies farther than this from the point the approach aims at, on `reaim_frames` frames in a
+    /// row that agree within half of it, turns the approach to look at that fix (m; 0: never).
+    /// The side camera sees the target small and its fix can be decimetres off. Default 0.1.
+    pub reaim_distance: f64,
+    /// Frames in a row of a re-aim (≥ 1). Default 3.
+    pub reaim_frames: u32,
 }
 
 impl Default for PhaseConfig {
@@ -183,6 +190,8 @@ impl Default for PhaseConfig {
             servo_timeout: 15.0,
             lost_hold_frames: 3,
             lost_search_frames: 30,
+            reaim_distance: 0.1,
+            reaim_frames: 3,
         }
     }
 }
@@ -247,6 +256,9 @@ pub struct DetectionConfig {
     /// Where a learned detector looks: around the target while servoing, tiles when searching
     /// (`crate::detector::Focused`; the oracle always sees the whole frame).
     pub roi: RoiConfig,
+    /// A learned detector's boxes refined on the depth image (`crate::detector::Refined`; the
+    /// oracle's boxes are the ground truth already).
+    pub refine: RefineConfig,
     /// Whose box the desired view `s*` is: `auto` (default) the detector's own for a learned
     /// detector, the renderer's ground truth for the oracle; `truth`; `detector`.
     pub teach: Teach,
@@ -259,6 +271,7 @@ impl Default for DetectionConfig {
             oracle: OracleConfig::default(),
             depth_core: 0.5,
             roi: RoiConfig::default(),
+            refine: RefineConfig::default(),
             teach: Teach::Auto,
         }
     }
@@ -455,6 +468,16 @@ impl Scenario {
             ),
             ("phases.converged_px", p.converged_px, p.converged_px > 0.0),
             (
+                "phases.reaim_distance",
+                p.reaim_distance,
+                p.reaim_distance >= 0.0,
+            ),
+            (
+                "phases.reaim_frames",
+                f64::from(p.reaim_frames),
+                p.reaim_frames >= 1,
+            ),
+            (
                 "control.still_within",
                 self.control.still_within,
                 self.control.still_within >= 0.0 && self.control.still_within.is_finite(),
@@ -489,6 +512,7 @@ impl Scenario {
             return Err(invalid("phases.view_q", "must be finite"));
         }
         self.detection.roi.validate()?;
+        self.detection.refine.validate()?;
         if let Some(u) = self.predictor_units
             && !(u.motion_scale > 0.0 && u.time_scale > 0.0)
         {

@@ -14,6 +14,7 @@ pub mod distortion;
 pub mod error;
 pub mod pinhole;
 pub mod render;
+pub mod segment;
 
 pub use camera::Camera;
 pub use distortion::BrownConrady;

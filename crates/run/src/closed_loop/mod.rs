@@ -19,6 +19,11 @@
 //!    - *acquire*: the side camera's detection, back-projected with its depth, locates the
 //!      target; the arm turns the hand camera onto a look-at pose `approach_distance` away
 //!      (analytic IK nearest the current joints) with a joint-space move;
+//!    - *approach*: that move; once the hand camera holds the whole target in view and its
+//!      fixes (agreeing on `reaim_frames` frames) lie more than `phases.reaim_distance` from
+//!      the side camera's, the move turns to look at them instead (*re-aim*,
+//!      [`stages::ReaimGate`]: the side camera sees the target small, and its fix can be
+//!      decimetres off);
 //!    - *servo*: eye-in-hand IBVS on the box, `q̇ = −λ J⁺ e − J⁺ ∂e/∂t`, `J = L̂ c_J`
 //!      (`vservo_servo::arm`, with its singularity and joint-limit stages), until the RMS corner
 //!      error stays below `converged_px` for `converged_frames` control steps;
@@ -60,7 +65,9 @@ pub(crate) mod setup;
 pub mod stages;
 
 pub use setup::latency_frames_for;
-use stages::{Actuator, ArmState, ConvergenceGate, LatencyQueue, Sight, TargetTrack, after_move};
+use stages::{
+    Actuator, ArmState, ConvergenceGate, LatencyQueue, ReaimGate, Sight, TargetTrack, after_move,
+};
 
 use crate::box_servo::{BoxServo, Hold, Measurement, ServoStep, back_project, median_depth_of};
 pub use crate::box_servo::{DesiredView, box_corners, corner_rms};
@@ -201,6 +208,10 @@ struct PhaseState {
     track_start: Option<f64>,
     /// The servo → track gate.
     gate: ConvergenceGate,
+    /// The point the approach looks at (world, m).
+    aim: Option<Vec3>,
+    /// The approach's re-aim on the hand camera's fixes.
+    reaim: ReaimGate,
 }
 
 impl PhaseState {
@@ -351,6 +362,8 @@ impl Loop {
                 goal: Some(JointVec::from(sc.phases.view_q)),
                 track_start: None,
                 gate: ConvergenceGate::new(sc.phases.converged_px, sc.phases.converged_frames),
+                aim: None,
+                reaim: ReaimGate::new(sc.phases.reaim_distance, sc.phases.reaim_frames),
             },
             arm: ArmState::at_rest(q_start),
             actuator,
@@ -376,6 +389,7 @@ impl Loop {
             let true_box = self.sense(motion_t)?;
             let dets = self.detect(t, observer)?;
             let used = self.measure(t, &dets)?;
+            self.reaim(t, used)?;
             self.record(t, true_box, used);
             self.animate(used.map(|(b, _)| b))?;
             self.cams.index += 1;
@@ -480,6 +494,60 @@ impl Loop {
         };
         self.log.times.features.add(t0.elapsed());
         Ok(used)
+    }
+
+    /// *Re-aim* (approach only): the side camera sees the target small, and its fix can be
+    /// decimetres off; an approach aimed there starts the law far from the desired view, where
+    /// a box's 4 constraints on the camera's 6 degrees of freedom leave it room to settle
+    /// elsewhere. Once the hand camera holds the whole target in view (its box clear of the
+    /// image border) on `reaim_frames` frames in a row whose fixes agree within half of
+    /// `reaim_distance`, and their mean lies farther than `reaim_distance` from the aim, the
+    /// approach turns to look at that mean instead (a `reaim` event).
+    fn reaim(&mut self, t: f64, used: Option<([f64; 4], [f64; 3])>) -> Result<()> {
+        let (w, h) = (
+            f64::from(self.cams.hand.width_px),
+            f64::from(self.cams.hand.height_px),
+        );
+        let whole = |b: &[f64; 4]| b[0] > 0.0 && b[1] > 0.0 && b[2] < w && b[3] < h;
+        let (Phase::Approach, Some(aim)) = (self.phases.phase, self.phases.aim) else {
+            self.phases.reaim.clear();
+            return Ok(());
+        };
+        let fix = used.and_then(|(b, p)| whole(&b).then(|| Vec3::from(p)));
+        let Some(mean) = self.phases.reaim.push(fix, &aim) else {
+            return Ok(());
+        };
+        let ph = &self.spec.scenario.phases;
+        let dir = setup::view_direction(&self.chain, &mean, 0.0, ph.view_elevation)?;
+        match setup::look_at_q(
+            &self.chain,
+            &self.ik,
+            &mean,
+            &dir,
+            ph.approach_distance,
+            &self.arm.q,
+        ) {
+            Ok(goal) => {
+                self.phases.goal = Some(goal);
+                self.phases.aim = Some(mean);
+                self.log.event(
+                    t,
+                    EventKind::Reaim,
+                    &format!(
+                        "the hand camera sees the target at {:.3}, {:.3}, {:.3} m, {:.3} m from the aim",
+                        mean.x,
+                        mean.y,
+                        mean.z,
+                        (mean - aim).norm()
+                    ),
+                );
+            }
+            Err(e) => {
+                self.log.counters.unreachable += 1;
+                self.log.event(t, EventKind::Unreachable, &e.to_string());
+            }
+        }
+        Ok(())
     }
 
     /// *Record* a frame: the ground-truth error against the desired box, the detection used,
@@ -622,6 +690,8 @@ impl Loop {
         ) {
             Ok(goal) => {
                 self.phases.goal = Some(goal);
+                self.phases.aim = Some(p);
+                self.phases.reaim.clear();
                 self.phases.phase = Phase::Approach;
                 self.log.event(
                     t,

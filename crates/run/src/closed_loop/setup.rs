@@ -109,7 +109,8 @@ pub(crate) fn detector(
         DetectorChoice::Detr(dir) => {
             let d =
                 crate::detector::DetrDetector::load_for_class(dir, sc.detection.threshold, class)?;
-            Box::new(crate::detector::Focused::new(d, sc.detection.roi)?)
+            let focused = crate::detector::Focused::new(d, sc.detection.roi)?;
+            Box::new(crate::detector::Refined::new(focused, sc.detection.refine)?)
         }
     })
 }

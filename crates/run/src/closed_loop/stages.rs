@@ -10,6 +10,10 @@
 //! - [`ConvergenceGate`] (*control*'s servo → track gate): converged after `frames` consecutive
 //!   control steps with the RMS corner error below `px` (a step at or above it starts the count
 //!   again); the ROS servo node uses the same gate;
+//! - [`ReaimGate`] (the approach's *re-aim*): `frames` hand-camera fixes in a row, each within
+//!   `distance / 2` of the first, whose mean lies farther than `distance` from the aim, give
+//!   that mean as the new aim (and the count starts again); a frame without a fix, or a fix
+//!   that disagrees, starts the count again from it; `distance = 0` never re-aims;
 //! - [`after_move`] (the phase machine's transitions when a joint-space move ends);
 //! - [`Actuator`] (*actuate*): the first-order actuator lag `τ ṙ = u − r` of the commanded joint
 //!   velocity `r` towards the law's command `u`, one explicit Euler step per physics tick with the
@@ -18,7 +22,7 @@
 
 use crate::record::Phase;
 use std::collections::VecDeque;
-use vservo_robot::math::JointVec;
+use vservo_robot::math::{JointVec, Vec3};
 use vservo_servo::arm::JointIntegrator;
 
 /// Items on their way to the law, each available `latency` seconds after its capture.
@@ -189,6 +193,54 @@ impl ConvergenceGate {
     }
 }
 
+/// The approach's re-aim decision (module doc).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ReaimGate {
+    distance: f64,
+    frames: usize,
+    fixes: Vec<Vec3>,
+}
+
+impl ReaimGate {
+    /// A gate re-aiming beyond `distance` (m) after `frames` agreeing fixes (`frames ≥ 1`).
+    #[must_use]
+    pub fn new(distance: f64, frames: u32) -> Self {
+        Self {
+            distance,
+            frames: (frames as usize).max(1),
+            fixes: Vec::new(),
+        }
+    }
+
+    /// Forgets the fixes so far (a new approach).
+    pub fn clear(&mut self) {
+        self.fixes.clear();
+    }
+
+    /// One frame's fix of the target (`None`: none this frame) against the current `aim`: the
+    /// new aim when due.
+    pub fn push(&mut self, fix: Option<Vec3>, aim: &Vec3) -> Option<Vec3> {
+        let Some(p) = fix.filter(|p| self.distance > 0.0 && p.iter().all(|v| v.is_finite())) else {
+            self.fixes.clear();
+            return None;
+        };
+        if self
+            .fixes
+            .first()
+            .is_some_and(|f0| (p - f0).norm() > self.distance / 2.0)
+        {
+            self.fixes.clear();
+        }
+        self.fixes.push(p);
+        if self.fixes.len() < self.frames {
+            return None;
+        }
+        let mean = self.fixes.iter().sum::<Vec3>() / self.fixes.len() as f64;
+        self.fixes.clear();
+        ((mean - aim).norm() > self.distance).then_some(mean)
+    }
+}
+
 /// The phase after the joint-space move of `phase` ends: the retract move leads to the side
 /// camera's search; an approach to the first servo phase or, once the target's motion clock
 /// has started (`tracking_started`), straight back to tracking (a moving target is not held
@@ -275,6 +327,35 @@ mod tests {
     #![allow(clippy::unwrap_used, clippy::float_cmp)]
     use super::*;
     use vservo_robot::Chain;
+
+    #[test]
+    fn reaim_gate_turns_to_agreeing_fixes_far_from_the_aim() {
+        let aim = Vec3::new(1.0, 0.0, 0.8);
+        let far = Vec3::new(1.2, 0.1, 0.8);
+        let mut g = ReaimGate::new(0.1, 3);
+        assert_eq!(g.push(Some(far), &aim), None);
+        assert_eq!(g.push(Some(far + Vec3::new(0.02, 0.0, 0.0)), &aim), None);
+        let got = g.push(Some(far - Vec3::new(0.02, 0.0, 0.0)), &aim).unwrap();
+        assert!((got - far).norm() < 1e-15);
+        // the count starts again after a re-aim
+        assert_eq!(g.push(Some(far), &aim), None);
+        // a missing fix or one that disagrees (> distance / 2 from the first) restarts the count
+        let mut g = ReaimGate::new(0.1, 2);
+        assert_eq!(g.push(Some(far), &aim), None);
+        assert_eq!(g.push(None, &aim), None);
+        assert_eq!(g.push(Some(far), &aim), None);
+        assert_eq!(g.push(Some(far + Vec3::new(0.06, 0.0, 0.0)), &aim), None);
+        assert!(
+            g.push(Some(far + Vec3::new(0.06, 0.0, 0.0)), &aim)
+                .is_some()
+        );
+        // fixes within `distance` of the aim, non-finite ones, and distance 0 never re-aim
+        let mut g = ReaimGate::new(0.1, 1);
+        assert_eq!(g.push(Some(aim + Vec3::new(0.0, 0.099, 0.0)), &aim), None);
+        assert_eq!(g.push(Some(Vec3::new(f64::NAN, 0.0, 0.0)), &aim), None);
+        let mut g = ReaimGate::new(0.0, 1);
+        assert_eq!(g.push(Some(far), &aim), None);
+    }
 
     /// At 30 frames/s and 1 kHz physics a measurement two frames old reaches the law at the
     /// first tick ≥ 2/30 s after capture: the 67th tick after a capture at tick 0, not the 66th.
