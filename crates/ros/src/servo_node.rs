@@ -683,6 +683,7 @@ impl Pending {
                     truth_ids: None,
                     frame_index: *frame_index,
                     region: vservo_run::detector::Region::Full,
+                    resize: None,
                 };
                 *frame_index += 1;
                 let detections = det
@@ -923,7 +924,11 @@ pub fn run_servo(spec: &ServoSpec, stop: &AtomicBool) -> Result<ServoSummary> {
         NodeDetector::Topic => None,
         NodeDetector::Detr(dir) => {
             let d = DetrDetector::load_for_class(dir, sc.detection.threshold, &class)?;
-            Some(Box::new(d))
+            // refined on the depth image when one of the frame's size has arrived
+            Some(Box::new(vservo_run::detector::Refined::new(
+                d,
+                sc.detection.refine,
+            )?))
         }
     };
     let (mut node, subs) = open_node(spec, detector.is_some())?;

@@ -58,6 +58,9 @@ pub struct Observation<'a> {
     pub frame_index: u64,
     /// Where to look (a [`Focused`] detector reads it; others see the whole frame).
     pub region: Region,
+    /// The size `[width, height]` a learned detector resizes this image to; `None`: its own
+    /// pre-processing's (a [`Focused`] detector sets it for the window around the target).
+    pub resize: Option<[usize; 2]>,
 }
 
 impl<'a> Observation<'a> {
@@ -77,6 +80,7 @@ impl<'a> Observation<'a> {
             truth_ids: Some(&frame.ids),
             frame_index,
             region,
+            resize: None,
         }
     }
 }
@@ -110,6 +114,9 @@ pub struct RoiConfig {
     /// Search with tiles (the side camera's acquisition) rather than the whole frame. Default
     /// true.
     pub tiles: bool,
+    /// The size `[width, height]` a DETR resizes the window around the target to (px; its
+    /// cost scales with the pixels). Default `[320, 240]`, `input`.
+    pub window_input: [usize; 2],
 }
 
 impl Default for RoiConfig {
@@ -120,6 +127,7 @@ impl Default for RoiConfig {
             context: 3.0,
             max_misses: 3,
             tiles: true,
+            window_input: [320, 240],
         }
     }
 }
@@ -127,12 +135,15 @@ impl Default for RoiConfig {
 impl RoiConfig {
     /// Checks every range.
     pub fn validate(&self) -> Result<()> {
-        if self.input.contains(&0) || !(self.context.is_finite() && self.context >= 1.0) {
+        if self.input.contains(&0)
+            || self.window_input.contains(&0)
+            || !(self.context.is_finite() && self.context >= 1.0)
+        {
             return Err(crate::error::invalid(
                 "detection.roi",
                 format!(
-                    "input {:?} must be positive and context {} finite and ≥ 1",
-                    self.input, self.context
+                    "input {:?} and window_input {:?} must be positive and context {} finite and ≥ 1",
+                    self.input, self.window_input, self.context
                 ),
             ));
         }
@@ -247,8 +258,14 @@ impl<D: Detector> Focused<D> {
         Ok(Self { inner, roi })
     }
 
-    /// The detections of `win` of `obs`, in frame pixels.
-    fn detect_in(&mut self, obs: &Observation<'_>, win: &Window) -> Result<Vec<Detection>> {
+    /// The detections of `win` of `obs`, in frame pixels, resized to `resize` (or the inner
+    /// detector's own size).
+    fn detect_in(
+        &mut self,
+        obs: &Observation<'_>,
+        win: &Window,
+        resize: Option<[usize; 2]>,
+    ) -> Result<Vec<Detection>> {
         let (rgb, depth) = (
             crop_plane(obs.rgb, obs.width, 3, win),
             crop_plane(obs.depth, obs.width, 1, win),
@@ -262,6 +279,7 @@ impl<D: Detector> Focused<D> {
             truth_ids: ids.as_deref(),
             frame_index: obs.frame_index,
             region: Region::Full,
+            resize,
         };
         let (dx, dy) = (win.x0 as f64, win.y0 as f64);
         Ok(self
@@ -281,6 +299,7 @@ impl<D: Detector> Focused<D> {
         let (fw, fh) = (obs.width as f64, obs.height as f64);
         let mut all = self.inner.detect(&Observation {
             region: Region::Full,
+            resize: None,
             ..*obs
         })?;
         for win in tiles((obs.width, obs.height), self.roi.input) {
@@ -294,7 +313,11 @@ impl<D: Detector> Focused<D> {
                     || (x1 < fw && u1 >= x1 - 1.0)
                     || (y1 < fh && v1 >= y1 - 1.0)
             };
-            all.extend(self.detect_in(obs, &win)?.into_iter().filter(|d| !cut(d)));
+            all.extend(
+                self.detect_in(obs, &win, None)?
+                    .into_iter()
+                    .filter(|d| !cut(d)),
+            );
         }
         Ok(suppress(all, 0.5))
     }
@@ -316,7 +339,7 @@ impl<D: Detector> Detector for Focused<D> {
                     self.roi.input,
                     self.roi.context,
                 );
-                self.detect_in(obs, &win)
+                self.detect_in(obs, &win, Some(self.roi.window_input))
             }
             Region::Around(_) => self.inner.detect(obs),
             Region::Tiles => self.search(obs),
@@ -606,6 +629,32 @@ impl Detector for OracleDetector {
     }
 }
 
+/// The image processor's size rule for the input `[width, height]`: a shortest-edge rule gets
+/// the input's shorter side as its shortest edge and its longest edge scaled by the same factor
+/// (the committed `small-detr` resizes to 240 and at most 427, which `[320, 240]` keeps); an
+/// exact rule becomes the input.
+#[must_use]
+pub fn scaled_size(
+    own: vservo_detect::preprocess::SizeRule,
+    input: [usize; 2],
+) -> vservo_detect::preprocess::SizeRule {
+    use vservo_detect::preprocess::SizeRule;
+    let short = input[0].min(input[1]);
+    match own {
+        SizeRule::ShortestLongest {
+            shortest_edge,
+            longest_edge,
+        } => SizeRule::ShortestLongest {
+            shortest_edge: short,
+            longest_edge: (longest_edge * short).div_ceil(shortest_edge.max(1)),
+        },
+        SizeRule::Exact { .. } => SizeRule::Exact {
+            height: input[1],
+            width: input[0],
+        },
+    }
+}
+
 /// A DETR of `crates/detect` (a Hugging Face `DetrForObjectDetection` folder) as a loop
 /// detector: it sees the RGB image only (never depth or ids). Its boxes `[x0, y0, x1, y1]`
 /// are already continuous pixel coordinates of the image (DETR's `cx·W ± w·W/2`), the
@@ -661,13 +710,18 @@ impl Detector for DetrDetector {
     }
 
     fn detect(&mut self, obs: &Observation<'_>) -> Result<Vec<Detection>> {
+        let own = self.detr.processor.size;
+        if let Some(input) = obs.resize {
+            self.detr.processor.size = scaled_size(own, input);
+        }
         let dets = self
             .detr
-            .detect(obs.rgb, obs.width, obs.height, self.threshold)
-            .map_err(|e| crate::error::Error::Detector {
-                name: self.name.clone(),
-                message: e.to_string(),
-            })?;
+            .detect(obs.rgb, obs.width, obs.height, self.threshold);
+        self.detr.processor.size = own;
+        let dets = dets.map_err(|e| crate::error::Error::Detector {
+            name: self.name.clone(),
+            message: e.to_string(),
+        })?;
         Ok(dets
             .into_iter()
             .map(|d| Detection {
@@ -706,6 +760,34 @@ mod tests {
     }
 
     #[test]
+    fn a_window_input_scales_the_processors_size_rule() {
+        use vservo_detect::preprocess::SizeRule;
+        let own = SizeRule::ShortestLongest {
+            shortest_edge: 240,
+            longest_edge: 427,
+        };
+        assert_eq!(scaled_size(own, [320, 240]), own);
+        assert_eq!(
+            scaled_size(own, [256, 192]),
+            SizeRule::ShortestLongest {
+                shortest_edge: 192,
+                longest_edge: 342,
+            }
+        );
+        let exact = SizeRule::Exact {
+            height: 480,
+            width: 640,
+        };
+        assert_eq!(
+            scaled_size(exact, [256, 192]),
+            SizeRule::Exact {
+                height: 192,
+                width: 256,
+            }
+        );
+    }
+
+    #[test]
     fn refinement_puts_a_loose_box_on_the_object_and_keeps_a_box_on_nothing() {
         // a floor 1 m away, a 20 × 30 px object 0.2 m in front of it at columns 30..50, rows
         // 20..50
@@ -726,6 +808,7 @@ mod tests {
             truth_ids: None,
             frame_index: 0,
             region: Region::Full,
+            resize: None,
         };
         let mut r = Refined::new(Fixed(vec![loose, nothing]), RefineConfig::default()).unwrap();
         let d = r.detect(&obs).unwrap();
@@ -768,6 +851,7 @@ mod tests {
             truth_ids: Some(&ids),
             frame_index: 3,
             region: Region::Full,
+            resize: None,
         };
         let mut o =
             OracleDetector::new(vec![(5, "bottle".into())], OracleConfig::default()).unwrap();
@@ -883,6 +967,7 @@ mod tests {
             truth_ids: Some(&ids),
             frame_index: 0,
             region,
+            resize: None,
         };
         let classes = vec![(5, "bottle".to_string()), (6, "chair".to_string())];
         let oracle = OracleDetector::new(classes, OracleConfig::default()).unwrap();

@@ -361,15 +361,20 @@ fn pick(
     cfg: &SegmentConfig,
 ) -> Option<([f64; 4], usize, f64)> {
     let ww = win.x1 - win.x0;
-    // root → (x0, y0, x1, y1, pixels)
-    let mut boxes: std::collections::HashMap<u32, [usize; 5]> = std::collections::HashMap::new();
+    // root → its component's (x0, y0, x1, y1, pixels), through a dense index of roots
+    let mut slot = vec![u32::MAX; fg.len()];
+    let mut boxes: Vec<(u32, [usize; 5])> = Vec::new();
     for (i, z) in fg.iter().enumerate() {
         if !z.is_finite() {
             continue;
         }
-        let r = cc.find(i as u32);
+        let r = cc.find(i as u32) as usize;
         let (x, y) = (i % ww, i / ww);
-        let e = boxes.entry(r).or_insert([x, y, x, y, 0]);
+        if slot[r] == u32::MAX {
+            slot[r] = boxes.len() as u32;
+            boxes.push((r as u32, [x, y, x, y, 0]));
+        }
+        let e = &mut boxes[slot[r] as usize].1;
         e[0] = e[0].min(x);
         e[1] = e[1].min(y);
         e[2] = e[2].max(x);

@@ -88,11 +88,12 @@ fn the_default_run_converges_and_writes_its_folder() {
 
 #[test]
 fn the_committed_detector_drives_the_default_run_to_convergence() {
-    // The paper's loop: the side camera's tiles find the bottle, the hand camera's window tracks
-    // it, and the law converges on the detector's own boxes (`s*` taught with the detector).
-    // The true box rests where the detector's view-dependent bias leaves it: 9.1 px on this seed
-    // when this test was written (docs/results/closed-loop.md has why), far from the oracle's
-    // < 1 px; the bound catches a loop that converges on the wrong thing.
+    // The paper's loop: the side camera's tiles find the bottle, the approach re-aims at the
+    // hand camera's fix, the hand camera's window tracks it with its boxes refined on the depth
+    // image, and the law converges on the detector's own boxes (`s*` taught with the detector).
+    // The true box must end within the goal's 1 px of the true desired box (0.00 px on this
+    // seed when this test was written; 12.4 px on average before the refinement,
+    // docs/results/closed-loop.md).
     let d = tmp("small-detr");
     let r = report(&vservo(&[
         "run",
@@ -107,7 +108,15 @@ fn the_committed_detector_drives_the_default_run_to_convergence() {
     assert_eq!(r["converged"], true, "{r}");
     assert_eq!(r["frames_lost"], 0, "{r}");
     let fin = r["final_error_px"].as_f64().unwrap();
-    assert!(fin < 15.0, "true box {fin} px from the desired one");
+    assert!(fin < 1.0, "true box {fin} px from the desired one");
+    assert!(
+        r["events"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|e| e["kind"] == "reaim"),
+        "{r}"
+    );
     let detect = &r["stage_ms"]["detect"];
     assert!(detect["calls"].as_u64().unwrap() > 300, "{detect}");
 }
