@@ -335,26 +335,33 @@ fn clamp_u8(acc: i64, precision: u32) -> u8 {
 /// with torchvision's uint8 path (see the module doc).
 #[must_use]
 pub fn resize_rgb8(src: &[u8], height: usize, width: usize, oh: usize, ow: usize) -> Vec<u8> {
-    // Horizontal pass (skipped when the width is unchanged).
+    use rayon::prelude::*;
+    if oh == 0 || ow == 0 {
+        return Vec::new();
+    }
+    // Horizontal pass (skipped when the width is unchanged); rows in parallel, each output
+    // value computed as in the sequential form, so the result does not depend on the threads.
     let horiz: Vec<u8> = if ow == width {
         src.to_vec()
     } else {
         let aw = aa_weights(width, ow);
         let half = 1i64 << (aw.precision.max(1) - 1);
         let mut out = vec![0u8; height * ow * 3];
-        for y in 0..height {
-            let row = &src[y * width * 3..(y + 1) * width * 3];
-            for x in 0..ow {
-                let s = aw.start[x];
-                for c in 0..3 {
-                    let mut acc = half;
-                    for (k, &w) in aw.weights[x].iter().enumerate() {
-                        acc += i64::from(row[(s + k) * 3 + c]) * i64::from(w);
+        out.par_chunks_mut(ow * 3)
+            .enumerate()
+            .for_each(|(y, orow)| {
+                let row = &src[y * width * 3..(y + 1) * width * 3];
+                for x in 0..ow {
+                    let s = aw.start[x];
+                    for c in 0..3 {
+                        let mut acc = half;
+                        for (k, &w) in aw.weights[x].iter().enumerate() {
+                            acc += i64::from(row[(s + k) * 3 + c]) * i64::from(w);
+                        }
+                        orow[x * 3 + c] = clamp_u8(acc, aw.precision);
                     }
-                    out[(y * ow + x) * 3 + c] = clamp_u8(acc, aw.precision);
                 }
-            }
-        }
+            });
         out
     };
     if oh == height {
@@ -363,18 +370,20 @@ pub fn resize_rgb8(src: &[u8], height: usize, width: usize, oh: usize, ow: usize
     let ah = aa_weights(height, oh);
     let half = 1i64 << (ah.precision.max(1) - 1);
     let mut out = vec![0u8; oh * ow * 3];
-    for y in 0..oh {
-        let s = ah.start[y];
-        for x in 0..ow {
-            for c in 0..3 {
-                let mut acc = half;
-                for (k, &w) in ah.weights[y].iter().enumerate() {
-                    acc += i64::from(horiz[((s + k) * ow + x) * 3 + c]) * i64::from(w);
+    out.par_chunks_mut(ow * 3)
+        .enumerate()
+        .for_each(|(y, orow)| {
+            let s = ah.start[y];
+            for x in 0..ow {
+                for c in 0..3 {
+                    let mut acc = half;
+                    for (k, &w) in ah.weights[y].iter().enumerate() {
+                        acc += i64::from(horiz[((s + k) * ow + x) * 3 + c]) * i64::from(w);
+                    }
+                    orow[x * 3 + c] = clamp_u8(acc, ah.precision);
                 }
-                out[(y * ow + x) * 3 + c] = clamp_u8(acc, ah.precision);
             }
-        }
-    }
+        });
     out
 }
 

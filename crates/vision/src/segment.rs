@@ -37,7 +37,7 @@
 //! A learned detector's box is a few pixels off the object's extent by a bias that changes with
 //! the view; this box is not (`crates/run`'s refinement stage, and `docs/results/closed-loop.md`).
 //!
-//! Written by hand: the image-space form needs a plane fit, a union-find and a box, a few dozen
+//! Written by hand: the image-space form needs a plane fit, a flood fill and a box, a few dozen
 //! lines that no image crate offers as one piece over a float depth buffer.
 
 use serde::{Deserialize, Serialize};
@@ -199,29 +199,6 @@ impl Rect {
     }
 }
 
-/// Union-find over a window's pixels, with each root's bounding box and size.
-struct Components {
-    parent: Vec<u32>,
-}
-
-impl Components {
-    fn find(&mut self, mut i: u32) -> u32 {
-        while self.parent[i as usize] != i {
-            let p = self.parent[i as usize];
-            self.parent[i as usize] = self.parent[p as usize];
-            i = p;
-        }
-        i
-    }
-
-    fn union(&mut self, a: u32, b: u32) {
-        let (ra, rb) = (self.find(a), self.find(b));
-        if ra != rb {
-            self.parent[ra.max(rb) as usize] = ra.min(rb);
-        }
-    }
-}
-
 /// SplitMix64: the RANSAC's sample stream, fixed so that a frame always gives the same box.
 fn splitmix(state: &mut u64) -> u64 {
     *state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
@@ -323,64 +300,80 @@ pub fn segment_box(
             }
         }
     }
-    // stage 4: components joined across small depth steps
-    let joined = |a: f32, b: f32| {
-        a.is_finite()
-            && b.is_finite()
-            && f64::from((a - b).abs()) <= cfg.edge_tol * f64::from(a.min(b))
-    };
-    let mut cc = Components {
-        parent: (0..(ww * wh) as u32).collect(),
-    };
-    for y in 0..wh {
-        for x in 0..ww {
-            let i = y * ww + x;
-            if x + 1 < ww && joined(fg[i], fg[i + 1]) {
-                cc.union(i as u32, (i + 1) as u32);
-            }
-            if y + 1 < wh && joined(fg[i], fg[i + ww]) {
-                cc.union(i as u32, (i + ww) as u32);
-            }
+    // stage 4: components joined across small depth steps, by flood fill
+    let (labels, comps) = components(&fg, ww, wh, cfg.edge_tol);
+    pick(&labels, &comps, &fg, &win, (width, height), prior, cfg).map(|(box_px, pixels, depth)| {
+        Segment {
+            box_px,
+            pixels,
+            depth,
+            supported: plane.is_some(),
         }
-    }
-    pick(&mut cc, &fg, &win, (width, height), prior, cfg).map(|(box_px, pixels, depth)| Segment {
-        box_px,
-        pixels,
-        depth,
-        supported: plane.is_some(),
     })
 }
 
-/// Stage 5: the component of `cc` over `fg` that best overlaps `prior`.
+/// The 4-connected components of the finite pixels of `fg` (`ww × wh`), neighbours joined when
+/// their depths differ by at most `edge_tol` times the nearer one: each pixel's label (0: not
+/// foreground, `k + 1`: component `k`) and each component's `[x0, y0, x1, y1, pixels]`.
+fn components(fg: &[f32], ww: usize, wh: usize, edge_tol: f64) -> (Vec<u32>, Vec<[usize; 5]>) {
+    let joined = |a: f32, b: f32| {
+        b.is_finite() && f64::from((a - b).abs()) <= edge_tol * f64::from(a.min(b))
+    };
+    let mut labels = vec![0u32; fg.len()];
+    let mut comps: Vec<[usize; 5]> = Vec::new();
+    let mut stack = Vec::new();
+    for start in 0..fg.len() {
+        if labels[start] != 0 || !fg[start].is_finite() {
+            continue;
+        }
+        let label = comps.len() as u32 + 1;
+        let (sx, sy) = (start % ww, start / ww);
+        let mut e = [sx, sy, sx, sy, 0];
+        labels[start] = label;
+        stack.push(start);
+        while let Some(i) = stack.pop() {
+            let (x, y) = (i % ww, i / ww);
+            e[0] = e[0].min(x);
+            e[1] = e[1].min(y);
+            e[2] = e[2].max(x);
+            e[3] = e[3].max(y);
+            e[4] += 1;
+            let z = fg[i];
+            let mut visit = |j: usize| {
+                if labels[j] == 0 && joined(z, fg[j]) {
+                    labels[j] = label;
+                    stack.push(j);
+                }
+            };
+            if x > 0 {
+                visit(i - 1);
+            }
+            if x + 1 < ww {
+                visit(i + 1);
+            }
+            if y > 0 {
+                visit(i - ww);
+            }
+            if y + 1 < wh {
+                visit(i + ww);
+            }
+        }
+        comps.push(e);
+    }
+    (labels, comps)
+}
+
+/// Stage 5: the component that best overlaps `prior`: its box, pixels and median depth.
 fn pick(
-    cc: &mut Components,
+    labels: &[u32],
+    comps: &[[usize; 5]],
     fg: &[f32],
     win: &Rect,
     frame: (usize, usize),
     prior: &[f64; 4],
     cfg: &SegmentConfig,
 ) -> Option<([f64; 4], usize, f64)> {
-    let ww = win.x1 - win.x0;
-    // root → its component's (x0, y0, x1, y1, pixels), through a dense index of roots
-    let mut slot = vec![u32::MAX; fg.len()];
-    let mut boxes: Vec<(u32, [usize; 5])> = Vec::new();
-    for (i, z) in fg.iter().enumerate() {
-        if !z.is_finite() {
-            continue;
-        }
-        let r = cc.find(i as u32) as usize;
-        let (x, y) = (i % ww, i / ww);
-        if slot[r] == u32::MAX {
-            slot[r] = boxes.len() as u32;
-            boxes.push((r as u32, [x, y, x, y, 0]));
-        }
-        let e = &mut boxes[slot[r] as usize].1;
-        e[0] = e[0].min(x);
-        e[1] = e[1].min(y);
-        e[2] = e[2].max(x);
-        e[3] = e[3].max(y);
-        e[4] += 1;
-    }
+    let (ww, wh) = (win.x1 - win.x0, win.y1 - win.y0);
     let (fw, fh) = frame;
     let frame_box = |e: &[usize; 5]| {
         [
@@ -395,19 +388,20 @@ fn pick(
         (e[0] == 0 && win.x0 > 0)
             || (e[1] == 0 && win.y0 > 0)
             || (e[2] + 1 == ww && win.x1 < fw)
-            || (e[3] + 1 == win.y1 - win.y0 && win.y1 < fh)
+            || (e[3] + 1 == wh && win.y1 < fh)
     };
-    let (root, e, overlap) = boxes
-        .iter()
-        .filter(|(_, e)| !cut(e))
-        .map(|(r, e)| (*r, *e, box_iou(&frame_box(e), prior)))
-        .filter(|(_, _, o)| *o >= cfg.min_iou)
-        .max_by(|a, b| a.2.total_cmp(&b.2).then(b.0.cmp(&a.0)))?;
-    debug_assert!(overlap >= cfg.min_iou);
-    let mut zs: Vec<f32> = fg
+    let (k, e, _) = comps
         .iter()
         .enumerate()
-        .filter(|(i, z)| z.is_finite() && cc.find(*i as u32) == root)
+        .filter(|(_, e)| !cut(e))
+        .map(|(k, e)| (k, *e, box_iou(&frame_box(e), prior)))
+        .filter(|(_, _, o)| *o >= cfg.min_iou)
+        .max_by(|a, b| a.2.total_cmp(&b.2).then(b.0.cmp(&a.0)))?;
+    let label = k as u32 + 1;
+    let mut zs: Vec<f32> = labels
+        .iter()
+        .zip(fg)
+        .filter(|(l, _)| **l == label)
         .map(|(_, z)| *z)
         .collect();
     let mid = zs.len() / 2;
