@@ -45,13 +45,12 @@ pub struct SuiteConfig {
 }
 
 impl SuiteConfig {
-    /// The default matrix: the three presets, latency 0/1/2/4, every predictor, the oracle
-    /// detector, 3 seeds (20 for the static convergence row), and `small-detr` as a probe
-    /// detector when `models_dir` has it (`bilstm-kan` joins the predictors when present). The
-    /// committed `small-detr` does not acquire the target yet (`models/small-detr/README.md`),
-    /// and each of its runs costs the whole scenario at a real-time factor below 1: over the
-    /// whole matrix it would make the default suite several times longer for rows that could
-    /// only say so again.
+    /// The default matrix: the three presets, latency 0/1/2/4, every predictor, 3 seeds (20 for
+    /// the static convergence row), over the oracle detector and, when `models_dir` has it, the
+    /// committed `small-detr` (`vservo run`'s default; `bilstm-kan` joins the predictors when
+    /// present). Each `small-detr` run costs the whole scenario at a real-time factor near 1,
+    /// so it makes the suite about ten times longer than the oracle's rows alone
+    /// (`--detectors oracle`).
     #[must_use]
     pub fn standard(models: Option<&Path>) -> Self {
         let mut predictors = vec![
@@ -64,10 +63,9 @@ impl SuiteConfig {
         if let Ok(p) = PredictorChoice::parse("bilstm-kan", models) {
             predictors.push(p);
         }
-        let detectors = vec![DetectorChoice::Oracle];
-        let probe_detectors = DetectorChoice::parse("small-detr", models)
-            .map(|d| vec![d])
-            .unwrap_or_default();
+        let mut detectors = vec![DetectorChoice::Oracle];
+        detectors.extend(DetectorChoice::parse("small-detr", models));
+        let probe_detectors = Vec::new();
         Self {
             scenarios: crate::scenario::PRESETS
                 .iter()
@@ -615,7 +613,7 @@ mod tests {
         let mut cfg = SuiteConfig::standard(None);
         cfg.predictors
             .retain(|p| !matches!(p, PredictorChoice::Model(_)));
-        cfg.probe_detectors.clear();
+        cfg.detectors.retain(|d| *d == DetectorChoice::Oracle);
         cfg
     }
 
@@ -626,8 +624,9 @@ mod tests {
         }
         let cfg = SuiteConfig::standard(None);
         assert!(cfg.predictors.iter().any(|p| p.label() == "bilstm-kan"));
-        assert_eq!(cfg.probe_detectors.len(), 1);
-        assert_eq!(cfg.probe_detectors[0].label(), "small-detr");
+        let labels: Vec<String> = cfg.detectors.iter().map(DetectorChoice::label).collect();
+        assert_eq!(labels, ["oracle", "small-detr"]);
+        assert!(cfg.probe_detectors.is_empty());
     }
 
     #[test]

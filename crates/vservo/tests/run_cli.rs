@@ -8,7 +8,18 @@ use std::process::{Command, Output};
 mod common;
 use common::Scratch;
 
+/// `vservo ARGS`; a `run` that names no detector gets the oracle (fast and exact: these tests
+/// are about the loop, not the detector), except through [`vservo_default`].
 fn vservo(args: &[&str]) -> Output {
+    let mut a: Vec<&str> = args.to_vec();
+    if a.first() == Some(&"run") && !a.contains(&"--detector") && !a.contains(&"--merge") {
+        a.extend(["--detector", "oracle"]);
+    }
+    vservo_default(&a)
+}
+
+/// `vservo ARGS` as given.
+fn vservo_default(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_vservo"))
         .args(args)
         .output()
@@ -49,9 +60,31 @@ fn report(o: &Output) -> serde_json::Value {
 
 #[test]
 fn the_default_run_converges_and_writes_its_folder() {
+    // The default is the paper's loop: the committed DETR on every frame. The side camera's
+    // tiles find the bottle, the approach re-aims at the hand camera's fix, the hand camera's
+    // window tracks it with its boxes refined on the depth image, and the law converges on the
+    // detector's own boxes (`s*` taught with the detector). The true box must end within the
+    // goal's 1 px of the true desired box (0.00 px on this seed when this test was written;
+    // 12.4 px on average before the refinement, docs/results/closed-loop.md).
     let d = tmp("default");
     let out = d.join("run");
-    let r = report(&vservo(&["run", "--out", out.to_str().unwrap(), "--json"]));
+    let r = report(&vservo_default(&[
+        "run",
+        "--out",
+        out.to_str().unwrap(),
+        "--json",
+    ]));
+    assert_eq!(r["detector"], "small-detr", "{r}");
+    assert!(
+        r["events"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|e| e["kind"] == "reaim"),
+        "{r}"
+    );
+    let detect = &r["stage_ms"]["detect"];
+    assert!(detect["calls"].as_u64().unwrap() > 300, "{detect}");
     assert_eq!(r["converged"], true, "{r}");
     let fin = r["final_error_px"].as_f64().unwrap();
     assert!(fin < 1.0, "final error {fin} px");
@@ -84,41 +117,6 @@ fn the_default_run_converges_and_writes_its_folder() {
     let written: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
     assert_eq!(written["final_error_px"], r["final_error_px"]);
-}
-
-#[test]
-fn the_committed_detector_drives_the_default_run_to_convergence() {
-    // The paper's loop: the side camera's tiles find the bottle, the approach re-aims at the
-    // hand camera's fix, the hand camera's window tracks it with its boxes refined on the depth
-    // image, and the law converges on the detector's own boxes (`s*` taught with the detector).
-    // The true box must end within the goal's 1 px of the true desired box (0.00 px on this
-    // seed when this test was written; 12.4 px on average before the refinement,
-    // docs/results/closed-loop.md).
-    let d = tmp("small-detr");
-    let r = report(&vservo(&[
-        "run",
-        "--detector",
-        "small-detr",
-        "--no-animation",
-        "--out",
-        d.join("run").to_str().unwrap(),
-        "--json",
-    ]));
-    assert_eq!(r["detector"], "small-detr", "{r}");
-    assert_eq!(r["converged"], true, "{r}");
-    assert_eq!(r["frames_lost"], 0, "{r}");
-    let fin = r["final_error_px"].as_f64().unwrap();
-    assert!(fin < 1.0, "true box {fin} px from the desired one");
-    assert!(
-        r["events"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .any(|e| e["kind"] == "reaim"),
-        "{r}"
-    );
-    let detect = &r["stage_ms"]["detect"];
-    assert!(detect["calls"].as_u64().unwrap() > 300, "{detect}");
 }
 
 #[test]

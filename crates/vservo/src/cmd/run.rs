@@ -10,11 +10,14 @@ use vservo_run::{DetectorChoice, Observer, PredictorChoice, RunSpec, Scenario};
 ///
 /// The arm retracts to a viewing pose, the side camera finds the target, the arm turns the hand
 /// camera to it, servoes until the target's box matches the desired box (taught at the desired
-/// view), then tracks it while it moves. Writes a run folder: report.json, trace.json, PNG plots
+/// view), then tracks it while it moves. By default the committed DETR (small-detr) sees every
+/// frame, its boxes refined on the depth image, as in the paper's loop; `--detector oracle`
+/// reads the renderer's ground truth instead (fast, exact). Writes a run folder: report.json, trace.json, PNG plots
 /// (error, twist, joints, image paths, prediction) and hand_side.png (animated).
 ///
 /// Examples:
-///   vservo run                                     # static target, oracle detector
+///   vservo run                                     # static target, the committed DETR
+///   vservo run --detector oracle                   # the renderer's ground truth instead
 ///   vservo run --scenario moving --predictor kalman --latency 2 --out out/moving
 ///   vservo run --detector small-detr --latency auto # the learned detector, its time as delay
 ///   vservo run --record out/run.mcap               # also a ROS 2 bag (Foxglove, rerun, ros2 bag)
@@ -27,12 +30,13 @@ pub struct RunArgs {
     /// Scenario: a preset (static, moving, moving-fast) or a TOML file.
     #[arg(long, default_value = "static")]
     scenario: String,
-    /// Detector: oracle (renderer ground truth with the scenario's corruption), small-detr
-    /// (the committed servo detector, trained here from scratch and built into vservo; how well
-    /// it does: docs/results/detection.md), or any DETR folder in Hugging Face layout. A DETR
+    /// Detector: small-detr (the committed servo detector, trained here from scratch and built
+    /// into vservo; how well it does: docs/results/detection.md), any DETR folder in Hugging
+    /// Face layout, or oracle (renderer ground truth with the scenario's corruption). A DETR
     /// looks where the target is: a window around it while servoing, native-resolution tiles
-    /// when the side camera searches (`[detection.roi]` of the scenario).
-    #[arg(long, default_value = "oracle")]
+    /// when the side camera searches (`[detection.roi]` of the scenario); its boxes are refined
+    /// on the depth image (`[detection.refine]`).
+    #[arg(long, default_value = "small-detr")]
     detector: String,
     /// Predictor: none, hold, const-vel, const-acc, kalman, ridge, bilstm-kan (models/), or a
     /// model folder.
@@ -85,8 +89,8 @@ pub struct RunArgs {
     #[arg(long, value_delimiter = ',')]
     predictors: Vec<String>,
     /// Suite detectors over the whole matrix (comma-separated: oracle, small-detr, DETR
-    /// folders). Default: oracle, with models/small-detr (when present) on the static
-    /// convergence row only.
+    /// folders). Default: oracle and small-detr (when present); `--detectors oracle` is about
+    /// ten times faster.
     #[arg(long, value_delimiter = ',')]
     detectors: Vec<String>,
     /// Seeds of the static convergence row (predictor none).
