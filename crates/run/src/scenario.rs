@@ -173,6 +173,9 @@ pub struct PhaseConfig {
     pub reaim_distance: f64,
     /// Frames in a row of a re-aim (≥ 1). Default 3.
     pub reaim_frames: u32,
+    /// A re-aim's fix must lie within this of the side camera's (m): a fix farther off is taken
+    /// for a detection of something else. Default 0.5.
+    pub reaim_within: f64,
 }
 
 impl Default for PhaseConfig {
@@ -192,6 +195,7 @@ impl Default for PhaseConfig {
             lost_search_frames: 30,
             reaim_distance: 0.1,
             reaim_frames: 3,
+            reaim_within: 0.5,
         }
     }
 }
@@ -472,6 +476,7 @@ impl Scenario {
                 p.reaim_distance,
                 p.reaim_distance >= 0.0,
             ),
+            ("phases.reaim_within", p.reaim_within, p.reaim_within >= 0.0),
             (
                 "phases.reaim_frames",
                 f64::from(p.reaim_frames),

@@ -210,6 +210,8 @@ struct PhaseState {
     gate: ConvergenceGate,
     /// The point the approach looks at (world, m).
     aim: Option<Vec3>,
+    /// The side camera's fix of the target, where the approach began aiming (world, m).
+    side_fix: Option<Vec3>,
     /// The approach's re-aim on the hand camera's fixes.
     reaim: ReaimGate,
 }
@@ -363,7 +365,12 @@ impl Loop {
                 track_start: None,
                 gate: ConvergenceGate::new(sc.phases.converged_px, sc.phases.converged_frames),
                 aim: None,
-                reaim: ReaimGate::new(sc.phases.reaim_distance, sc.phases.reaim_frames),
+                side_fix: None,
+                reaim: ReaimGate::new(
+                    sc.phases.reaim_distance,
+                    sc.phases.reaim_within,
+                    sc.phases.reaim_frames,
+                ),
             },
             arm: ArmState::at_rest(q_start),
             actuator,
@@ -501,20 +508,23 @@ impl Loop {
     /// a box's 4 constraints on the camera's 6 degrees of freedom leave it room to settle
     /// elsewhere. Once the hand camera holds the whole target in view (its box clear of the
     /// image border) on `reaim_frames` frames in a row whose fixes agree within half of
-    /// `reaim_distance`, and their mean lies farther than `reaim_distance` from the aim, the
-    /// approach turns to look at that mean instead (a `reaim` event).
+    /// `reaim_distance`, and their mean lies farther than `reaim_distance` from the aim but
+    /// within `reaim_within` of the side camera's fix (farther is taken for a detection of
+    /// something else), the approach turns to look at that mean instead (a `reaim` event).
     fn reaim(&mut self, t: f64, used: Option<([f64; 4], [f64; 3])>) -> Result<()> {
         let (w, h) = (
             f64::from(self.cams.hand.width_px),
             f64::from(self.cams.hand.height_px),
         );
         let whole = |b: &[f64; 4]| b[0] > 0.0 && b[1] > 0.0 && b[2] < w && b[3] < h;
-        let (Phase::Approach, Some(aim)) = (self.phases.phase, self.phases.aim) else {
+        let (Phase::Approach, Some(aim), Some(side)) =
+            (self.phases.phase, self.phases.aim, self.phases.side_fix)
+        else {
             self.phases.reaim.clear();
             return Ok(());
         };
         let fix = used.and_then(|(b, p)| whole(&b).then(|| Vec3::from(p)));
-        let Some(mean) = self.phases.reaim.push(fix, &aim) else {
+        let Some(mean) = self.phases.reaim.push(fix, &aim, &side) else {
             return Ok(());
         };
         let ph = &self.spec.scenario.phases;
@@ -691,6 +701,7 @@ impl Loop {
             Ok(goal) => {
                 self.phases.goal = Some(goal);
                 self.phases.aim = Some(p);
+                self.phases.side_fix = Some(p);
                 self.phases.reaim.clear();
                 self.phases.phase = Phase::Approach;
                 self.log.event(

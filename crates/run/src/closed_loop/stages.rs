@@ -11,9 +11,10 @@
 //!   control steps with the RMS corner error below `px` (a step at or above it starts the count
 //!   again); the ROS servo node uses the same gate;
 //! - [`ReaimGate`] (the approach's *re-aim*): `frames` hand-camera fixes in a row, each within
-//!   `distance / 2` of the first, whose mean lies farther than `distance` from the aim, give
-//!   that mean as the new aim (and the count starts again); a frame without a fix, or a fix
-//!   that disagrees, starts the count again from it; `distance = 0` never re-aims;
+//!   `distance / 2` of the first, whose mean lies farther than `distance` from the aim and
+//!   within `within` of the side camera's fix, give that mean as the new aim (and the count
+//!   starts again); a frame without a fix, or a fix that disagrees, starts the count again from
+//!   it; `distance = 0` never re-aims;
 //! - [`after_move`] (the phase machine's transitions when a joint-space move ends);
 //! - [`Actuator`] (*actuate*): the first-order actuator lag `τ ṙ = u − r` of the commanded joint
 //!   velocity `r` towards the law's command `u`, one explicit Euler step per physics tick with the
@@ -197,16 +198,19 @@ impl ConvergenceGate {
 #[derive(Debug, Clone, PartialEq)]
 pub struct ReaimGate {
     distance: f64,
+    within: f64,
     frames: usize,
     fixes: Vec<Vec3>,
 }
 
 impl ReaimGate {
-    /// A gate re-aiming beyond `distance` (m) after `frames` agreeing fixes (`frames ≥ 1`).
+    /// A gate re-aiming beyond `distance` (m) and within `within` (m) of the side camera's
+    /// fix after `frames` agreeing fixes (`frames ≥ 1`).
     #[must_use]
-    pub fn new(distance: f64, frames: u32) -> Self {
+    pub fn new(distance: f64, within: f64, frames: u32) -> Self {
         Self {
             distance,
+            within,
             frames: (frames as usize).max(1),
             fixes: Vec::new(),
         }
@@ -217,9 +221,9 @@ impl ReaimGate {
         self.fixes.clear();
     }
 
-    /// One frame's fix of the target (`None`: none this frame) against the current `aim`: the
-    /// new aim when due.
-    pub fn push(&mut self, fix: Option<Vec3>, aim: &Vec3) -> Option<Vec3> {
+    /// One frame's fix of the target (`None`: none this frame) against the current `aim` and
+    /// the side camera's fix `side`: the new aim when due.
+    pub fn push(&mut self, fix: Option<Vec3>, aim: &Vec3, side: &Vec3) -> Option<Vec3> {
         let Some(p) = fix.filter(|p| self.distance > 0.0 && p.iter().all(|v| v.is_finite())) else {
             self.fixes.clear();
             return None;
@@ -237,7 +241,7 @@ impl ReaimGate {
         }
         let mean = self.fixes.iter().sum::<Vec3>() / self.fixes.len() as f64;
         self.fixes.clear();
-        ((mean - aim).norm() > self.distance).then_some(mean)
+        ((mean - aim).norm() > self.distance && (mean - side).norm() <= self.within).then_some(mean)
     }
 }
 
@@ -332,29 +336,48 @@ mod tests {
     fn reaim_gate_turns_to_agreeing_fixes_far_from_the_aim() {
         let aim = Vec3::new(1.0, 0.0, 0.8);
         let far = Vec3::new(1.2, 0.1, 0.8);
-        let mut g = ReaimGate::new(0.1, 3);
-        assert_eq!(g.push(Some(far), &aim), None);
-        assert_eq!(g.push(Some(far + Vec3::new(0.02, 0.0, 0.0)), &aim), None);
-        let got = g.push(Some(far - Vec3::new(0.02, 0.0, 0.0)), &aim).unwrap();
+        let mut g = ReaimGate::new(0.1, 0.5, 3);
+        assert_eq!(g.push(Some(far), &aim, &aim), None);
+        assert_eq!(
+            g.push(Some(far + Vec3::new(0.02, 0.0, 0.0)), &aim, &aim),
+            None
+        );
+        let got = g
+            .push(Some(far - Vec3::new(0.02, 0.0, 0.0)), &aim, &aim)
+            .unwrap();
         assert!((got - far).norm() < 1e-15);
         // the count starts again after a re-aim
-        assert_eq!(g.push(Some(far), &aim), None);
+        assert_eq!(g.push(Some(far), &aim, &aim), None);
         // a missing fix or one that disagrees (> distance / 2 from the first) restarts the count
-        let mut g = ReaimGate::new(0.1, 2);
-        assert_eq!(g.push(Some(far), &aim), None);
-        assert_eq!(g.push(None, &aim), None);
-        assert_eq!(g.push(Some(far), &aim), None);
-        assert_eq!(g.push(Some(far + Vec3::new(0.06, 0.0, 0.0)), &aim), None);
+        let mut g = ReaimGate::new(0.1, 0.5, 2);
+        assert_eq!(g.push(Some(far), &aim, &aim), None);
+        assert_eq!(g.push(None, &aim, &aim), None);
+        assert_eq!(g.push(Some(far), &aim, &aim), None);
+        let next = far + Vec3::new(0.06, 0.0, 0.0);
+        assert_eq!(g.push(Some(next), &aim, &aim), None);
+        assert!(g.push(Some(next), &aim, &aim).is_some());
+        // fixes within `distance` of the aim, beyond `within` of the side camera's, non-finite
+        // ones, and distance 0 never re-aim
+        let mut g = ReaimGate::new(0.1, 0.5, 1);
+        assert_eq!(
+            g.push(Some(aim + Vec3::new(0.0, 0.099, 0.0)), &aim, &aim),
+            None
+        );
+        assert_eq!(
+            g.push(Some(aim + Vec3::new(0.0, 0.6, 0.0)), &aim, &aim),
+            None
+        );
+        let side = aim + Vec3::new(0.0, 0.5, 0.0);
         assert!(
-            g.push(Some(far + Vec3::new(0.06, 0.0, 0.0)), &aim)
+            g.push(Some(aim + Vec3::new(0.0, 0.6, 0.0)), &aim, &side)
                 .is_some()
         );
-        // fixes within `distance` of the aim, non-finite ones, and distance 0 never re-aim
-        let mut g = ReaimGate::new(0.1, 1);
-        assert_eq!(g.push(Some(aim + Vec3::new(0.0, 0.099, 0.0)), &aim), None);
-        assert_eq!(g.push(Some(Vec3::new(f64::NAN, 0.0, 0.0)), &aim), None);
-        let mut g = ReaimGate::new(0.0, 1);
-        assert_eq!(g.push(Some(far), &aim), None);
+        assert_eq!(
+            g.push(Some(Vec3::new(f64::NAN, 0.0, 0.0)), &aim, &aim),
+            None
+        );
+        let mut g = ReaimGate::new(0.0, 0.5, 1);
+        assert_eq!(g.push(Some(far), &aim, &aim), None);
     }
 
     /// At 30 frames/s and 1 kHz physics a measurement two frames old reaches the law at the
