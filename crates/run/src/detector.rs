@@ -32,8 +32,11 @@
 //! [`Refined`] wraps a detector with the *refinement stage* (`[detection.refine]`): each box is
 //! replaced by the box of the object it points at in the depth image, found by
 //! [`vservo_vision::segment::segment_box`] (the support plane removed, the rest split at depth
-//! edges, the component that overlaps the box most); a box with no such object is kept as the
-//! detector gave it. The detector decides *what* and *where*; the depth image decides the edges,
+//! edges, the component that overlaps the box most). A box with no such object is tried once
+//! more from the last refined box of its class, when that is at most `track_frames` frames old
+//! and overlaps it (the detector's box can slip off an object the image's edge cuts, while the
+//! object itself has moved a few pixels); failing that, the box is kept as the detector gave it.
+//! The detector alone decides whether and what there is: nothing is reported it did not see. The detector decides *what* and *where*; the depth image decides the edges,
 //! so the box no longer carries the detector's view-dependent bias of a few pixels.
 
 use crate::error::Result;
@@ -353,6 +356,9 @@ impl<D: Detector> Detector for Focused<D> {
 pub struct RefineConfig {
     /// Refine a learned detector's boxes on the depth image. Default true.
     pub enabled: bool,
+    /// The last refined box of a class helps a box that cannot be refined for this many frames
+    /// (0: never). Default 5.
+    pub track_frames: u64,
     /// The segmentation's tolerances.
     pub depth: vservo_vision::segment::SegmentConfig,
 }
@@ -361,6 +367,7 @@ impl Default for RefineConfig {
     fn default() -> Self {
         Self {
             enabled: true,
+            track_frames: 5,
             depth: vservo_vision::segment::SegmentConfig::default(),
         }
     }
@@ -382,6 +389,8 @@ pub struct Refined<D> {
     cfg: RefineConfig,
     seen: u64,
     refined: u64,
+    /// Per class: the last refined box and its frame index.
+    last: std::collections::HashMap<String, ([f64; 4], u64)>,
 }
 
 impl<D: Detector> Refined<D> {
@@ -393,6 +402,7 @@ impl<D: Detector> Refined<D> {
             cfg,
             seen: 0,
             refined: 0,
+            last: std::collections::HashMap::new(),
         })
     }
 
@@ -413,18 +423,30 @@ impl<D: Detector> Detector for Refined<D> {
         if !self.cfg.enabled {
             return Ok(dets);
         }
-        for d in &mut dets {
-            self.seen += 1;
-            let seg = vservo_vision::segment::segment_box(
+        let segment = |b: &[f64; 4]| {
+            vservo_vision::segment::segment_box(
                 obs.depth,
                 obs.width,
                 obs.height,
-                &d.box_px,
+                b,
                 &self.cfg.depth,
-            );
+            )
+        };
+        let (k, track) = (obs.frame_index, self.cfg.track_frames);
+        for d in &mut dets {
+            self.seen += 1;
+            let seg = segment(&d.box_px).or_else(|| {
+                let &(b, at) = self.last.get(&d.class)?;
+                let recent = k > at && k - at <= track;
+                (recent && iou(&b, &d.box_px) > 0.0)
+                    .then(|| segment(&b))
+                    .flatten()
+                    .filter(|s| iou(&s.box_px, &d.box_px) > 0.0)
+            });
             if let Some(s) = seg {
                 d.box_px = s.box_px;
                 self.refined += 1;
+                self.last.insert(d.class.clone(), (s.box_px, k));
             }
         }
         Ok(dets)
@@ -815,6 +837,25 @@ mod tests {
         assert_eq!(d[0].box_px, [30.0, 20.0, 50.0, 50.0]);
         assert_eq!(d[1].box_px, nothing);
         assert_eq!(r.counts(), (2, 1));
+        // a box slipped half off the object on the next frame: refined from the last box
+        let slipped = [40.0, 30.0, 62.0, 60.0];
+        let next = Observation {
+            frame_index: 1,
+            ..obs
+        };
+        let mut r2 = Refined::new(Fixed(vec![loose]), RefineConfig::default()).unwrap();
+        r2.detect(&obs).unwrap();
+        r2.inner = Fixed(vec![slipped]);
+        assert_eq!(
+            r2.detect(&next).unwrap()[0].box_px,
+            [30.0, 20.0, 50.0, 50.0]
+        );
+        // … but not from a box older than `track_frames`
+        let late = Observation {
+            frame_index: 7,
+            ..obs
+        };
+        assert_eq!(r2.detect(&late).unwrap()[0].box_px, slipped);
         let off = RefineConfig {
             enabled: false,
             ..RefineConfig::default()
