@@ -47,8 +47,10 @@ def test_the_committed_detector_finds_objects_and_copies_only_strided_input():
 def test_run_equals_the_cli_report(cli, tmp_path):
     calls = []
     report, trace = vservo.run(seconds=6.0, seed=2, progress=lambda t, total: calls.append(t))
+    # the library's default detector is the oracle; the CLI's is small-detr
     want = cli(
-        "run", "--seconds", "6", "--seed", "2", "--no-animation", "--json", "--out", str(tmp_path)
+        "run", "--detector", "oracle", "--seconds", "6", "--seed", "2", "--no-animation",
+        "--json", "--out", str(tmp_path),
     )
     volatile = {"wall_s", "real_time_factor", "stage_ms"}
     assert {k: v for k, v in report.items() if k not in volatile} == {
