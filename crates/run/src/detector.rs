@@ -481,15 +481,7 @@ impl Detection {
 }
 
 /// Intersection over union of two `[u0, v0, u1, v1]` boxes (continuous coordinates).
-#[must_use]
-pub fn iou(a: &[f64; 4], b: &[f64; 4]) -> f64 {
-    let w = (a[2].min(b[2]) - a[0].max(b[0])).max(0.0);
-    let h = (a[3].min(b[3]) - a[1].max(b[1])).max(0.0);
-    let inter = w * h;
-    let area = |r: &[f64; 4]| (r[2] - r[0]).max(0.0) * (r[3] - r[1]).max(0.0);
-    let union = area(a) + area(b) - inter;
-    if union > 0.0 { inter / union } else { 0.0 }
-}
+pub use vservo_vision::segment::box_iou as iou;
 
 /// A detector of the loop.
 pub trait Detector: Send {

@@ -409,8 +409,10 @@ fn pick(
     Some((frame_box(&e), e[4], f64::from(*m)))
 }
 
-/// Intersection over union of two `[u0, v0, u1, v1]` boxes.
-fn box_iou(a: &[f64; 4], b: &[f64; 4]) -> f64 {
+/// Intersection over union of two `[u0, v0, u1, v1]` boxes (continuous coordinates; 0 when
+/// both are empty).
+#[must_use]
+pub fn box_iou(a: &[f64; 4], b: &[f64; 4]) -> f64 {
     let w = (a[2].min(b[2]) - a[0].max(b[0])).max(0.0);
     let h = (a[3].min(b[3]) - a[1].max(b[1])).max(0.0);
     let inter = w * h;

@@ -49,6 +49,13 @@ fn run_scenario(name: &str, toml: &str) -> (serde_json::Value, PathBuf, Scratch)
     (r, out, d)
 }
 
+/// Whether the report `r` has an event of `kind`.
+fn has_event(r: &serde_json::Value, kind: &str) -> bool {
+    r["events"]
+        .as_array()
+        .is_some_and(|es| es.iter().any(|e| e["kind"] == kind))
+}
+
 fn report(o: &Output) -> serde_json::Value {
     assert!(
         o.status.success(),
@@ -75,14 +82,7 @@ fn the_default_run_converges_and_writes_its_folder() {
         "--json",
     ]));
     assert_eq!(r["detector"], "small-detr", "{r}");
-    assert!(
-        r["events"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .any(|e| e["kind"] == "reaim"),
-        "{r}"
-    );
+    assert!(has_event(&r, "reaim"), "{r}");
     let detect = &r["stage_ms"]["detect"];
     assert!(detect["calls"].as_u64().unwrap() > 300, "{detect}");
     assert_eq!(r["converged"], true, "{r}");

@@ -527,35 +527,18 @@ impl Loop {
         let Some(mean) = self.phases.reaim.push(fix, &aim, &side) else {
             return Ok(());
         };
-        let ph = &self.spec.scenario.phases;
-        let dir = setup::view_direction(&self.chain, &mean, 0.0, ph.view_elevation)?;
-        match setup::look_at_q(
-            &self.chain,
-            &self.ik,
-            &mean,
-            &dir,
-            ph.approach_distance,
-            &self.arm.q,
-        ) {
-            Ok(goal) => {
-                self.phases.goal = Some(goal);
-                self.phases.aim = Some(mean);
-                self.log.event(
-                    t,
-                    EventKind::Reaim,
-                    &format!(
-                        "the hand camera sees the target at {:.3}, {:.3}, {:.3} m, {:.3} m from the aim",
-                        mean.x,
-                        mean.y,
-                        mean.z,
-                        (mean - aim).norm()
-                    ),
-                );
-            }
-            Err(e) => {
-                self.log.counters.unreachable += 1;
-                self.log.event(t, EventKind::Unreachable, &e.to_string());
-            }
+        if self.aim_approach(t, mean)? {
+            self.log.event(
+                t,
+                EventKind::Reaim,
+                &format!(
+                    "the hand camera sees the target at {:.3}, {:.3}, {:.3} m, {:.3} m from the aim",
+                    mean.x,
+                    mean.y,
+                    mean.z,
+                    (mean - aim).norm()
+                ),
+            );
         }
         Ok(())
     }
@@ -673,6 +656,33 @@ impl Loop {
         }))
     }
 
+    /// The approach's goal: the look-at pose `approach_distance` from `p` (world, m), analytic IK
+    /// nearest the current joints, becomes the joint move's goal and `p` its aim; a pose out of
+    /// reach is counted and logged instead. Whether the goal was set.
+    fn aim_approach(&mut self, t: f64, p: Vec3) -> Result<bool> {
+        let ph = &self.spec.scenario.phases;
+        let dir = setup::view_direction(&self.chain, &p, 0.0, ph.view_elevation)?;
+        match setup::look_at_q(
+            &self.chain,
+            &self.ik,
+            &p,
+            &dir,
+            ph.approach_distance,
+            &self.arm.q,
+        ) {
+            Ok(goal) => {
+                self.phases.goal = Some(goal);
+                self.phases.aim = Some(p);
+                Ok(true)
+            }
+            Err(e) => {
+                self.log.counters.unreachable += 1;
+                self.log.event(t, EventKind::Unreachable, &e.to_string());
+                Ok(false)
+            }
+        }
+    }
+
     /// *Acquire*: the side camera locates the target; the arm turns the hand camera onto a
     /// look-at pose `approach_distance` away.
     fn acquire(&mut self, t: f64) -> Result<()> {
@@ -688,35 +698,18 @@ impl Loop {
             }
             return Ok(());
         };
-        let ph = &self.spec.scenario.phases;
-        let dir = setup::view_direction(&self.chain, &p, 0.0, ph.view_elevation)?;
-        match setup::look_at_q(
-            &self.chain,
-            &self.ik,
-            &p,
-            &dir,
-            ph.approach_distance,
-            &self.arm.q,
-        ) {
-            Ok(goal) => {
-                self.phases.goal = Some(goal);
-                self.phases.aim = Some(p);
-                self.phases.side_fix = Some(p);
-                self.phases.reaim.clear();
-                self.phases.phase = Phase::Approach;
-                self.log.event(
-                    t,
-                    EventKind::Phase,
-                    &format!(
-                        "approach (side camera: target at {:.3}, {:.3}, {:.3} m)",
-                        p.x, p.y, p.z
-                    ),
-                );
-            }
-            Err(e) => {
-                self.log.counters.unreachable += 1;
-                self.log.event(t, EventKind::Unreachable, &e.to_string());
-            }
+        if self.aim_approach(t, p)? {
+            self.phases.side_fix = Some(p);
+            self.phases.reaim.clear();
+            self.phases.phase = Phase::Approach;
+            self.log.event(
+                t,
+                EventKind::Phase,
+                &format!(
+                    "approach (side camera: target at {:.3}, {:.3}, {:.3} m)",
+                    p.x, p.y, p.z
+                ),
+            );
         }
         Ok(())
     }
