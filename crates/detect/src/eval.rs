@@ -231,8 +231,10 @@ pub fn average_precision_all(recall: &[f64], precision: &[f64]) -> f64 {
     ap
 }
 
-fn f1_point(score: f64, tp: f64, kept: usize, npos: usize) -> F1Point {
-    let precision = if kept == 0 { 0.0 } else { tp / kept as f64 };
+/// Precision `TP / (TP + FP)` of the kept detections, as the PR curve has it: a detection on a
+/// difficult box is neither (the devkit ignores it), so it does not lower the precision.
+fn f1_point(score: f64, tp: f64, fp: f64, npos: usize) -> F1Point {
+    let precision = if tp + fp > 0.0 { tp / (tp + fp) } else { 0.0 };
     let recall = tp / npos as f64;
     let f1 = if precision + recall > 0.0 {
         2.0 * precision * recall / (precision + recall)
@@ -409,14 +411,17 @@ fn evaluate_class(
         .iter()
         .take_while(|&&s| s >= cfg.score_threshold)
         .count();
-    let tp_kept = if kept == 0 { 0.0 } else { cum_tp[kept - 1] };
-    out.at_threshold = Some(f1_point(cfg.score_threshold, tp_kept, kept, npos));
-    for (k, (&score, &tp_k)) in out.scores.iter().zip(&cum_tp).enumerate() {
+    let (tp_kept, fp_kept) = match kept {
+        0 => (0.0, 0.0),
+        k => (cum_tp[k - 1], cum_fp[k - 1]),
+    };
+    out.at_threshold = Some(f1_point(cfg.score_threshold, tp_kept, fp_kept, npos));
+    for (k, &score) in out.scores.iter().enumerate() {
         // Only the end of a run of equal scores is an achievable threshold.
         if out.scores.get(k + 1) == Some(&score) {
             continue;
         }
-        let p = f1_point(score, tp_k, k + 1, npos);
+        let p = f1_point(score, cum_tp[k], cum_fp[k], npos);
         if out.max_f1.is_none_or(|m| p.f1 > m.f1) {
             out.max_f1 = Some(p);
         }
@@ -520,6 +525,103 @@ pub fn plot_pr_curves(report: &EvalReport, path: &Path) -> Result<()> {
         ))));
     }
     figure(path, &title, &panels, 3, (420, 340))?;
+    Ok(())
+}
+
+/// Draws the per-class AP as grouped bars (VOC07 11-point and all-point; the paper's Fig. 22)
+/// and writes the PNG to `path` atomically.
+///
+/// # Errors
+/// [`Error::Plot`] when drawing or writing fails, or when no class has ground truth.
+pub fn plot_ap(report: &EvalReport, path: &Path) -> Result<()> {
+    let classes: Vec<&ClassEval> = report.classes.iter().filter(|c| c.npos > 0).collect();
+    if classes.is_empty() {
+        return Err(Error::Plot(vservo_plot::Error::Empty(format!(
+            "{}: no class has ground truth",
+            path.display()
+        ))));
+    }
+    let bars = |ap: fn(&ClassEval) -> Option<f64>| -> Vec<(f64, f64)> {
+        classes
+            .iter()
+            .enumerate()
+            .map(|(i, c)| (i as f64, ap(c).unwrap_or(0.0)))
+            .collect()
+    };
+    let panel = Panel::new(
+        format!(
+            "per-class AP, IoU ≥ {}, {} images",
+            report.config.iou_threshold, report.images
+        ),
+        "class",
+        "AP",
+    )
+    .with(Series::bars(
+        format!("11-point (mAP {})", fmt_opt(report.map_07, 3)),
+        bars(|c| c.ap_07),
+    ))
+    .with(Series::bars(
+        format!("all-point (mAP {})", fmt_opt(report.map_all, 3)),
+        bars(|c| c.ap_all),
+    ))
+    .categories(classes.iter().map(|c| c.name.clone()).collect());
+    let title = format!("AP per class: mAP {}", fmt_opt(report.map_07, 3));
+    figure(
+        path,
+        &title,
+        &[panel],
+        1,
+        (140 + 90 * classes.len() as u32, 420),
+    )?;
+    Ok(())
+}
+
+/// `(score threshold, F1)` of a class at each distinct score (the last detection of a run of
+/// equal scores, where that threshold keeps all of them), in ascending score.
+#[must_use]
+pub fn f1_curve(c: &ClassEval) -> Vec<(f64, f64)> {
+    let n = c.scores.len().min(c.precision.len()).min(c.recall.len());
+    let mut pts: Vec<(f64, f64)> = (0..n)
+        .filter(|&i| i + 1 == n || c.scores[i + 1] != c.scores[i])
+        .map(|i| {
+            let (p, r) = (c.precision[i], c.recall[i]);
+            let f1 = if p + r > 0.0 {
+                2.0 * p * r / (p + r)
+            } else {
+                0.0
+            };
+            (c.scores[i], f1)
+        })
+        .collect();
+    pts.reverse();
+    pts
+}
+
+/// Draws each class's F1 against the score threshold (the paper's Fig. 23) and writes the PNG
+/// to `path` atomically.
+///
+/// # Errors
+/// [`Error::Plot`] when drawing or writing fails, or when no class has ground truth and
+/// detections.
+pub fn plot_f1(report: &EvalReport, path: &Path) -> Result<()> {
+    let mut panel = Panel::new("F1 against the score threshold", "score threshold", "F1");
+    for c in report.classes.iter().filter(|c| c.npos > 0) {
+        let pts = f1_curve(c);
+        if pts.is_empty() {
+            continue;
+        }
+        let best = c.max_f1.map_or(String::new(), |m| {
+            format!(" (max {:.2} at {:.2})", m.f1, m.score)
+        });
+        panel = panel.with(Series::line(format!("{}{best}", c.name), pts));
+    }
+    if panel.series.is_empty() {
+        return Err(Error::Plot(vservo_plot::Error::Empty(format!(
+            "{}: no class has ground truth and detections",
+            path.display()
+        ))));
+    }
+    figure(path, "F1 per class", &[panel], 1, (760, 480))?;
     Ok(())
 }
 
@@ -641,6 +743,16 @@ mod tests {
         assert_eq!(c.recall, vec![0.0, 1.0, 1.0]);
         close(c.ap_all.unwrap(), 1.0);
         close(c.ap_07.unwrap(), 1.0);
+        // F1 as the PR curve counts: the ignored detection is no FP. All three kept (≥ 0.5):
+        // P ½, R 1, F1 2/3; the best threshold 0.8: P 1, R 1, F1 1 (and the F1 curve agrees).
+        let a = c.at_threshold.unwrap();
+        close(a.precision, 0.5);
+        close(a.f1, 2.0 / 3.0);
+        let m = c.max_f1.unwrap();
+        assert_eq!(m.score, 0.8);
+        close(m.f1, 1.0);
+        let best = f1_curve(c).into_iter().fold(0.0, |b: f64, (_, f)| b.max(f));
+        close(best, m.f1);
         // Without the flag the same detections give TP, TP, FP over npos 2: AP 1 too, but
         // recall counts both boxes.
         let plain = vec![
@@ -801,6 +913,36 @@ mod tests {
         close(first_miss.classes[0].ap_all.unwrap(), 0.5);
         // max F1 at 0.5 keeps both: P ½, R 1.
         close(first_hit.classes[0].max_f1.unwrap().f1, 2.0 / 3.0);
+        // The F1 curve has one point per distinct score, at the end of its tie, whatever the
+        // order inside the tie.
+        for r in [&first_hit, &first_miss] {
+            let f = f1_curve(&r.classes[0]);
+            assert_eq!(f.len(), 1);
+            assert_eq!(f[0].0, 0.5);
+            close(f[0].1, 2.0 / 3.0);
+        }
+    }
+
+    /// The F1 curve of b in `map_over_classes_with_ground_truth`: ascending score, one point
+    /// per detection kept, its maximum the report's max-F1.
+    #[test]
+    fn f1_curve_is_the_f1_at_each_threshold() {
+        let g = vec![gt("1", [0.0, 0.0, 9.0, 9.0]), gt("2", [0.0, 0.0, 9.0, 9.0])];
+        let d = vec![
+            det("1", 0.9, [0.0, 0.0, 9.0, 9.0]),
+            det("2", 0.7, [30.0, 30.0, 39.0, 39.0]),
+            det("2", 0.3, [0.0, 0.0, 9.0, 9.0]),
+        ];
+        let r = evaluate(&ids(2), &g, &d, &EvalConfig::default()).unwrap();
+        let f = f1_curve(&r.classes[0]);
+        // ≥ 0.9: TP → P 1, R ½, F1 2/3; ≥ 0.7: P ½, R ½ → ½; ≥ 0.3: P 2/3, R 1 → 4/5.
+        let want = [(0.3, 0.8), (0.7, 0.5), (0.9, 2.0 / 3.0)];
+        assert_eq!(f.len(), want.len());
+        for ((s, v), (ws, wv)) in f.iter().zip(want) {
+            assert_eq!(*s, ws);
+            close(*v, wv);
+        }
+        close(r.classes[0].max_f1.unwrap().f1, 0.8);
     }
 
     #[test]

@@ -21,7 +21,8 @@
 
 use crate::error::{Error, Result};
 use crate::eval::{
-    Detection, EvalConfig, EvalReport, GroundTruth, evaluate, plot_pr_curves, table,
+    Detection, EvalConfig, EvalReport, GroundTruth, evaluate, plot_ap, plot_f1, plot_pr_curves,
+    table,
 };
 use quick_xml::events::Event;
 use std::collections::BTreeSet;
@@ -610,8 +611,9 @@ pub struct VocEvaluation {
 
 /// Evaluates detections on split `split` of the VOC folder `root` with the devkit metric.
 /// With `out`, writes there `eval.json` (the summary plus per-class PR curves), `eval.md` (the
-/// table), `pr_curves.png`, and, for a detector, its detections as devkit results files under
-/// `results/` (so they can be evaluated again with [`DetectionSource::ResultsDir`]).
+/// table), the figures `pr_curves.png` (the paper's Fig. 21), `ap.png` (Fig. 22) and `f1.png`
+/// (Fig. 23), and, for a detector, its detections as devkit results files under `results/` (so
+/// they can be evaluated again with [`DetectionSource::ResultsDir`]).
 /// `progress(done, total)` is called after each image a detector processes.
 ///
 /// # Errors
@@ -704,6 +706,18 @@ pub fn evaluate_voc(
             let p = out.join("pr_curves.png");
             plot_pr_curves(&report, &p)?;
             written.push(p);
+            let p = out.join("ap.png");
+            plot_ap(&report, &p)?;
+            written.push(p);
+            if report
+                .classes
+                .iter()
+                .any(|c| c.npos > 0 && !c.scores.is_empty())
+            {
+                let p = out.join("f1.png");
+                plot_f1(&report, &p)?;
+                written.push(p);
+            }
         }
     }
     Ok(VocEvaluation {

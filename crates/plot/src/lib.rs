@@ -43,6 +43,9 @@ pub enum Style {
     Points,
     /// A polyline with a ring at the first point and a cross at the last one (image-plane paths).
     Path,
+    /// A bar from 0 to `y` at each `x`, 0.8 wide; the bar series of a panel stand side by side
+    /// in that width (grouped bars: per-class AP, Fig. 22).
+    Bars,
 }
 
 /// A named series of (x, y) points.
@@ -84,6 +87,15 @@ impl Series {
             style: Style::Path,
         }
     }
+    /// A bar series (see [`Style::Bars`]).
+    #[must_use]
+    pub fn bars(name: impl Into<String>, points: Vec<(f64, f64)>) -> Self {
+        Self {
+            name: name.into(),
+            points,
+            style: Style::Bars,
+        }
+    }
 }
 
 /// One chart of a figure.
@@ -103,6 +115,9 @@ pub struct Panel {
     pub equal_axes: bool,
     /// Flip the y axis (image coordinates grow downwards).
     pub flip_y: bool,
+    /// Names of the x positions 0, 1, 2, … (a categorical axis: classes); empty for a numeric
+    /// axis.
+    pub categories: Vec<String>,
 }
 
 impl Panel {
@@ -142,6 +157,12 @@ impl Panel {
     #[must_use]
     pub fn flip_y(mut self) -> Self {
         self.flip_y = true;
+        self
+    }
+    /// Names the x positions 0, 1, 2, … (a categorical axis).
+    #[must_use]
+    pub fn categories(mut self, names: Vec<String>) -> Self {
+        self.categories = names;
         self
     }
 }
@@ -242,6 +263,13 @@ fn bounds(panel: &Panel) -> Option<((f64, f64), (f64, f64))> {
         y0 = y0.min(y);
         y1 = y1.max(y);
     }
+    if panel.series.iter().any(|s| s.style == Style::Bars) || !panel.categories.is_empty() {
+        // Bars stand on 0 and fill ±0.4 around their x; categories are the integers.
+        (y0, y1) = (y0.min(0.0), y1.max(0.0));
+        let n = panel.categories.len() as f64;
+        (x0, x1) = ((x0 - 0.5).min(-0.5), (x1 + 0.5).max(n - 0.5));
+        return Some(((x0, x1), (y0, y1 + 0.05 * (y1 - y0).max(1e-12))));
+    }
     let pad = |a: f64, b: f64| {
         let d = if b > a {
             (b - a) * 0.05
@@ -297,15 +325,37 @@ fn draw_panel(
     macro_rules! body {
         ($chart:expr) => {{
             let mut chart = $chart;
-            chart
-                .configure_mesh()
-                .x_desc(panel.x_label.as_str())
+            let category = |x: &f64| -> String {
+                let i = x.round();
+                if (x - i).abs() < 1e-6 && i >= 0.0 {
+                    panel
+                        .categories
+                        .get(i as usize)
+                        .cloned()
+                        .unwrap_or_default()
+                } else {
+                    String::new()
+                }
+            };
+            let mut mesh = chart.configure_mesh();
+            if !panel.categories.is_empty() {
+                mesh.x_labels(panel.categories.len() + 1)
+                    .x_label_formatter(&category)
+                    .disable_x_mesh();
+            }
+            mesh.x_desc(panel.x_label.as_str())
                 .y_desc(panel.y_label.as_str())
                 .label_style(("sans-serif", 13))
                 .light_line_style(RGBColor(235, 235, 235))
                 .draw()
                 .map_err(e)?;
             let mut legend = false;
+            let n_bars = panel
+                .series
+                .iter()
+                .filter(|s| s.style == Style::Bars)
+                .count();
+            let mut bar = 0;
             for (i, s) in panel.series.iter().enumerate() {
                 let color = palette(i);
                 let pts: Vec<(f64, f64)> = s
@@ -332,6 +382,19 @@ fn draw_panel(
                                 pts.iter()
                                     .map(|p| Circle::new(*p, r, color.mix(alpha).filled())),
                             )
+                            .map_err(e)?
+                    }
+                    Style::Bars => {
+                        let w = 0.8 / n_bars as f64;
+                        let left = -0.4 + w * bar as f64;
+                        bar += 1;
+                        chart
+                            .draw_series(pts.iter().map(|&(x, y)| {
+                                Rectangle::new(
+                                    [(x + left, 0.0), (x + left + 0.9 * w, y)],
+                                    color.filled(),
+                                )
+                            }))
                             .map_err(e)?
                     }
                 };
@@ -501,6 +564,16 @@ mod tests {
             "m",
         )
         .unwrap();
+        let bars = Panel::new("AP", "class", "AP")
+            .with(Series::bars("a", vec![(0.0, 0.5), (1.0, 0.9), (2.0, 0.1)]))
+            .with(Series::bars("b", vec![(0.0, 0.4), (1.0, 0.8), (2.0, 0.0)]))
+            .categories(vec!["x".into(), "y".into(), "z".into()]);
+        assert_eq!(
+            bounds(&bars),
+            Some(((-0.5, 2.5), (0.0, 0.9 + 0.045))),
+            "bars stand on 0 over every category"
+        );
+        figure(&dir.join("c.png"), "bars", &[bars], 1, (400, 300)).unwrap();
         assert!(figure(&p, "", &[], 1, (10, 10)).is_err());
         std::fs::remove_dir_all(&dir).unwrap();
     }

@@ -133,11 +133,13 @@ fn table_and_output_files() {
         text.contains("| bottle | 3 | 0 | 5 | 0.7455 | 0.7333 |"),
         "{text}"
     );
-    for f in ["eval.json", "eval.md", "pr_curves.png"] {
+    for f in ["eval.json", "eval.md"] {
         assert!(out.join(f).is_file(), "{f} missing");
     }
-    let png = std::fs::read(out.join("pr_curves.png")).unwrap();
-    assert_eq!(&png[1..4], b"PNG");
+    for f in ["pr_curves.png", "ap.png", "f1.png"] {
+        let png = std::fs::read(out.join(f)).unwrap_or_else(|e| panic!("{f}: {e}"));
+        assert_eq!(&png[1..4], b"PNG", "{f}");
+    }
     let j: serde_json::Value =
         serde_json::from_slice(&std::fs::read(out.join("eval.json")).unwrap()).unwrap();
     assert_eq!(

@@ -84,6 +84,39 @@ fn trains_on_the_simulator_stream_validates_resumes_and_refuses_an_ambiguous_sou
         serde_json::from_slice(&std::fs::read(out.join("history.json")).unwrap()).unwrap();
     assert_eq!(history.as_array().unwrap().len(), 2);
     assert!(history[1]["val_map"].as_f64().is_some());
+    // the curves beside the history and in the checkpoint, and drawn again on request
+    for png in [out.join("history.png"), out.join("checkpoint/history.png")] {
+        assert_eq!(
+            &std::fs::read(&png).unwrap()[1..4],
+            b"PNG",
+            "{}",
+            png.display()
+        );
+    }
+    let curves = out.join("curves.png");
+    let o = vservo(&[
+        "detect",
+        "history",
+        out.to_str().unwrap(),
+        out.join("history.json").to_str().unwrap(),
+        "--chain",
+        "--out",
+        curves.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let h: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(h["runs"].as_array().unwrap().len(), 2);
+    assert_eq!(h["runs"][0]["epochs"], 2);
+    assert_eq!(h["runs"][0]["final_val_map"], history[1]["val_map"]);
+    assert!(curves.is_file());
+    let o = vservo(&["detect", "history", val.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("training history"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
     // the model has the simulator's seven classes and detects
     let config: serde_json::Value =
         serde_json::from_slice(&std::fs::read(out.join("config.json")).unwrap()).unwrap();

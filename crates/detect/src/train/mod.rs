@@ -75,11 +75,13 @@ use crate::source::{ImageSource, LabelledImage, Prefetch};
 use crate::voc::VocSplit;
 
 mod batches;
+mod curves;
 mod step;
 
 pub use batches::TrainData;
 use batches::*;
 pub(crate) use batches::{Sample, load_samples};
+pub use curves::{History, history_figure, plot_history};
 use step::*;
 
 /// The model to train from scratch (ignored with `--from`).
@@ -937,6 +939,7 @@ pub fn train_on(
         run.state.history.push(stats.clone());
         run.state.epoch += 1;
         run.checkpoint(cfg)?;
+        draw_history(&run.state.history, out, &run.ck.join("history.png"))?;
         let _ = hook(&Progress::Epoch(stats));
     }
     if cfg.precise_bn > 0 && batch_statistics {
@@ -946,11 +949,25 @@ pub fn train_on(
     crate::hf::save_folder(out, &run.dcfg, &run.model.valid(), &cfg.processor())?;
     let hist = serde_json::to_string_pretty(&run.state.history).unwrap_or_default();
     vservo_io::write_atomic(&out.join("history.json"), hist.as_bytes())?;
+    draw_history(&run.state.history, out, &out.join("history.png"))?;
     Ok(TrainReport {
         history: run.state.history,
         out: out.to_path_buf(),
         seconds: run.state.seconds,
     })
+}
+
+/// `history.png`: the run's curves so far (named by its output folder).
+fn draw_history(epochs: &[EpochStats], out: &Path, png: &Path) -> Result<()> {
+    let name = out.file_name().map_or_else(
+        || out.display().to_string(),
+        |n| n.to_string_lossy().into_owned(),
+    );
+    let h = History {
+        name,
+        epochs: epochs.to_vec(),
+    };
+    plot_history(std::slice::from_ref(&h), false, png)
 }
 
 /// One epoch of `run` (the epoch its state names), then the validation mAP; `None` when the

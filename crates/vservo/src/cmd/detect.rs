@@ -102,7 +102,7 @@ pub enum DetectCommand {
         /// Score threshold of the reported precision, recall and F1.
         #[arg(long, default_value_t = 0.5)]
         score_threshold: f64,
-        /// Output folder: eval.json, eval.md, pr_curves.png (and results/ for a detector).
+        /// Output folder: eval.json, eval.md, pr_curves.png, ap.png (per-class AP), f1.png (F1 against the score threshold), and results/ for a detector.
         #[arg(long)]
         out: Option<PathBuf>,
         /// One line of JSON: {"classes": {"<name>": {"ap_07", "ap_all", "npos", …}}, "map_07", "map_all", …}.
@@ -146,6 +146,30 @@ pub enum DetectCommand {
         /// With --train: training settings (as `detect train --config`; `[stream]` ignored).
         #[arg(long, requires = "train")]
         config: Option<PathBuf>,
+    },
+    /// Draws the training curves of one or more runs into one PNG: validation mAP and the last
+    /// decoder layer's class, L1 and GIoU losses against training minutes (the epochs' own
+    /// clocks). `--chain` puts each run after the one before it (a whole-frame run, then its
+    /// fine-tuning: mAP against the total training time).
+    ///
+    /// A run is a training output folder (its history.json, or checkpoint/state.json while
+    /// it trains), or a history.json file. `vservo detect train` draws the same figure as
+    /// history.png beside its history.json (and in checkpoint/ after every epoch).
+    ///
+    /// Example: vservo detect history models/small-detr/history-whole-frames.json models/small-detr/history.json --chain --out curves.png
+    History {
+        /// Training output folders or history.json files, in order.
+        #[arg(required = true, num_args = 1..)]
+        runs: Vec<PathBuf>,
+        /// Chain the runs in time instead of starting each at 0.
+        #[arg(long)]
+        chain: bool,
+        /// The PNG to write.
+        #[arg(long, default_value = "history.png")]
+        out: PathBuf,
+        /// One JSON object: {"out", "runs": [{"name", "epochs", "minutes", "best_val_map", "best_epoch", "final_val_map", "final_loss_ce"}]}.
+        #[arg(long)]
+        json: bool,
     },
 }
 
@@ -278,6 +302,55 @@ pub fn run(cmd: DetectCommand) -> anyhow::Result<()> {
                 rep.seconds,
                 rep.out.display()
             ))
+        }
+        DetectCommand::History {
+            runs,
+            chain,
+            out: png,
+            json,
+        } => {
+            let runs = vservo_detect::train::history_figure(&runs, chain, &png)?;
+            let rows: Vec<serde_json::Value> = runs
+                .iter()
+                .map(|r| {
+                    let best = r
+                        .epochs
+                        .iter()
+                        .filter_map(|e| e.val_map.map(|v| (e.epoch, v)))
+                        .max_by(|a, b| a.1.total_cmp(&b.1));
+                    let last = r.epochs.last();
+                    serde_json::json!({
+                        "name": r.name,
+                        "epochs": r.epochs.len(),
+                        "minutes": r.minutes(),
+                        "best_val_map": best.map(|b| b.1),
+                        "best_epoch": best.map(|b| b.0),
+                        "final_val_map": last.and_then(|e| e.val_map),
+                        "final_loss_ce": last.map(|e| e.loss_ce),
+                    })
+                })
+                .collect();
+            if json {
+                return out::json(&serde_json::json!({"out": png, "runs": rows}));
+            }
+            let mut s = String::new();
+            for r in &rows {
+                let f = |k: &str| r[k].as_f64().map_or("—".into(), |v| format!("{v:.3}"));
+                s += &format!(
+                    "{}: {} epochs, {:.1} min, validation mAP best {} (epoch {}), final {}; final class loss {}\n",
+                    r["name"].as_str().unwrap_or_default(),
+                    r["epochs"],
+                    r["minutes"].as_f64().unwrap_or_default(),
+                    f("best_val_map"),
+                    r["best_epoch"]
+                        .as_u64()
+                        .map_or("—".into(), |e| e.to_string()),
+                    f("final_val_map"),
+                    f("final_loss_ce"),
+                );
+            }
+            s += &format!("wrote {}\n", png.display());
+            out::text(&s)
         }
         DetectCommand::Infer {
             weights,
