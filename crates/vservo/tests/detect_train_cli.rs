@@ -100,6 +100,8 @@ fn trains_on_the_simulator_stream_validates_resumes_and_refuses_an_ambiguous_sou
         out.to_str().unwrap(),
         out.join("history.json").to_str().unwrap(),
         "--chain",
+        "--names",
+        "first,again",
         "--out",
         curves.to_str().unwrap(),
         "--json",
@@ -107,6 +109,7 @@ fn trains_on_the_simulator_stream_validates_resumes_and_refuses_an_ambiguous_sou
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let h: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(h["runs"].as_array().unwrap().len(), 2);
+    assert_eq!(h["runs"][1]["name"], "again");
     assert_eq!(h["runs"][0]["epochs"], 2);
     assert_eq!(h["runs"][0]["final_val_map"], history[1]["val_map"]);
     assert!(curves.is_file());

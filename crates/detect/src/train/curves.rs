@@ -178,16 +178,31 @@ pub fn plot_history(runs: &[History], chain: bool, path: &Path) -> Result<()> {
     Ok(())
 }
 
-/// Reads each of `paths` ([`History::read`]), draws them into `out` ([`plot_history`]) and
-/// returns them (`vservo detect history`).
+/// Reads each of `paths` ([`History::read`]), names them `names` (when given, one per path),
+/// draws them into `out` ([`plot_history`]) and returns them (`vservo detect history`).
 ///
 /// # Errors
-/// As [`History::read`] and [`plot_history`].
-pub fn history_figure(paths: &[PathBuf], chain: bool, out: &Path) -> Result<Vec<History>> {
-    let runs = paths
+/// As [`History::read`] and [`plot_history`]; names given but not one per path.
+pub fn history_figure(
+    paths: &[PathBuf],
+    names: &[String],
+    chain: bool,
+    out: &Path,
+) -> Result<Vec<History>> {
+    if !names.is_empty() && names.len() != paths.len() {
+        return Err(Error::Invalid {
+            what: "run names".into(),
+            value: format!("{} names for {} runs", names.len(), paths.len()),
+            expected: "one name per run, or none".into(),
+        });
+    }
+    let mut runs = paths
         .iter()
         .map(|p| History::read(p))
         .collect::<Result<Vec<_>>>()?;
+    for (r, n) in runs.iter_mut().zip(names) {
+        r.name.clone_from(n);
+    }
     plot_history(&runs, chain, out)?;
     Ok(runs)
 }

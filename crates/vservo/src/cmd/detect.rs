@@ -164,6 +164,9 @@ pub enum DetectCommand {
         /// Chain the runs in time instead of starting each at 0.
         #[arg(long)]
         chain: bool,
+        /// Legend labels, one per run, comma-separated (default: each run's folder name).
+        #[arg(long, value_delimiter = ',')]
+        names: Vec<String>,
         /// The PNG to write.
         #[arg(long, default_value = "history.png")]
         out: PathBuf,
@@ -306,10 +309,11 @@ pub fn run(cmd: DetectCommand) -> anyhow::Result<()> {
         DetectCommand::History {
             runs,
             chain,
+            names,
             out: png,
             json,
         } => {
-            let runs = vservo_detect::train::history_figure(&runs, chain, &png)?;
+            let runs = vservo_detect::train::history_figure(&runs, &names, chain, &png)?;
             let rows: Vec<serde_json::Value> = runs
                 .iter()
                 .map(|r| {
