@@ -555,7 +555,8 @@ impl BoxServo {
                 });
                 out.feature_error = ws.error().to_vec();
                 out.singularity_scaled = c.singularity_scale < 1.0;
-                out.limit_scaled = c.position_scale < 1.0 || c.velocity_scale < 1.0;
+                out.limit_scaled =
+                    c.position_scale < 1.0 || c.velocity_scale < 1.0 || c.clamped > 0;
             }
             Err(e) => out.hold = Some(Hold::Law(e.to_string())),
         }

@@ -43,7 +43,12 @@
 //!    ([`crate::saturation`]): no joint is clipped on its own.
 //! 6. **Joint position limits**: each joint moving towards a limit at distance `d_i` may move at
 //!    most `min(d_i/Δt, √(2 a_max,i d_i))` (it must still be able to brake), again as one factor
-//!    for the whole vector.
+//!    for the whole vector ([`PositionLimitHandling::Scale`], the default). A joint at its limit
+//!    that the task drives outward then holds the whole arm still. With
+//!    [`PositionLimitHandling::Clamp`] such a joint is first held at the rate it may still move
+//!    and the other joints make the camera twist by least squares ([`clamp_at_limits`], the
+//!    clamping step of Saturation in the Null Space, Flacco, De Luca & Khatib 2012), then the
+//!    velocity and position factors apply to what is left.
 //!
 //! Every factor is reported; none is hidden.
 
@@ -114,6 +119,21 @@ pub enum SingularityHandling {
     Slowdown,
 }
 
+/// How stage 6 of [`ArmController::command`] keeps the joints inside their position limits
+/// (module doc).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PositionLimitHandling {
+    /// One factor for the whole vector (the default): the direction is kept, but a joint at
+    /// its limit that the task drives outward holds the whole arm still, for good when nothing
+    /// else changes.
+    #[default]
+    Scale,
+    /// Clamp that joint at the rate it may still move and let the others make the camera twist
+    /// by least squares, then the whole-vector factor for what is left (module doc).
+    Clamp,
+}
+
 /// Configuration of the eye-in-hand controller.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -132,6 +152,9 @@ pub struct ArmConfig {
     pub condition_stop: f64,
     /// The secondary task; `None` to disable. Default enabled.
     pub joint_limit_avoidance: Option<JointLimitAvoidance>,
+    /// Stage 6's behaviour at a joint's position limit. Default
+    /// [`PositionLimitHandling::Scale`].
+    pub position_limits: PositionLimitHandling,
 }
 
 impl Default for ArmConfig {
@@ -142,6 +165,7 @@ impl Default for ArmConfig {
             condition_slowdown: 30.0,
             condition_stop: 60.0,
             joint_limit_avoidance: Some(JointLimitAvoidance::default()),
+            position_limits: PositionLimitHandling::Scale,
         }
     }
 }
@@ -189,8 +213,10 @@ pub struct ArmCommand {
     pub singularity_scale: f64,
     /// Velocity-limit factor in (0, 1] (stage 5).
     pub velocity_scale: f64,
-    /// Position-limit factor in [0, 1] (stage 6).
+    /// Position-limit factor in [0, 1] (stage 6, after any clamping).
     pub position_scale: f64,
+    /// Joints clamped at their position limits by [`PositionLimitHandling::Clamp`] (stage 6).
+    pub clamped: usize,
     /// `c_J q̇`: the camera twist the command produces (m/s, rad/s, camera frame).
     pub camera_twist: Twist,
 }
@@ -272,6 +298,11 @@ impl ArmController {
         let velocity_scale = saturation_scale(&q_dot, &v_max);
         q_dot *= velocity_scale;
         // 6. Position limits (with room to brake).
+        let mut clamped = 0;
+        if self.config.position_limits == PositionLimitHandling::Clamp {
+            (q_dot, clamped) = clamp_at_limits(q, &q_dot, &c_j, &limits, self.config.dt);
+            q_dot *= saturation_scale(&q_dot, &v_max);
+        }
         let position_scale = position_scale(q, &q_dot, &limits, self.config.dt);
         q_dot *= position_scale;
         Ok(ArmCommand {
@@ -283,6 +314,7 @@ impl ArmController {
             singularity_scale,
             velocity_scale,
             position_scale,
+            clamped,
             camera_twist: c_j * q_dot,
         })
     }
@@ -339,27 +371,77 @@ pub fn damp_singular_directions(
     out
 }
 
+/// The rate joint `i` may move at in the direction of `v` and still stop before its limit:
+/// `min(d/Δt, √(2 a_max d))` at distance `d` (∞ for `v = 0`).
+fn allowed_rate(q: f64, v: f64, l: &JointLimits, dt: f64) -> f64 {
+    let d = if v > 0.0 {
+        l.max - q
+    } else if v < 0.0 {
+        q - l.min
+    } else {
+        return f64::INFINITY;
+    };
+    let d = d.max(0.0);
+    (d / dt).min((2.0 * l.max_acceleration * d).sqrt())
+}
+
+/// Stage 6, clamp: while some joint is driven towards its limit faster than it can brake, the
+/// joint with the largest excess `|q̇_j|/allowed_j` is held at its allowed rate and the twist
+/// `c_J q̇` is solved again by the free joints, `q̇_F = (c_J P_F)⁺ (c_J q̇ − c_J q̇_C)` (`P_F`
+/// keeps the free columns, `q̇_C` the clamped rates): the joint-clamping step of Saturation in
+/// the Null Space (Flacco, De Luca & Khatib, ICRA 2012), here for a non-redundant arm, where
+/// the clamped joint's share of the twist is lost in the least-squares sense (twists in mixed
+/// units, m/s and rad/s, as everywhere in stage 4). Returns the command and the joints
+/// clamped.
+#[must_use]
+pub fn clamp_at_limits(
+    q: &JointVec,
+    q_dot: &JointVec,
+    c_j: &Jacobian,
+    limits: &[JointLimits; 6],
+    dt: f64,
+) -> (JointVec, usize) {
+    let twist = c_j * q_dot;
+    let mut out = *q_dot;
+    let mut fixed = JointVec::zeros();
+    let mut free = [true; 6];
+    let mut clamped = 0;
+    while clamped < 5 {
+        let worst = (0..6)
+            .filter(|&i| free[i])
+            .map(|i| (i, out[i].abs() / allowed_rate(q[i], out[i], &limits[i], dt)))
+            .filter(|&(_, r)| r > 1.0)
+            .max_by(|a, b| a.1.total_cmp(&b.1));
+        let Some((j, _)) = worst else { break };
+        fixed[j] = out[j].signum() * allowed_rate(q[j], out[j], &limits[j], dt);
+        free[j] = false;
+        clamped += 1;
+        let mut j_free = *c_j;
+        for (i, _) in free.iter().enumerate().filter(|(_, f)| !**f) {
+            j_free.column_mut(i).fill(0.0);
+        }
+        let Ok(pinv) = j_free.pseudo_inverse(1e-9) else {
+            break;
+        };
+        out = fixed + pinv * (twist - c_j * fixed);
+        for (i, _) in free.iter().enumerate().filter(|(_, f)| !**f) {
+            out[i] = fixed[i];
+        }
+    }
+    (out, clamped)
+}
+
 /// Stage 6: the factor that keeps every joint able to stop before its position limit.
 #[must_use]
 pub fn position_scale(q: &JointVec, q_dot: &JointVec, limits: &[JointLimits; 6], dt: f64) -> f64 {
-    let mut scale: f64 = 1.0;
-    for i in 0..6 {
-        let v = q_dot[i];
-        let l = &limits[i];
-        let d = if v > 0.0 {
-            l.max - q[i]
-        } else if v < 0.0 {
-            q[i] - l.min
+    (0..6).fold(1.0, |scale: f64, i| {
+        let (v, allowed) = (q_dot[i].abs(), allowed_rate(q[i], q_dot[i], &limits[i], dt));
+        if v > allowed {
+            scale.min(allowed / v)
         } else {
-            continue;
-        };
-        let d = d.max(0.0);
-        let allowed = (d / dt).min((2.0 * l.max_acceleration * d).sqrt());
-        if v.abs() > allowed {
-            scale = scale.min(allowed / v.abs());
+            scale
         }
-    }
-    scale
+    })
 }
 
 /// A joint-space integrator under the robot's limits: `q̇ ← q̇_prev + s (q̇_cmd − q̇_prev)` with

@@ -6,7 +6,8 @@ use nalgebra::{DMatrix, Point3};
 use vservo_robot::math::JointVec;
 use vservo_robot::{Chain, Frame};
 use vservo_servo::arm::{
-    ArmConfig, ArmController, JointIntegrator, SingularityHandling, position_scale,
+    ArmConfig, ArmController, JointIntegrator, PositionLimitHandling, SingularityHandling,
+    clamp_at_limits, position_scale,
 };
 use vservo_servo::features::square_points;
 use vservo_servo::{Feature, LawConfig, LawInput, PointFeature, Task};
@@ -223,4 +224,64 @@ fn limits_scale_the_whole_command() {
     let mut v = JointVec::zeros();
     v[2] = 1.0;
     assert!(integ.step(&q_near, &v, &v).is_err());
+}
+
+/// A joint at its limit that the command drives outward: the whole-vector factor holds the
+/// arm still; clamping holds only that joint and makes the best twist with the other five.
+#[test]
+fn clamping_holds_only_the_joint_at_its_limit() {
+    let chain = er20();
+    let limits = chain.limits();
+    let dt = 0.04;
+    let mut q = JointVec::new(0.3, -0.4, 0.5, 0.2, -1.0, 0.4);
+    q[4] = limits[4].min; // joint 5 at its lower limit, commanded further down
+    let q_dot = JointVec::new(0.1, -0.2, 0.15, 0.05, -0.5, 0.1);
+    let c_j = chain.jacobian_local(&q, Frame::Camera);
+    assert_eq!(position_scale(&q, &q_dot, &limits, dt), 0.0);
+    let (out, clamped) = clamp_at_limits(&q, &q_dot, &c_j, &limits, dt);
+    assert_eq!(clamped, 1);
+    assert_eq!(out[4], 0.0, "the joint at its limit does not move");
+    assert!(out.norm() > 0.1, "the others do: {out:?}");
+    assert_eq!(position_scale(&q, &out, &limits, dt), 1.0);
+    // Least squares over the free joints: the twist error is orthogonal to their columns.
+    let residual = c_j * out - c_j * q_dot;
+    for i in (0..6).filter(|&i| i != 4) {
+        let g = c_j.column(i).dot(&residual);
+        assert!(g.abs() < 1e-9, "joint {i}: {g}");
+    }
+    // It is a better twist than none at all, and than the wrong joint clamped.
+    let mut frozen = q_dot;
+    frozen[4] = 0.0;
+    assert!(residual.norm() < (c_j * frozen - c_j * q_dot).norm());
+    // Nothing to clamp: the command is returned as it is.
+    assert_eq!(
+        clamp_at_limits(&q, &(-q_dot), &c_j, &limits, dt),
+        (-q_dot, 0)
+    );
+    // In the controller: Clamp keeps the arm moving where Scale stops it.
+    let (task, current) = centring_features_at(&chain, &q, -0.1, 0.05);
+    let mut ws = task.workspace();
+    for (handling, moving) in [
+        (PositionLimitHandling::Scale, false),
+        (PositionLimitHandling::Clamp, true),
+    ] {
+        let cfg = ArmConfig {
+            position_limits: handling,
+            joint_limit_avoidance: None,
+            ..ArmConfig::default()
+        };
+        let ctl = ArmController::new(chain.clone(), cfg).unwrap();
+        let cmd = ctl
+            .command(&q, &task, &current, &LawInput::default(), &mut ws)
+            .unwrap();
+        assert!(cmd.law.v[4] < 0.0, "the task drives joint 5 into its limit");
+        assert_eq!(
+            cmd.q_dot.norm() > 1e-6,
+            moving,
+            "{handling:?}: {:?}",
+            cmd.q_dot
+        );
+        assert_eq!(cmd.clamped, usize::from(moving));
+        assert!(q[4] + cmd.q_dot[4] * dt >= limits[4].min - 1e-15);
+    }
 }
