@@ -236,16 +236,20 @@ pub fn average_precision_all(recall: &[f64], precision: &[f64]) -> f64 {
 fn f1_point(score: f64, tp: f64, fp: f64, npos: usize) -> F1Point {
     let precision = if tp + fp > 0.0 { tp / (tp + fp) } else { 0.0 };
     let recall = tp / npos as f64;
-    let f1 = if precision + recall > 0.0 {
-        2.0 * precision * recall / (precision + recall)
-    } else {
-        0.0
-    };
     F1Point {
         score,
         precision,
         recall,
-        f1,
+        f1: f1(precision, recall),
+    }
+}
+
+/// `2PR / (P + R)`, 0 when `P + R = 0`.
+fn f1(precision: f64, recall: f64) -> f64 {
+    if precision + recall > 0.0 {
+        2.0 * precision * recall / (precision + recall)
+    } else {
+        0.0
     }
 }
 
@@ -583,15 +587,7 @@ pub fn f1_curve(c: &ClassEval) -> Vec<(f64, f64)> {
     let n = c.scores.len().min(c.precision.len()).min(c.recall.len());
     let mut pts: Vec<(f64, f64)> = (0..n)
         .filter(|&i| i + 1 == n || c.scores[i + 1] != c.scores[i])
-        .map(|i| {
-            let (p, r) = (c.precision[i], c.recall[i]);
-            let f1 = if p + r > 0.0 {
-                2.0 * p * r / (p + r)
-            } else {
-                0.0
-            };
-            (c.scores[i], f1)
-        })
+        .map(|i| (c.scores[i], f1(c.precision[i], c.recall[i])))
         .collect();
     pts.reverse();
     pts

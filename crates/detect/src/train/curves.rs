@@ -3,9 +3,10 @@
 //! `history.json` that [`super::train`] writes).
 //!
 //! The x axis is training time in minutes, the epochs' own clocks summed (the training passes;
-//! start-up and the validation after each epoch excluded), each point at the end of its epoch. Runs that
-//! continue one another (a whole-frame run, then a fine-tuning from it) can be *chained*: each
-//! starts where the one before it ended, so the figure is mAP against the total time spent.
+//! start-up and the validation after each epoch excluded), each point at the end of its epoch.
+//! Runs that continue one another (a whole-frame run, then a fine-tuning from it) can be
+//! *chained*: each starts where the one before it ended, so the figure is mAP against the total
+//! time spent.
 
 use super::EpochStats;
 use crate::error::{Error, Result};
@@ -112,6 +113,50 @@ impl History {
     pub fn minutes(&self) -> f64 {
         self.epochs.iter().map(|e| e.seconds).sum::<f64>() / 60.0
     }
+
+    /// The best validation mAP and its epoch; `None` without validation.
+    #[must_use]
+    pub fn best_val_map(&self) -> Option<(usize, f64)> {
+        self.epochs
+            .iter()
+            .filter_map(|e| e.val_map.map(|v| (e.epoch, v)))
+            .max_by(|a, b| a.1.total_cmp(&b.1))
+    }
+
+    /// The run in a few numbers (what `vservo detect history` prints).
+    #[must_use]
+    pub fn summary(&self) -> HistorySummary {
+        let best = self.best_val_map();
+        let last = self.epochs.last();
+        HistorySummary {
+            name: self.name.clone(),
+            epochs: self.epochs.len(),
+            minutes: self.minutes(),
+            best_val_map: best.map(|b| b.1),
+            best_epoch: best.map(|b| b.0),
+            final_val_map: last.and_then(|e| e.val_map),
+            final_loss_ce: last.map(|e| e.loss_ce),
+        }
+    }
+}
+
+/// A run's [`History::summary`].
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct HistorySummary {
+    /// Legend label.
+    pub name: String,
+    /// Epochs recorded.
+    pub epochs: usize,
+    /// Training minutes.
+    pub minutes: f64,
+    /// The best validation mAP, when validated.
+    pub best_val_map: Option<f64>,
+    /// Its epoch (0-based).
+    pub best_epoch: Option<usize>,
+    /// The last epoch's validation mAP.
+    pub final_val_map: Option<f64>,
+    /// The last epoch's class loss.
+    pub final_loss_ce: Option<f64>,
 }
 
 /// Draws validation mAP, class loss, L1 box loss and GIoU loss against training minutes for
@@ -163,8 +208,8 @@ pub fn plot_history(runs: &[History], chain: bool, path: &Path) -> Result<()> {
         .collect();
     let best = runs
         .iter()
-        .flat_map(|r| r.epochs.iter().filter_map(|e| e.val_map))
-        .fold(None, |m: Option<f64>, v| Some(m.map_or(v, |m| m.max(v))));
+        .filter_map(|r| r.best_val_map().map(|b| b.1))
+        .reduce(f64::max);
     let total: f64 = if chain {
         start
     } else {
@@ -238,6 +283,8 @@ mod tests {
         assert_eq!(a.epochs, h);
         assert_eq!(a.end_minutes(0.0), [1.0, 3.0]);
         assert_eq!(a.minutes(), 3.0);
+        assert_eq!(a.best_val_map(), Some((1, 0.3)));
+        assert_eq!(a.summary().final_val_map, Some(0.3));
         // A finished one: history.json wins, and the file names its folder.
         let h2 = vec![epoch(0, 30.0, None)];
         std::fs::write(

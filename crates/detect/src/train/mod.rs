@@ -81,7 +81,7 @@ mod step;
 pub use batches::TrainData;
 use batches::*;
 pub(crate) use batches::{Sample, load_samples};
-pub use curves::{History, history_figure, plot_history};
+pub use curves::{History, HistorySummary, history_figure, plot_history};
 use step::*;
 
 /// The model to train from scratch (ignored with `--from`).

@@ -102,7 +102,8 @@ pub enum DetectCommand {
         /// Score threshold of the reported precision, recall and F1.
         #[arg(long, default_value_t = 0.5)]
         score_threshold: f64,
-        /// Output folder: eval.json, eval.md, pr_curves.png, ap.png (per-class AP), f1.png (F1 against the score threshold), and results/ for a detector.
+        /// Output folder: eval.json, eval.md, pr_curves.png, ap.png (per-class AP), f1.png (F1
+        /// against the score threshold), and results/ for a detector.
         #[arg(long)]
         out: Option<PathBuf>,
         /// One line of JSON: {"classes": {"<name>": {"ap_07", "ap_all", "npos", …}}, "map_07", "map_all", …}.
@@ -314,43 +315,22 @@ pub fn run(cmd: DetectCommand) -> anyhow::Result<()> {
             json,
         } => {
             let runs = vservo_detect::train::history_figure(&runs, &names, chain, &png)?;
-            let rows: Vec<serde_json::Value> = runs
-                .iter()
-                .map(|r| {
-                    let best = r
-                        .epochs
-                        .iter()
-                        .filter_map(|e| e.val_map.map(|v| (e.epoch, v)))
-                        .max_by(|a, b| a.1.total_cmp(&b.1));
-                    let last = r.epochs.last();
-                    serde_json::json!({
-                        "name": r.name,
-                        "epochs": r.epochs.len(),
-                        "minutes": r.minutes(),
-                        "best_val_map": best.map(|b| b.1),
-                        "best_epoch": best.map(|b| b.0),
-                        "final_val_map": last.and_then(|e| e.val_map),
-                        "final_loss_ce": last.map(|e| e.loss_ce),
-                    })
-                })
-                .collect();
+            let rows: Vec<_> = runs.iter().map(|r| r.summary()).collect();
             if json {
                 return out::json(&serde_json::json!({"out": png, "runs": rows}));
             }
+            let f = |v: Option<f64>| v.map_or("—".into(), |v| format!("{v:.3}"));
             let mut s = String::new();
             for r in &rows {
-                let f = |k: &str| r[k].as_f64().map_or("—".into(), |v| format!("{v:.3}"));
                 s += &format!(
                     "{}: {} epochs, {:.1} min, validation mAP best {} (epoch {}), final {}; final class loss {}\n",
-                    r["name"].as_str().unwrap_or_default(),
-                    r["epochs"],
-                    r["minutes"].as_f64().unwrap_or_default(),
-                    f("best_val_map"),
-                    r["best_epoch"]
-                        .as_u64()
-                        .map_or("—".into(), |e| e.to_string()),
-                    f("final_val_map"),
-                    f("final_loss_ce"),
+                    r.name,
+                    r.epochs,
+                    r.minutes,
+                    f(r.best_val_map),
+                    r.best_epoch.map_or("—".into(), |e| e.to_string()),
+                    f(r.final_val_map),
+                    f(r.final_loss_ce),
                 );
             }
             s += &format!("wrote {}\n", png.display());
