@@ -36,8 +36,9 @@
 //! more from the last refined box of its class, when that is at most `track_frames` frames old
 //! and overlaps it (the detector's box can slip off an object the image's edge cuts, while the
 //! object itself has moved a few pixels); failing that, the box is kept as the detector gave it.
-//! The detector alone decides whether and what there is: nothing is reported it did not see. The detector decides *what* and *where*; the depth image decides the edges,
-//! so the box no longer carries the detector's view-dependent bias of a few pixels.
+//! The detector alone decides whether, *what* and *where* there is (nothing is reported that it
+//! did not see); the depth image decides the edges, so the box no longer carries the detector's
+//! view-dependent bias of a few pixels.
 
 use crate::error::Result;
 use rand::{Rng, SeedableRng};

@@ -249,7 +249,7 @@ fn clamping_holds_only_the_joint_at_its_limit() {
         let g = c_j.column(i).dot(&residual);
         assert!(g.abs() < 1e-9, "joint {i}: {g}");
     }
-    // It is a better twist than none at all, and than the wrong joint clamped.
+    // A better twist than only stopping joint 5 and leaving the others as they were.
     let mut frozen = q_dot;
     frozen[4] = 0.0;
     assert!(residual.norm() < (c_j * frozen - c_j * q_dot).norm());
