@@ -15,6 +15,13 @@ fn vservo(args: &[&str]) -> Output {
         .expect("vservo runs")
 }
 
+/// The command was refused (exit 2) with a message that says `why`.
+fn refused(o: &Output, why: &str) {
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains(why), "{err}");
+}
+
 fn tmp(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("vservo-train-cli-{}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
@@ -113,12 +120,9 @@ fn trains_on_the_simulator_stream_validates_resumes_and_refuses_an_ambiguous_sou
     assert_eq!(h["runs"][0]["epochs"], 2);
     assert_eq!(h["runs"][0]["final_val_map"], history[1]["val_map"]);
     assert!(curves.is_file());
-    let o = vservo(&["detect", "history", val.to_str().unwrap()]);
-    assert_eq!(o.status.code(), Some(2));
-    assert!(
-        String::from_utf8_lossy(&o.stderr).contains("training history"),
-        "{}",
-        String::from_utf8_lossy(&o.stderr)
+    refused(
+        &vservo(&["detect", "history", val.to_str().unwrap()]),
+        "training history",
     );
     // the model has the simulator's seven classes and detects
     let config: serde_json::Value =
@@ -142,9 +146,10 @@ fn trains_on_the_simulator_stream_validates_resumes_and_refuses_an_ambiguous_sou
     assert!(o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("resumed after 2 epochs"));
     // --data beside a [stream] table, or neither: exit 2, saying which
-    let o = vservo(&[&args[..], &["--data", val.to_str().unwrap()]].concat());
-    assert_eq!(o.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&o.stderr).contains("both --data and a [stream]"));
+    refused(
+        &vservo(&[&args[..], &["--data", val.to_str().unwrap()]].concat()),
+        "both --data and a [stream]",
+    );
     let plain = dir.join("plain.toml");
     let train_plain = || {
         vservo(&[
@@ -157,13 +162,9 @@ fn trains_on_the_simulator_stream_validates_resumes_and_refuses_an_ambiguous_sou
         ])
     };
     std::fs::write(&plain, TINY).unwrap();
-    let o = train_plain();
-    assert_eq!(o.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&o.stderr).contains("neither --data nor a [stream]"));
+    refused(&train_plain(), "neither --data nor a [stream]");
     // a misspelt key of the stream is named
     std::fs::write(&plain, format!("{TINY}[stream]\nimages_per_epok = 4\n")).unwrap();
-    let o = train_plain();
-    assert_eq!(o.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&o.stderr).contains("images_per_epok"));
+    refused(&train_plain(), "images_per_epok");
     std::fs::remove_dir_all(&dir).unwrap();
 }
