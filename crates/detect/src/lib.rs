@@ -117,10 +117,13 @@ pub struct RawOutput {
 pub struct Detr {
     /// Shape and class names.
     pub config: DetrConfig,
-    /// Weights.
-    pub model: DetrModel,
+    /// Weights (read-only: the folded inference trunk is built from them).
+    model: DetrModel,
     /// Pre-processing settings.
     pub processor: ProcessorConfig,
+    /// The backbone and projection folded for inference ([`model::fused`]); `None` on an
+    /// autodiff device or for a layer it does not run.
+    fused: Option<model::fused::FusedTrunk>,
     device: Device,
 }
 
@@ -133,12 +136,7 @@ impl Detr {
     /// Load on `device`.
     pub fn load_on(dir: impl AsRef<Path>, device: &Device) -> Result<Self> {
         let l = hf::load_folder(dir.as_ref(), device)?;
-        Ok(Self {
-            config: l.config,
-            model: l.model,
-            processor: l.processor,
-            device: device.clone(),
-        })
+        Ok(Self::from_parts(l.config, l.model, l.processor, device))
     }
 
     /// Wrap a model in memory.
@@ -149,12 +147,30 @@ impl Detr {
         processor: ProcessorConfig,
         device: &Device,
     ) -> Self {
+        let fused = (!device.is_autodiff())
+            .then(|| {
+                model::fused::FusedTrunk::new(&model.backbone, &model.input_projection, device)
+            })
+            .flatten();
         Self {
             config,
             model,
             processor,
+            fused,
             device: device.clone(),
         }
+    }
+
+    /// The weights.
+    #[must_use]
+    pub fn model(&self) -> &DetrModel {
+        &self.model
+    }
+
+    /// Whether inference runs the folded channels-last trunk ([`model::fused`]).
+    #[must_use]
+    pub fn is_fused(&self) -> bool {
+        self.fused.is_some()
     }
 
     /// Save as a Hugging Face folder that transformers loads back.
@@ -175,11 +191,22 @@ impl Detr {
                 msg: format!("{} values for 3×{height}×{width}", pixel_values.len()),
             });
         }
-        let x: Tensor<4> = Tensor::from_data(
-            TensorData::new(pixel_values.to_vec(), [1, 3, height, width]),
-            &self.device,
-        );
-        let out = self.model.forward(x, None, false)?;
+        let out = match &self.fused {
+            Some(f) => {
+                let (tokens, grid) = f.forward(pixel_values, 1, height, width)?;
+                let enc = self
+                    .model
+                    .encode_tokens(tokens, grid, [height, width], None);
+                self.model.forward_encoded(enc, false)
+            }
+            None => {
+                let x: Tensor<4> = Tensor::from_data(
+                    TensorData::new(pixel_values.to_vec(), [1, 3, height, width]),
+                    &self.device,
+                );
+                self.model.forward(x, None, false)?
+            }
+        };
         let [_, _, c1] = out.last.logits.dims();
         Ok(RawOutput {
             logits: host_f32(out.last.logits, "model logits")?,

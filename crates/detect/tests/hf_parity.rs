@@ -126,7 +126,7 @@ fn padded_batches_and_detections_match_transformers() {
             width: batch.width,
             data: batch.pixel_mask.clone(),
         };
-        let out = detr.model.forward(x, Some(&mask), false).unwrap();
+        let out = detr.model().forward(x, Some(&mask), false).unwrap();
         let logits: Vec<f32> = out.last.logits.into_data().try_to_vec().unwrap();
         let boxes: Vec<f32> = out.last.boxes.into_data().try_to_vec().unwrap();
         let dl = max_abs(&logits, &exp["logits"].1);

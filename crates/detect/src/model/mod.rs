@@ -13,6 +13,7 @@
 //! auxiliary decoding losses).
 
 pub mod backbone;
+pub mod fused;
 pub mod position;
 pub mod transformer;
 
@@ -354,21 +355,26 @@ impl DetrModel {
         aux: bool,
     ) -> Result<DetrOutput> {
         let enc = self.encode(pixel_values, mask)?;
+        Ok(self.forward_encoded(enc, aux))
+    }
+
+    /// The decoder and heads on the encoder's memory (the rest of [`Self::forward`]).
+    #[must_use]
+    pub fn forward_encoded(&self, enc: Encoded, aux: bool) -> DetrOutput {
         let [b, _, _] = enc.memory.dims();
         let q = self.query_position_embeddings.val();
         let query_pos: Tensor<3> = q.unsqueeze::<3>().repeat_dim(0, b);
         let (last, aux_out) = self.decode(&enc, query_pos, aux);
-        Ok(DetrOutput {
+        DetrOutput {
             last,
             aux: aux_out,
             memory: enc.memory,
             grid: enc.grid,
-        })
+        }
     }
 
     /// Backbone, projection and encoder: the memory the decoder reads.
     pub fn encode(&self, pixel_values: Tensor<4>, mask: Option<&PixelMask>) -> Result<Encoded> {
-        let device = pixel_values.device();
         let [b, _, hh, ww] = pixel_values.dims();
         if let Some(m) = mask
             && (m.batch != b || m.height != hh || m.width != ww || m.data.len() != b * hh * ww)
@@ -382,8 +388,22 @@ impl DetrModel {
         let feat = self.backbone.forward(pixel_values);
         let src = self.input_projection.forward(feat);
         let [_, d, h, w] = src.dims();
-        let s = h * w;
-        let src = src.reshape([b, d, s]).swap_dims(1, 2);
+        let src = src.reshape([b, d, h * w]).swap_dims(1, 2);
+        Ok(self.encode_tokens(src, [h, w], [hh, ww], mask))
+    }
+
+    /// The encoder on the projected backbone tokens `src` `[B, h·w, d]` of the grid `[h, w]`
+    /// (row-major), for `pixel_values` of `[hh, ww]` with `mask` (checked by the caller).
+    #[must_use]
+    pub fn encode_tokens(
+        &self,
+        src: Tensor<3>,
+        [h, w]: [usize; 2],
+        [hh, ww]: [usize; 2],
+        mask: Option<&PixelMask>,
+    ) -> Encoded {
+        let device = src.device();
+        let [b, s, d] = src.dims();
         // Feature-level mask and positions, on the host.
         let mut pos = Vec::with_capacity(b * s * d);
         let mut pad = Vec::with_capacity(b * s);
@@ -413,12 +433,12 @@ impl DetrModel {
         for l in &self.encoder {
             x = l.forward(x, &pos, pad.as_ref());
         }
-        Ok(Encoded {
+        Encoded {
             memory: x,
             pos,
             pad,
             grid: [h, w],
-        })
+        }
     }
 
     /// The decoder on queries at `query_pos` `[B, Q, d]` (input zeros) reading `enc`: the
