@@ -159,24 +159,29 @@ impl FusedConv {
         col
     }
 
-    /// `relu?(conv(x) + bias + residual?)`.
+    /// `relu?(conv(x) + bias + residual?)`. A 1×1 stride-1 layer lends `x`'s buffer to the
+    /// matrix product and takes it back unchanged (no copy).
     fn forward(
         &self,
-        x: &Nhwc,
+        x: &mut Nhwc,
         residual: Option<&Nhwc>,
         relu: bool,
         device: &Device,
     ) -> Result<Nhwc> {
         let (oh, ow) = (self.out_size(x.height), self.out_size(x.width));
         let m = x.batch * oh * ow;
-        let lhs = if self.kernel == 1 && self.stride == 1 && self.pad == 0 {
-            x.data.clone()
-        } else {
-            self.im2col(x, oh, ow)
-        };
         let k = self.kernel * self.kernel * self.cin;
-        let lhs: Tensor<2> = Tensor::from_data(TensorData::new(lhs, [m, k]), device);
-        let mut out = crate::host_f32(lhs.matmul(self.weight.clone()), "fused convolution")?;
+        let product = if self.kernel == 1 && self.stride == 1 && self.pad == 0 {
+            let data = std::mem::take(&mut x.data);
+            let lhs: Tensor<2> = Tensor::from_data(TensorData::new(data, [m, k]), device);
+            let product = lhs.clone().matmul(self.weight.clone());
+            x.data = crate::host_f32(lhs, "fused convolution input")?;
+            product
+        } else {
+            let lhs = self.im2col(x, oh, ow);
+            Tensor::<2>::from_data(TensorData::new(lhs, [m, k]), device).matmul(self.weight.clone())
+        };
+        let mut out = crate::host_f32(product, "fused convolution")?;
         let n = self.cout;
         let epilogue = |row: &mut [f32], res: Option<&[f32]>| {
             for (o, v) in row.iter_mut().enumerate() {
@@ -240,6 +245,27 @@ struct FusedBlock {
     shortcut: Option<FusedConv>,
 }
 
+impl FusedBlock {
+    /// `relu(layers(x) + shortcut(x))`, ReLU between the layers.
+    fn forward(&self, mut x: Nhwc, device: &Device) -> Result<Nhwc> {
+        let shortcut = match &self.shortcut {
+            Some(s) => Some(s.forward(&mut x, None, false, device)?),
+            None => None,
+        };
+        let Some((first, rest)) = self.layers.split_first() else {
+            return Ok(x);
+        };
+        let mut h = first.forward(&mut x, None, true, device)?;
+        let residual = shortcut.as_ref().unwrap_or(&x);
+        let n = rest.len();
+        for (i, l) in rest.iter().enumerate() {
+            let last = i + 1 == n;
+            h = l.forward(&mut h, last.then_some(residual), true, device)?;
+        }
+        Ok(h)
+    }
+}
+
 /// The backbone and input projection, folded and channels-last (see the module doc).
 #[derive(Debug, Clone)]
 pub struct FusedTrunk {
@@ -260,6 +286,10 @@ impl FusedTrunk {
             .iter()
             .flatten()
             .map(|b| {
+                // a block is two (basic) or three (bottleneck) layers
+                if b.layers.len() < 2 {
+                    return None;
+                }
                 Some(FusedBlock {
                     layers: b
                         .layers
@@ -302,7 +332,7 @@ impl FusedTrunk {
                     }
                 }
             });
-        let x = Nhwc {
+        let mut x = Nhwc {
             data,
             batch,
             height,
@@ -310,25 +340,11 @@ impl FusedTrunk {
             channels: c,
         };
         let d = &self.device;
-        let mut x = max_pool_3x3_s2(&self.stem.forward(&x, None, true, d)?);
+        let mut x = max_pool_3x3_s2(&self.stem.forward(&mut x, None, true, d)?);
         for b in &self.blocks {
-            let shortcut = match &b.shortcut {
-                Some(s) => Some(s.forward(&x, None, false, d)?),
-                None => None,
-            };
-            let residual = shortcut.as_ref().unwrap_or(&x);
-            let n = b.layers.len();
-            let mut h: Option<Nhwc> = None;
-            for (i, l) in b.layers.iter().enumerate() {
-                let input = h.as_ref().unwrap_or(&x);
-                let last = i + 1 == n;
-                h = Some(l.forward(input, last.then_some(residual), true, d)?);
-            }
-            if let Some(h) = h {
-                x = h;
-            }
+            x = b.forward(x, d)?;
         }
-        let t = self.projection.forward(&x, None, false, d)?;
+        let t = self.projection.forward(&mut x, None, false, d)?;
         let grid = [t.height, t.width];
         let tokens = Tensor::from_data(
             TensorData::new(t.data, [batch, grid[0] * grid[1], t.channels]),
