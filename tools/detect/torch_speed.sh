@@ -7,7 +7,9 @@
 # Writes JSON Lines to $OUT (default tools/detect/torch_speed.json): one {"impl", "size", "threads", "result"}
 # per run (result: the JSON line that side printed).
 # Env: IMAGES (3), ROUNDS (3), THREADS ("1 2"), SIZES ("480 800"), and VSERVO_BINS to time several
-# builds in the same run, interleaved with PyTorch, as "label=path ..." (default "vservo=./target/release/vservo").
+# builds in the same run, interleaved with PyTorch, as "label=path ..." (default "vservo=./target/release/vservo"),
+# and MODULE_PATH=1 to time the first build also with `--module-path` (burn's convolutions and
+# batch-norm instead of the folded inference trunk) as impl "<label>-module".
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 VENV=tools/.venv-torch
@@ -53,6 +55,12 @@ for s in $SIZES; do
             --images "$IMAGES" --rounds "$ROUNDS" --json | tr -d '\n')
       emit "${lb%%=*}" "$s" "$t" "$r"
     done
+    if [ "${MODULE_PATH:-0}" = 1 ]; then
+      lb=${VSERVO_BINS%% *}
+      r=$(RAYON_NUM_THREADS=$t "${lb#*=}" detect bench --weights "out/detr-r50-$s" --data "$DATA" \
+            --images "$IMAGES" --rounds "$ROUNDS" --json --module-path | tr -d '\n')
+      emit "${lb%%=*}-module" "$s" "$t" "$r"
+    fi
     r=$(OMP_NUM_THREADS=$t MKL_NUM_THREADS=$t "$PY" tools/detect/torch_speed.py --time "out/detr-r50-$s" \
           --data "$DATA" --n "$IMAGES" --rounds "$ROUNDS" --threads "$t" | tail -n 1)
     emit torch "$s" "$t" "$r"

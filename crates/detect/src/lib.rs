@@ -173,6 +173,14 @@ impl Detr {
         self.fused.is_some()
     }
 
+    /// Run inference through the model's own modules (burn's convolutions and batch-norm,
+    /// the path training differentiates) instead of the folded trunk.
+    #[must_use]
+    pub fn without_fused(mut self) -> Self {
+        self.fused = None;
+        self
+    }
+
     /// Save as a Hugging Face folder that transformers loads back.
     pub fn save(&self, dir: impl AsRef<Path>) -> Result<()> {
         hf::save_folder(dir.as_ref(), &self.config, &self.model, &self.processor)

@@ -33,6 +33,8 @@ pub struct Speed {
     pub images_per_s: f64,
     /// Threads of the CPU backend (`RAYON_NUM_THREADS`, else the machine's cores).
     pub threads: usize,
+    /// Whether the folded inference trunk ran ([`crate::model::fused`]), not the modules.
+    pub fused: bool,
 }
 
 /// Time `detr.detect` on each RGB8 image `(rgb, width, height)`, `rounds` times over; an empty
@@ -75,6 +77,7 @@ pub fn measure(detr: &Detr, images: &[(Vec<u8>, usize, usize)], rounds: usize) -
         p90_ms: q(0.9),
         images_per_s: 1e3 / median,
         threads,
+        fused: detr.is_fused(),
     })
 }
 

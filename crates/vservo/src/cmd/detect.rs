@@ -131,7 +131,7 @@ pub enum DetectCommand {
         /// Timed rounds over them (after one warm-up round).
         #[arg(long, default_value_t = 5)]
         rounds: usize,
-        /// One JSON object: {"images", "runs", "input", "gmacs", "median_ms", "p90_ms", "images_per_s", "threads"}
+        /// One JSON object: {"images", "runs", "input", "gmacs", "median_ms", "p90_ms", "images_per_s", "threads", "fused"}
         /// (with --train: {"batch", "input", "runs", "median_ms", "p90_ms", "images_per_s", "loss", "first_loss", "threads"}).
         #[arg(long)]
         json: bool,
@@ -147,6 +147,10 @@ pub enum DetectCommand {
         /// With --train: training settings (as `detect train --config`; `[stream]` ignored).
         #[arg(long, requires = "train")]
         config: Option<PathBuf>,
+        /// Run the backbone through burn's convolutions and batch-norm (the path training
+        /// differentiates) instead of the folded channels-last inference trunk, to compare them.
+        #[arg(long, conflicts_with = "train")]
+        module_path: bool,
     },
     /// Draws the training curves of one or more runs into one PNG: validation mAP and the last
     /// decoder layer's class, L1 and GIoU losses against training minutes (the epochs' own
@@ -190,6 +194,7 @@ pub fn run(cmd: DetectCommand) -> anyhow::Result<()> {
             train,
             batch,
             config,
+            module_path,
         } => {
             if train {
                 let mut cfg = match &config {
@@ -216,7 +221,11 @@ pub fn run(cmd: DetectCommand) -> anyhow::Result<()> {
                     s.loss
                 ));
             }
-            let detr = vservo_detect::Detr::load(vservo_detect::resolve_weights(&weights, None)?)?;
+            let mut detr =
+                vservo_detect::Detr::load(vservo_detect::resolve_weights(&weights, None)?)?;
+            if module_path {
+                detr = detr.without_fused();
+            }
             let s = vservo_detect::speed::measure_split(&detr, &data, &split, images, rounds)?;
             if json {
                 out::json(&s)?;
