@@ -6,7 +6,8 @@
 //! `s = γ/√(σ² + ε)` per output channel. Each layer is then one im2col + matrix product
 //! `[M, K] × [K, N]` (`M = B·H'·W'` output pixels, `K = k·k·C_in`, `N = C_out`) and one fused
 //! epilogue pass (bias, the block's residual, ReLU); a 1×1 stride-1 layer multiplies the map
-//! itself. The packed weights `W[(ky·k + kx)·C_in + c, o]` are built once, at load.
+//! itself. The packed weights `W[(ky·k + kx)·C_in + c, o]` are built once, at load: a second
+//! copy of the backbone's weights (6.3 MB for `models/small-detr`, 94 MB for DETR-R50).
 //!
 //! Why by hand: burn-flex runs every 2-D convolution as a 3-D one that repacks its weights and
 //! converts its input to channels-last on one thread at every call, and runs batch-norm, the
