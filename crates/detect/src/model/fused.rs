@@ -323,6 +323,16 @@ impl FusedTrunk {
     ) -> Result<(Tensor<3>, [usize; 2])> {
         let c = self.stem.cin;
         let plane = height * width;
+        if plane == 0 || batch == 0 || pixel_values.len() != batch * c * plane {
+            return Err(crate::error::Error::Invalid {
+                what: "pixel_values".into(),
+                value: format!(
+                    "{} values for [{batch}, {c}, {height}, {width}]",
+                    pixel_values.len()
+                ),
+                expected: format!("a non-empty [B, {c}, H, W] batch, B·{c}·H·W values"),
+            });
+        }
         let mut data = vec![0.0f32; batch * plane * c];
         data.par_chunks_mut(plane * c)
             .enumerate()
@@ -456,5 +466,29 @@ mod tests {
             .with_groups(16)
             .init(&dev);
         assert!(FusedTrunk::new(&net, &grouped, &dev).is_none());
+    }
+
+    #[test]
+    fn a_wrong_input_size_is_an_error_not_a_panic() {
+        let dev = Device::default();
+        let cfg = BackboneConfig {
+            block: BlockKind::Basic,
+            embedding_size: 8,
+            hidden_sizes: vec![8],
+            depths: vec![1],
+            downsample_in_first_stage: false,
+            downsample_in_bottleneck: false,
+            layout: BackboneLayout::Hf,
+        };
+        let net = cfg.init(false, &dev);
+        let proj = Conv2dConfig::new([8, 4], [1, 1]).init(&dev);
+        let f = FusedTrunk::new(&net, &proj, &dev).expect("foldable");
+        assert!(f.forward(&[0.0; 3 * 8 * 8], 1, 8, 8).is_ok());
+        for (n, b, h, w) in [(3 * 8 * 8 - 1, 1, 8, 8), (0, 1, 0, 8), (0, 0, 8, 8)] {
+            assert!(
+                f.forward(&vec![0.0; n], b, h, w).is_err(),
+                "{n} {b} {h} {w}"
+            );
+        }
     }
 }
