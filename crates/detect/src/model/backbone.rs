@@ -277,9 +277,18 @@ impl FrozenBatchNorm {
             return self.forward_batch(x);
         }
         let [c] = self.weight.dims();
+        let (scale, shift) = self.scale_shift();
+        x * scale.reshape([1, c, 1, 1]) + shift.reshape([1, c, 1, 1])
+    }
+
+    /// The frozen layer as `y = x·scale + shift` per channel: `scale = w·rsqrt(var + 1e-5)`,
+    /// `shift = b − mean·scale` (what [`Self::forward`] applies, and what the inference trunk
+    /// folds into the convolution before it, [`super::fused`]).
+    #[must_use]
+    pub fn scale_shift(&self) -> (Tensor<1>, Tensor<1>) {
         let scale = self.weight.val() * (self.running_var.value() + 1e-5).sqrt().recip();
         let shift = self.bias.val() - self.running_mean.value() * scale.clone();
-        x * scale.reshape([1, c, 1, 1]) + shift.reshape([1, c, 1, 1])
+        (scale, shift)
     }
 
     /// Training with batch statistics: normalise by the batch (biased variance), update the
@@ -371,7 +380,7 @@ impl ResNet {
     }
 
     /// Every batch-norm of the trunk, stem first.
-    fn batch_norms_mut(&mut self) -> impl Iterator<Item = &mut FrozenBatchNorm> {
+    pub(crate) fn batch_norms_mut(&mut self) -> impl Iterator<Item = &mut FrozenBatchNorm> {
         std::iter::once(&mut self.stem.bn).chain(
             self.stages
                 .iter_mut()

@@ -53,10 +53,6 @@ struct FusedConv {
     bias: Vec<f32>,
 }
 
-fn host(t: Tensor<1>) -> Option<Vec<f32>> {
-    t.into_data().convert::<f32>().try_into_vec::<f32>().ok()
-}
-
 impl FusedConv {
     /// Fold `bn` (or nothing) into `conv`; `None` for a layout this trunk does not run.
     fn new(conv: &Conv2d, bn: Option<&FrozenBatchNorm>, device: &Device) -> Option<Self> {
@@ -70,26 +66,18 @@ impl FusedConv {
         if kh != kw || sy != sx || conv.dilation != [1, 1] || conv.groups != 1 {
             return None;
         }
-        let w = conv
-            .weight
-            .val()
-            .into_data()
-            .convert::<f32>()
-            .try_into_vec::<f32>()
-            .ok()?;
+        fn host<const D: usize>(t: Tensor<D>) -> Option<Vec<f32>> {
+            crate::host_f32(t, "folded weights").ok()
+        }
+        let w = host(conv.weight.val())?;
         let conv_bias = match &conv.bias {
             Some(b) => host(b.val())?,
             None => vec![0.0; cout],
         };
         let (scale, shift) = match bn {
             Some(bn) => {
-                let g = host(bn.weight.val())?;
-                let beta = host(bn.bias.val())?;
-                let mean = host(bn.running_mean.value())?;
-                let var = host(bn.running_var.value())?;
-                let s: Vec<f32> = (0..cout).map(|o| g[o] / (var[o] + 1e-5).sqrt()).collect();
-                let t = (0..cout).map(|o| beta[o] - mean[o] * s[o]).collect();
-                (s, t)
+                let (s, t) = bn.scale_shift();
+                (host(s)?, host(t)?)
             }
             None => (vec![1.0; cout], vec![0.0; cout]),
         };
@@ -393,16 +381,7 @@ mod tests {
         let dev = Device::default();
         let mut net = cfg.init(false, &dev);
         let mut seed = 0.0;
-        let mut bns: Vec<&mut FrozenBatchNorm> = std::iter::once(&mut net.stem.bn)
-            .chain(
-                net.stages
-                    .iter_mut()
-                    .flatten()
-                    .flat_map(|b| b.layers.iter_mut().chain(b.shortcut.as_mut()))
-                    .map(|l| &mut l.bn),
-            )
-            .collect();
-        for bn in &mut bns {
+        for bn in net.batch_norms_mut() {
             seed += 1.0;
             randomise(bn, seed, &dev);
         }
