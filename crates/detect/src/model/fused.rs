@@ -113,8 +113,10 @@ impl FusedConv {
         Self::new(&cb.conv, Some(&cb.bn), device)
     }
 
-    fn out_size(&self, n: usize) -> usize {
-        (n + 2 * self.pad - self.kernel) / self.stride + 1
+    /// The output size along a side of `n`; `None` when the padded side is shorter than the
+    /// kernel.
+    fn out_size(&self, n: usize) -> Option<usize> {
+        Some((n + 2 * self.pad).checked_sub(self.kernel)? / self.stride + 1)
     }
 
     /// The im2col matrix `[B·H'·W', k²·C]` of `x` (zeros where the window leaves the map).
@@ -157,7 +159,16 @@ impl FusedConv {
         relu: bool,
         device: &Device,
     ) -> Result<Nhwc> {
-        let (oh, ow) = (self.out_size(x.height), self.out_size(x.width));
+        let (Some(oh), Some(ow)) = (self.out_size(x.height), self.out_size(x.width)) else {
+            return Err(crate::error::Error::Invalid {
+                what: "feature map".into(),
+                value: format!("{}×{}", x.height, x.width),
+                expected: format!(
+                    "at least {0}×{0} after padding {1} for a {0}×{0} convolution",
+                    self.kernel, self.pad
+                ),
+            });
+        };
         let m = x.batch * oh * ow;
         let k = self.kernel * self.kernel * self.cin;
         let product = if self.kernel == 1 && self.stride == 1 && self.pad == 0 {
@@ -469,5 +480,23 @@ mod tests {
                 "{n} {b} {h} {w}"
             );
         }
+        // an unpadded 3×3 convolution on a 2×2 map has no output
+        let valid = FusedConv::new(&Conv2dConfig::new([3, 4], [3, 3]).init(&dev), None, &dev)
+            .expect("foldable");
+        let mut tiny = Nhwc {
+            data: vec![0.0; 2 * 2 * 3],
+            batch: 1,
+            height: 2,
+            width: 2,
+            channels: 3,
+        };
+        assert!(valid.forward(&mut tiny, None, false, &dev).is_err());
+        tiny = Nhwc {
+            data: vec![0.0; 3 * 3 * 3],
+            height: 3,
+            width: 3,
+            ..tiny
+        };
+        assert!(valid.forward(&mut tiny, None, false, &dev).is_ok());
     }
 }
